@@ -1,0 +1,173 @@
+"""Fetch Push: the Fetch robot pushes a block on a table with its gripper, as in the f-MAX paper.
+
+The model is gymnasium-robotics' Fetch pick-and-place scene, loaded from the installed package (pinned at
+1.4.2): it includes 18 STL meshes and a texture, which we would rather not duplicate into assets/, and it needs
+no edit, only the run-time setup below. We drive it directly with MuJoCo, not through gymnasium-robotics'
+env classes, so the vector env owns its MjData and steps them without gymnasium's per-env overhead.
+
+The setup follows gymnasium-robotics' Fetch envs: the gripper is welded to a mocap body, moved to a start
+pose with `gripper_extra_height` = 0.1 (the paper's "gripper lifted 0.1 above the table"), which puts the
+grip site 3.5 cm above the table top at the table centre (1.342, 0.749); the gripper is blocked closed.
+An action (x, y) in [-1, 1]^2 moves the mocap target 0.05 * (x, y) from the gripper's current position; the
+target's height is held at the start height, so the gripper pushes at a fixed height. One env step is 20
+physics steps of 2 ms.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from smm_studio.envs._mujoco import CameraView, MujocoGymEnv, MujocoVectorEnv, PointGroup, joint_dof_address, joint_qpos_address
+from smm_studio.envs.base import EnvSpec
+
+N_SUBSTEPS = 20
+ACTION_SCALE = 0.05  # metres of mocap displacement per unit action
+GRIPPER_EXTRA_HEIGHT = 0.1
+OBJECT_DISTANCE = 0.08  # the block starts exactly this far from the gripper (in x, y)
+TABLE_CENTER = (1.34196849, 0.74910081)
+
+# gymnasium-robotics' Fetch start: base slides, block parked, then the gripper is moved by this offset from
+# its rest position (plus the extra height) with a fixed downward-pointing orientation.
+_INITIAL_QPOS = {
+    "robot0:slide0": [0.405],
+    "robot0:slide1": [0.48],
+    "robot0:slide2": [0.0],
+    "object0:joint": [1.25, 0.53, 0.4, 1.0, 0.0, 0.0, 0.0],
+}
+_GRIPPER_OFFSET = np.array([-0.498, 0.005, -0.431 + GRIPPER_EXTRA_HEIGHT])
+_GRIPPER_QUAT = np.array([1.0, 0.0, 1.0, 0.0]) / np.sqrt(2.0)
+_SETTLE_STEPS = 10
+_FINGER_JOINTS = ("robot0:l_gripper_finger_joint", "robot0:r_gripper_finger_joint")
+
+# The table top is x in (1.05, 1.55), y in (0.40, 1.10); the block and the gripper stay over it in practice.
+_XY_LOW = (0.95, 0.25)
+_XY_HIGH = (1.70, 1.25)
+
+SPEC = EnvSpec(
+    name="fetch-push",
+    feature_names=("object_x", "object_y", "gripper_x", "gripper_y"),
+    feature_low=_XY_LOW + _XY_LOW,
+    feature_high=_XY_HIGH + _XY_HIGH,
+    default_horizon=200,
+    # grip xyz, grip velocity, block xyz, block - grip, block quaternion, block linear and angular velocity, t/T
+    obs_dim=3 + 3 + 3 + 3 + 4 + 3 + 3 + 1,
+    act_dim=2,
+    default_target="fetch_box",
+    # Positions are ~1 m in world coordinates; the block-to-gripper offset is ~0.1 m; speeds are O(1) m/s.
+    obs_scale=(1.0,) * 6 + (1.0,) * 3 + (0.1,) * 3 + (1.0,) * 4 + (1.0,) * 6 + (1.0,),
+)
+
+
+def fetch_model_path() -> Path:
+    """Where gymnasium-robotics installs the Fetch pick-and-place scene."""
+    import importlib.util
+
+    spec = importlib.util.find_spec("gymnasium_robotics")
+    if spec is None or spec.origin is None:
+        raise ImportError("fetch-push needs gymnasium-robotics (pip install gymnasium-robotics==1.4.2)")
+    return Path(spec.origin).parent / "envs" / "assets" / "fetch" / "pick_and_place.xml"
+
+
+class FetchPushVectorEnv(MujocoVectorEnv):
+    """Fetch Push with x-y gripper actions; features are the block's x, y and the gripper's x, y."""
+
+    spec = SPEC
+    camera = CameraView(lookat=(1.3, 0.75, 0.45), distance=1.5, azimuth=180.0, elevation=-40.0)
+    point_groups = (
+        PointGroup("object", (0, 1), z=0.425, rgba=(0.2, 0.5, 1.0, 0.8)),
+        PointGroup("gripper", (2, 3), z=0.435, rgba=(1.0, 0.25, 0.2, 0.8)),
+    )
+
+    def __init__(self, num_envs: int = 1, horizon: int = SPEC.default_horizon):
+        super().__init__(num_envs, horizon)
+        model = self.model
+        self._grip = model.site("robot0:grip").id
+        self._gripper_body = model.body("robot0:gripper_link").id
+        self._object_site = model.site("object0").id
+        self._object_qpos = joint_qpos_address(model, "object0:joint")
+        self._object_dof = joint_dof_address(model, "object0:joint")
+        self._finger_qpos = [joint_qpos_address(model, j) for j in _FINGER_JOINTS]
+        self._finger_dof = [joint_dof_address(model, j) for j in _FINGER_JOINTS]
+        self._start = self._settled_start()
+        self._start_grip = self._start.site_xpos[self._grip].copy()
+        self._mocap_z = float(self._start.mocap_pos[0, 2])
+        self._object_z = float(self._start.site_xpos[self._object_site, 2])
+        self._velocity = np.empty(6)
+
+    def _load_model(self) -> mujoco.MjModel:
+        model = mujoco.MjModel.from_xml_path(str(fetch_model_path()))
+        # The mocap weld holds the gripper exactly at the mocap pose (zero relative pose, identity rotation)
+        # rather than at the offset the two bodies happen to have in the model's reference pose.
+        for eq in range(model.neq):
+            if model.eq_type[eq] == mujoco.mjtEq.mjEQ_WELD:
+                model.eq_data[eq, 3:10] = (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
+        return model
+
+    def _settled_start(self) -> mujoco.MjData:
+        """The start state every episode copies: robot placed, gripper moved into position and settled."""
+        model, data = self.model, mujoco.MjData(self.model)
+        for joint, value in _INITIAL_QPOS.items():
+            adr = joint_qpos_address(model, joint)
+            data.qpos[adr : adr + len(value)] = value
+        mujoco.mj_forward(model, data)
+        data.mocap_pos[0] = data.site_xpos[self._grip] + _GRIPPER_OFFSET
+        data.mocap_quat[0] = _GRIPPER_QUAT
+        for _ in range(_SETTLE_STEPS):
+            mujoco.mj_step(model, data, nstep=N_SUBSTEPS)
+        mujoco.mj_forward(model, data)
+        return data
+
+    def initial_data(self) -> mujoco.MjData:
+        data = mujoco.MjData(self.model)
+        mujoco.mj_copyData(data, self.model, self._start)
+        self._place_object(data, 0.0)
+        return data
+
+    def _place_object(self, data: mujoco.MjData, angle: float) -> None:
+        adr = self._object_qpos
+        data.qpos[adr : adr + 2] = self._start_grip[:2] + OBJECT_DISTANCE * np.array([np.cos(angle), np.sin(angle)])
+        data.qpos[adr + 2] = self._object_z
+        data.qpos[adr + 3 : adr + 7] = (1.0, 0.0, 0.0, 0.0)
+        data.qvel[self._object_dof : self._object_dof + 6] = 0.0
+        mujoco.mj_forward(self.model, data)
+
+    def _reset_data(self, data: mujoco.MjData, rng: np.random.Generator) -> None:
+        mujoco.mj_copyData(data, self.model, self._start)
+        self._place_object(data, rng.uniform(0.0, 2.0 * np.pi))
+
+    def _step_data(self, data: mujoco.MjData, action: np.ndarray) -> None:
+        # gymnasium-robotics' mocap control: the target is the gripper's current position plus the action step.
+        data.mocap_pos[0, :2] = data.xpos[self._gripper_body, :2] + ACTION_SCALE * action
+        data.mocap_pos[0, 2] = self._mocap_z
+        data.mocap_quat[0] = _GRIPPER_QUAT
+        data.ctrl[:] = 0.0  # finger position targets: closed
+        mujoco.mj_step(self.model, data, nstep=N_SUBSTEPS)
+        # Blocked gripper: the fingers are pinned shut after every step, as gymnasium-robotics does.
+        data.qpos[self._finger_qpos] = 0.0
+        data.qvel[self._finger_dof] = 0.0
+        mujoco.mj_forward(self.model, data)
+
+    def _observe(self, data: mujoco.MjData, out: np.ndarray) -> None:
+        grip = data.site_xpos[self._grip]
+        obj = data.qpos[self._object_qpos : self._object_qpos + 7]
+        mujoco.mj_objectVelocity(self.model, data, mujoco.mjtObj.mjOBJ_SITE, self._grip, self._velocity, 0)
+        out[0:3] = grip
+        out[3:6] = self._velocity[3:]  # mj_objectVelocity gives (angular, linear)
+        out[6:9] = obj[:3]
+        out[9:12] = obj[:3] - grip
+        out[12:16] = obj[3:]
+        # A free joint's qvel is the linear velocity in world axes, then the angular velocity in body axes.
+        out[16:22] = data.qvel[self._object_dof : self._object_dof + 6]
+
+    def _features(self, data: mujoco.MjData, out: np.ndarray) -> None:
+        out[:2] = data.qpos[self._object_qpos : self._object_qpos + 2]
+        out[2:] = data.site_xpos[self._grip, :2]
+
+
+class FetchPushEnv(MujocoGymEnv):
+    """Single-env gymnasium view of Fetch Push."""
+
+    vector_class = FetchPushVectorEnv

@@ -1,0 +1,166 @@
+"""Pusher Draw and Pusher Push: gymnasium's 7-DoF Pusher arm, as in the f-MAX paper.
+
+Draw matches the arm tip's 3-D position (the table is out of reach, the shoulder pans all the way round);
+Push matches the tip's position and the object's x, y on the table. Actions are the seven joint torques,
+scaled from [-1, 1] to the model's control range (-2, 2), held for 5 physics steps (frame_skip 5, dt 0.05 s).
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from smm_studio import ASSETS_DIR
+from smm_studio.envs._mujoco import CameraView, MujocoGymEnv, MujocoVectorEnv, PointGroup, joint_dof_address, joint_qpos_address
+from smm_studio.envs.base import EnvSpec
+
+FRAME_SKIP = 5
+CTRL_SCALE = 2.0  # the model's ctrlrange is (-2, 2) for every joint
+RESET_QVEL_NOISE = 0.005
+ARM_JOINTS = 7
+
+GOAL_XY = (0.45, -0.05)  # the object body's rest position in the model, which is also the goal's
+OBJECT_Z = -0.275
+MIN_OBJECT_OFFSET = 0.17
+
+# Tip reach from forward kinematics over uniformly sampled joint angles: within 0.821 of the shoulder at
+# (0, -0.6, 0), z in (-0.71, 0.52); the bounds below add a margin.
+TIP_LOW = (-0.9, -1.5, -0.8)
+TIP_HIGH = (0.9, 0.3, 0.6)
+# Push: the stock pan range stops the tip at x ~ -0.63, and the table (z = -0.325) stops it from going lower.
+PUSH_TIP_LOW = (-0.7, -1.5, -0.4)
+OBJECT_LOW = (-0.8, -1.6)  # the object goes where the tip can push it, plus its radius
+OBJECT_HIGH = (1.0, 0.4)
+
+CAMERA = CameraView(lookat=(0.1, -0.5, -0.15), distance=2.6, azimuth=150.0, elevation=-35.0)
+
+# obs = tip xyz, qpos[:7], qvel[:7] (+ object xy and its velocity for Push), t/T. Positions and angles are
+# O(1) already; joint speeds under random torques have a std of ~2 rad/s (peaks ~9).
+_ARM_OBS_SCALE = (1.0,) * 3 + (1.0,) * ARM_JOINTS + (2.0,) * ARM_JOINTS
+
+DRAW_SPEC = EnvSpec(
+    name="pusher-draw",
+    feature_names=("tip_x", "tip_y", "tip_z"),
+    feature_low=TIP_LOW,
+    feature_high=TIP_HIGH,
+    default_horizon=500,
+    obs_dim=3 + 2 * ARM_JOINTS + 1,
+    act_dim=ARM_JOINTS,
+    default_target="pusher_sin_trace",
+    obs_scale=_ARM_OBS_SCALE + (1.0,),
+)
+
+PUSH_SPEC = EnvSpec(
+    name="pusher-push",
+    feature_names=("tip_x", "tip_y", "tip_z", "object_x", "object_y"),
+    feature_low=PUSH_TIP_LOW + OBJECT_LOW,
+    feature_high=TIP_HIGH + OBJECT_HIGH,
+    default_horizon=200,
+    obs_dim=3 + 2 * ARM_JOINTS + 4 + 1,
+    act_dim=ARM_JOINTS,
+    default_target="pusher_push",
+    obs_scale=_ARM_OBS_SCALE + (1.0, 1.0, 1.0, 1.0, 1.0),
+)
+
+
+class _PusherVectorEnv(MujocoVectorEnv):
+    """What both Pusher envs share: the arm, its torque actions and its observation."""
+
+    xml_name: str
+    camera = CAMERA
+
+    def _load_model(self) -> mujoco.MjModel:
+        model = mujoco.MjModel.from_xml_path(str(ASSETS_DIR / self.xml_name))
+        self._tip = model.body("tips_arm").id
+        return model
+
+    def initial_data(self) -> mujoco.MjData:
+        data = mujoco.MjData(self.model)
+        mujoco.mj_forward(self.model, data)
+        return data
+
+    def _reset_arm(self, data: mujoco.MjData, rng: np.random.Generator) -> None:
+        mujoco.mj_resetData(self.model, data)
+        data.qvel[:ARM_JOINTS] = rng.uniform(-RESET_QVEL_NOISE, RESET_QVEL_NOISE, ARM_JOINTS)
+
+    def _step_data(self, data: mujoco.MjData, action: np.ndarray) -> None:
+        data.ctrl[:] = CTRL_SCALE * action
+        mujoco.mj_step(self.model, data, nstep=FRAME_SKIP)
+        # mj_step leaves positions from before its last integration; refresh them so features match qpos.
+        mujoco.mj_kinematics(self.model, data)
+
+    def _observe_arm(self, data: mujoco.MjData, out: np.ndarray) -> None:
+        out[:3] = data.xpos[self._tip]
+        out[3 : 3 + ARM_JOINTS] = data.qpos[:ARM_JOINTS]
+        out[3 + ARM_JOINTS : 3 + 2 * ARM_JOINTS] = data.qvel[:ARM_JOINTS]
+
+
+class PusherDrawVectorEnv(_PusherVectorEnv):
+    """Pusher Draw: move the arm tip freely in 3-D; features are the tip's x, y, z."""
+
+    spec = DRAW_SPEC
+    xml_name = "pusher_draw.xml"
+    point_groups = (PointGroup("tip", (0, 1, 2), rgba=(1.0, 0.25, 0.2, 0.8)),)
+
+    def __init__(self, num_envs: int = 1, horizon: int = DRAW_SPEC.default_horizon):
+        super().__init__(num_envs, horizon)
+
+    def _reset_data(self, data: mujoco.MjData, rng: np.random.Generator) -> None:
+        self._reset_arm(data, rng)
+        mujoco.mj_kinematics(self.model, data)
+
+    def _observe(self, data: mujoco.MjData, out: np.ndarray) -> None:
+        self._observe_arm(data, out)
+
+    def _features(self, data: mujoco.MjData, out: np.ndarray) -> None:
+        out[:] = data.xpos[self._tip]
+
+
+class PusherPushVectorEnv(_PusherVectorEnv):
+    """Pusher Push: the stock Pusher with the object starting near the goal; features are tip x, y, z and
+    object x, y. The object starts at goal + (dx, dy), dx ~ U(-0.2, 0.2), dy ~ U(-0.3, 0), redrawn until
+    |(dx, dy)| > 0.17 (gymnasium's Pusher start distribution)."""
+
+    spec = PUSH_SPEC
+    xml_name = "pusher_push.xml"
+    point_groups = (
+        PointGroup("tip", (0, 1, 2), rgba=(1.0, 0.25, 0.2, 0.8)),
+        PointGroup("object", (3, 4), z=OBJECT_Z, rgba=(0.2, 0.5, 1.0, 0.8)),
+    )
+
+    def __init__(self, num_envs: int = 1, horizon: int = PUSH_SPEC.default_horizon):
+        super().__init__(num_envs, horizon)
+        self._obj_qpos = (joint_qpos_address(self.model, "obj_slidex"), joint_qpos_address(self.model, "obj_slidey"))
+        self._obj_dof = (joint_dof_address(self.model, "obj_slidex"), joint_dof_address(self.model, "obj_slidey"))
+        self._object = self.model.body("object").id
+
+    def _reset_data(self, data: mujoco.MjData, rng: np.random.Generator) -> None:
+        self._reset_arm(data, rng)
+        offset = np.zeros(2)
+        while np.linalg.norm(offset) <= MIN_OBJECT_OFFSET:
+            offset = np.array([rng.uniform(-0.2, 0.2), rng.uniform(-0.3, 0.0)])
+        # The slide joints measure the object's displacement from its body position, the goal.
+        data.qpos[list(self._obj_qpos)] = offset
+        mujoco.mj_kinematics(self.model, data)
+
+    def _observe(self, data: mujoco.MjData, out: np.ndarray) -> None:
+        self._observe_arm(data, out)
+        n = 3 + 2 * ARM_JOINTS
+        out[n : n + 2] = data.xpos[self._object, :2]
+        out[n + 2 : n + 4] = data.qvel[list(self._obj_dof)]
+
+    def _features(self, data: mujoco.MjData, out: np.ndarray) -> None:
+        out[:3] = data.xpos[self._tip]
+        out[3:] = data.xpos[self._object, :2]
+
+
+class PusherDrawEnv(MujocoGymEnv):
+    """Single-env gymnasium view of Pusher Draw."""
+
+    vector_class = PusherDrawVectorEnv
+
+
+class PusherPushEnv(MujocoGymEnv):
+    """Single-env gymnasium view of Pusher Push."""
+
+    vector_class = PusherPushVectorEnv

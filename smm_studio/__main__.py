@@ -1,0 +1,3 @@
+from smm_studio.cli import main
+
+raise SystemExit(main())

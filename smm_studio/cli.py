@@ -1,0 +1,261 @@
+"""The `smm-studio` command line: argument parsing only; the work happens in the modules it calls."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+from smm_studio import UserError
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
+    return value
+
+
+def _override(text: str) -> tuple[str, object]:
+    """--set key=value, the value parsed as JSON when it can be (numbers, booleans, lists)."""
+    key, sep, raw = text.partition("=")
+    if not sep:
+        raise argparse.ArgumentTypeError(f"--set expects key=value, got {text!r}")
+    try:
+        value = json.loads(raw)
+    except json.JSONDecodeError:
+        value = raw
+    return key.replace("-", "_"), value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from smm_studio.envs import ENV_NAMES
+    from smm_studio.fmax.config import PRESETS
+    from smm_studio.fmax.divergences import DIVERGENCES
+
+    parser = argparse.ArgumentParser(prog="smm-studio", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    train = sub.add_parser("train", help="train a policy to match a target's state marginal")
+    train.add_argument("--env", choices=ENV_NAMES, default=None, help="environment (default: the target's env)")
+    train.add_argument("--target", default=None, help="scripted target name (see `targets list`) or a .npz file")
+    train.add_argument("--divergence", default="rkl",
+                       help="; ".join(f"{k}: {d.label}" for k, d in DIVERGENCES.items()))
+    train.add_argument("--preset", default="fast", choices=PRESETS, help="hyperparameter preset (default: fast)")
+    train.add_argument("--seed", type=int, default=0)
+    budget = train.add_mutually_exclusive_group()
+    budget.add_argument("--minutes", type=_positive_float, help="wall-clock budget")
+    budget.add_argument("--env-steps", type=_positive_int, help="env-step budget")
+    train.add_argument("--run-dir", type=Path, help="run folder (default: a new folder under --runs-dir)")
+    train.add_argument("--runs-dir", type=Path, default=Path("runs"), help="where new runs go (default: runs/)")
+    train.add_argument("--resume", action="store_true", help="continue the run in --run-dir from its last checkpoint")
+    train.add_argument("--set", dest="overrides", type=_override, action="append", default=[], metavar="KEY=VALUE",
+                       help="override any TrainConfig field, e.g. --set reward_scale=2 (repeatable)")
+    train.add_argument("--no-progress", action="store_true", help="no progress bar (for logs)")
+
+    ev = sub.add_parser("eval", help="roll out a trained policy and measure its match to the target")
+    ev.add_argument("run_dir", type=Path)
+    ev.add_argument("--episodes", type=_positive_int, default=50)
+    ev.add_argument("--deterministic", action="store_true", help="mean actions (default: stochastic rollouts)")
+    ev.add_argument("--seed", type=int, default=12345)
+    ev.add_argument("--radius", type=_positive_float, default=None, help="precision/recall radius (default: run's)")
+    ev.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
+
+    render = sub.add_parser("render", help="render a trained MuJoCo policy's rollouts to a video")
+    render.add_argument("run_dir", type=Path)
+    render.add_argument("--out", type=Path, required=True, help="output .mp4 or .gif")
+    render.add_argument("--episodes", type=_positive_int, default=1)
+    render.add_argument("--seed", type=int, default=0)
+
+    targets = sub.add_parser("targets", help="list or generate scripted targets")
+    tsub = targets.add_subparsers(dest="targets_command", required=True)
+    tsub.add_parser("list", help="list the scripted targets")
+    make = tsub.add_parser("make", help="write a scripted target to a .npz file")
+    make.add_argument("name")
+    make.add_argument("--out", type=Path, required=True)
+    make.add_argument("--n", type=_positive_int, default=None, help="sample count (default: the paper's)")
+    make.add_argument("--seed", type=int, default=0)
+
+    serve = sub.add_parser("serve", help="start the browser studio")
+    serve.add_argument("--host", default="127.0.0.1", help="interface to bind (default: loopback only)")
+    serve.add_argument("--port", type=int, default=8080)
+    serve.add_argument("--runs-dir", type=Path, default=Path("runs"))
+    serve.add_argument("--targets-dir", type=Path, default=Path("user_targets"))
+    return parser
+
+
+def cmd_train(args) -> int:
+    from smm_studio.fmax.config import TrainConfig, preset_config
+    from smm_studio.fmax.divergences import get_divergence
+    from smm_studio.fmax.trainer import Trainer
+    from smm_studio.runs import Run, RunStore
+    from smm_studio.runs.checkpoint import checkpoint_paths
+    from smm_studio.runs.launch import create_run
+    from smm_studio.targets import load_target
+
+    if args.run_dir is not None and Run(args.run_dir).exists():
+        run = Run(args.run_dir)
+        if checkpoint_paths(run.checkpoints_dir) and not args.resume:
+            raise UserError(f"run {str(run.path)!r} already has checkpoints; pass --resume to continue it")
+        config = TrainConfig.from_json(run.config())
+        if args.minutes or args.env_steps:  # extend (or set) the budget of an existing run
+            config = dataclasses.replace(config, minutes=args.minutes, env_steps=args.env_steps)
+            run.write_config(config.to_json())
+    else:
+        if args.resume:
+            raise UserError(f"--resume needs an existing run folder; {str(args.run_dir)!r} is not one")
+        get_divergence(args.divergence)
+        target_name = args.target or "infinity"
+        target = load_target(target_name, env=args.env, seed=args.seed)
+        fields = {f.name for f in dataclasses.fields(TrainConfig)}
+        overrides = dict(args.overrides)
+        for key in overrides:
+            if key not in fields:
+                raise UserError(f"--set: unknown config field {key!r}")
+        config = preset_config(args.preset, target.env, target_name=target_name, divergence=args.divergence,
+                               horizon=target.horizon, seed=args.seed, minutes=args.minutes,
+                               env_steps=args.env_steps, **overrides)
+        if config.minutes is None and config.env_steps is None:
+            config.minutes = 5.0
+        try:
+            config = TrainConfig.from_json(config.to_json())
+        except TypeError as exc:
+            raise UserError(f"bad --set value: {exc}") from None
+        config.validate()
+        store = RunStore(args.runs_dir)
+        if args.run_dir is not None:
+            store = RunStore(args.run_dir.parent)
+            run = create_run(store, config.to_json(), target, run_id=args.run_dir.name)
+        else:
+            run = create_run(store, config.to_json(), target)
+    print(f"run folder: {run.path}", file=sys.stderr)
+    trainer = Trainer(run, resume=args.resume, on_progress=None if args.no_progress else _progress_bar(config))
+    if trainer.resumed_from is not None:
+        print(f"resumed from {trainer.resumed_from.name} at {trainer.agent.counters['env_steps']} env steps",
+              file=sys.stderr)
+    row = trainer.train()
+    if row:
+        print(f"last evaluation at {row['env_steps']} env steps, {row['wall_s']:.0f} s: "
+              f"precision {row['precision']:.3f}, recall {row['recall']:.3f} (radius {row['radius']}), "
+              f"chamfer {row['chamfer']:.3f}", file=sys.stderr)
+    return 0
+
+
+def _progress_bar(config):
+    from tqdm import tqdm
+
+    by_steps = config.env_steps is not None
+    bar = tqdm(total=config.env_steps if by_steps else round(config.minutes * 60), unit="step" if by_steps else "s",
+               dynamic_ncols=True, file=sys.stderr)
+
+    def update(counters: dict, row: dict | None) -> None:
+        bar.n = counters["env_steps"] if by_steps else min(bar.total, round(counters["wall_s"]))
+        if row:
+            bar.set_postfix(precision=f"{row['precision']:.2f}", recall=f"{row['recall']:.2f}", refresh=False)
+        bar.refresh()
+
+    return update
+
+
+def cmd_eval(args) -> int:
+    import numpy as np
+
+    from smm_studio.fmax.trainer import load_agent, rollout_features
+    from smm_studio.metrics import match_metrics
+    from smm_studio.plots import save_marginal_png
+    from smm_studio.runs import Run
+    from smm_studio.targets import atomic_write_bytes
+
+    run = Run(args.run_dir)
+    run.config()  # a clear error when this is not a run folder
+    agent = load_agent(run.path)
+    rollouts = rollout_features(agent, args.episodes, args.deterministic, seed=args.seed)
+    features = rollouts.reshape(-1, rollouts.shape[-1])
+    target = run.target()
+    radius = args.radius or agent.config.metric_radius
+    metrics = {"env_steps": agent.counters["env_steps"], "episodes": args.episodes,
+               "deterministic": args.deterministic} | match_metrics(target.samples, features, radius,
+                                                                    agent.config.knn_k)
+    import io
+
+    buffer = io.BytesIO()
+    np.savez(buffer, features=features, feature_names=np.array(target.feature_names))
+    atomic_write_bytes(run.eval_dir / "states.npz", buffer.getvalue())
+    atomic_write_bytes(run.eval_dir / "metrics.json", json.dumps(metrics, indent=1).encode())
+    png = save_marginal_png(run.eval_dir / "marginal.png", target.samples, features, target.feature_names,
+                            title=f"{run.run_id}: precision {metrics['precision']:.2f}, recall {metrics['recall']:.2f}")
+    if args.json:
+        print(json.dumps(metrics))
+    else:
+        for key, value in metrics.items():
+            print(f"{key:>18}: {value:.4f}" if isinstance(value, float) else f"{key:>18}: {value}")
+        print(f"states: {run.eval_dir / 'states.npz'}\nplot:   {png}")
+    return 0
+
+
+def cmd_render(args) -> int:
+    from smm_studio.fmax.trainer import load_agent
+    from smm_studio.render import render_rollouts
+    from smm_studio.runs import Run
+
+    if args.out.suffix.lower() not in (".mp4", ".gif"):
+        raise UserError(f"--out must end in .mp4 or .gif, got {args.out.name!r}")
+    run = Run(args.run_dir)
+    config = run.config()
+    agent = load_agent(run.path)
+    out = render_rollouts(config["env"], config["horizon"], agent.act, run.target().samples, args.out,
+                          episodes=args.episodes, seed=args.seed)
+    print(out)
+    return 0
+
+
+def cmd_targets(args) -> int:
+    from smm_studio.targets import make_scripted, scripted_targets
+
+    if args.targets_command == "list":
+        for name, info in scripted_targets().items():
+            print(f"{name:<18} env={info['env']:<12} horizon={info['horizon']:<4} n={info['default_n']:<6} "
+                  f"{info['description']}")
+        return 0
+    target = make_scripted(args.name, n=args.n, seed=args.seed)
+    if args.out.suffix != ".npz":
+        raise UserError(f"--out must end in .npz, got {args.out.name!r}")
+    target.save(args.out)
+    print(f"wrote {args.out}: {len(target.samples)} samples of {', '.join(target.feature_names)} for {target.env}")
+    return 0
+
+
+def cmd_serve(args) -> int:
+    from smm_studio.studio.app import serve
+
+    serve(host=args.host, port=args.port, runs_dir=args.runs_dir, targets_dir=args.targets_dir)
+    return 0
+
+
+COMMANDS = {"train": cmd_train, "eval": cmd_eval, "render": cmd_render, "targets": cmd_targets, "serve": cmd_serve}
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return COMMANDS[args.command](args)
+    except UserError as exc:
+        print(f"smm-studio {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130

@@ -1,0 +1,54 @@
+"""Env registry: CLI names -> spec and vectorised constructor; gymnasium ids registered on import.
+
+MuJoCo envs are imported lazily so point-mass work never pays for loading MuJoCo.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+import gymnasium as gym
+
+from smm_studio import UserError
+from smm_studio.envs.base import EnvSpec, VectorEnv
+
+# name -> (module, vector env class, gymnasium env class)
+_ENVS: dict[str, tuple[str, str, str]] = {
+    "point-mass": ("smm_studio.envs.point_mass", "PointMassVectorEnv", "PointMassEnv"),
+    "pusher-draw": ("smm_studio.envs.pusher", "PusherDrawVectorEnv", "PusherDrawEnv"),
+    "pusher-push": ("smm_studio.envs.pusher", "PusherPushVectorEnv", "PusherPushEnv"),
+    "fetch-push": ("smm_studio.envs.fetch", "FetchPushVectorEnv", "FetchPushEnv"),
+}
+_GYM_IDS = {
+    "point-mass": "smm_studio/PointMass-v0",
+    "pusher-draw": "smm_studio/PusherDraw-v0",
+    "pusher-push": "smm_studio/PusherPush-v0",
+    "fetch-push": "smm_studio/FetchPush-v0",
+}
+
+ENV_NAMES: tuple[str, ...] = tuple(_ENVS)
+
+
+def _check_name(name: str) -> None:
+    if name not in _ENVS:
+        raise UserError(f"unknown env {name!r}; choose one of: {', '.join(ENV_NAMES)}")
+
+
+def vector_env_class(name: str) -> type[VectorEnv]:
+    _check_name(name)
+    module, cls, _ = _ENVS[name]
+    return getattr(importlib.import_module(module), cls)
+
+
+def get_spec(name: str) -> EnvSpec:
+    return vector_env_class(name).spec
+
+
+def make_vector_env(name: str, num_envs: int, horizon: int | None = None) -> VectorEnv:
+    cls = vector_env_class(name)
+    return cls(num_envs=num_envs, horizon=horizon or cls.spec.default_horizon)
+
+
+for _name, (_module, _, _gym_cls) in _ENVS.items():
+    if _GYM_IDS[_name] not in gym.registry:
+        gym.register(id=_GYM_IDS[_name], entry_point=f"{_module}:{_gym_cls}")

@@ -1,0 +1,72 @@
+"""The vectorised-environment contract every smm-studio env implements.
+
+All envs of a VectorEnv run in lockstep: episodes have a fixed horizon and no terminal states (as in the paper),
+so one step counter serves every env and the normalised time t/T is the last observation entry.
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class EnvSpec:
+    """Static facts about an env, known without building it."""
+
+    name: str  # CLI name, e.g. "point-mass"
+    feature_names: tuple[str, ...]  # the matched state features, in target-column order
+    feature_low: tuple[float, ...]  # reachable bounds of each feature (validate targets, frame the drawing space)
+    feature_high: tuple[float, ...]
+    default_horizon: int
+    obs_dim: int  # including the normalised time
+    act_dim: int
+    default_target: str  # name of the scripted target shown first for this env
+    obs_scale: tuple[float, ...] | None = None  # divide observations by this before the networks (None: 1)
+
+    @property
+    def feature_dim(self) -> int:
+        return len(self.feature_names)
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.asarray(self.feature_low, np.float64), np.asarray(self.feature_high, np.float64)
+
+
+class VectorEnv(abc.ABC):
+    """`num_envs` copies of one env stepped together; actions in [-1, 1]^act_dim."""
+
+    spec: EnvSpec
+
+    def __init__(self, num_envs: int, horizon: int):
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        if horizon < 1:
+            raise ValueError(f"horizon must be >= 1, got {horizon}")
+        self.num_envs = num_envs
+        self.horizon = horizon
+        self.t = 0
+
+    @abc.abstractmethod
+    def reset(self, seed: int | None = None) -> np.ndarray:
+        """Start new episodes in every env; returns observations [num_envs, obs_dim] float32."""
+
+    @abc.abstractmethod
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, bool]:
+        """Apply actions [num_envs, act_dim]; returns (observations, truncated). truncated is True once t == horizon;
+        the caller then resets."""
+
+    @abc.abstractmethod
+    def features(self) -> np.ndarray:
+        """Matched features of the current states, [num_envs, feature_dim] float64."""
+
+    def geometry(self) -> list:
+        """Static scene geometry as trimesh meshes in feature-space coordinates (for the studio's 3-D view)."""
+        return []
+
+    def close(self) -> None:
+        pass
+
+    def time_feature(self) -> float:
+        return self.t / self.horizon

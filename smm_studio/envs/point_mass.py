@@ -1,0 +1,83 @@
+"""Point-mass: a 2-D position displaced by the action each step (the paper's state-marginal toy domain)."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+
+from smm_studio.envs.base import EnvSpec, VectorEnv
+
+RESET_NOISE = 0.1
+BOUND = 40.0  # reachable in a 480-step episode is far more; this frames targets and the drawing space
+
+SPEC = EnvSpec(
+    name="point-mass",
+    feature_names=("x", "y"),
+    feature_low=(-BOUND, -BOUND),
+    feature_high=(BOUND, BOUND),
+    default_horizon=120,
+    obs_dim=3,
+    act_dim=2,
+    default_target="infinity",
+    obs_scale=(10.0, 10.0, 1.0),
+)
+
+
+class PointMassVectorEnv(VectorEnv):
+    """All envs as one [num_envs, 2] array: a step is one array operation."""
+
+    spec = SPEC
+
+    def __init__(self, num_envs: int = 1, horizon: int = SPEC.default_horizon):
+        super().__init__(num_envs, horizon)
+        self.rng = np.random.default_rng()
+        self.pos = np.zeros((num_envs, 2))
+
+    def _obs(self) -> np.ndarray:
+        obs = np.empty((self.num_envs, 3), np.float32)
+        obs[:, :2] = self.pos
+        obs[:, 2] = self.t / self.horizon
+        return obs
+
+    def reset(self, seed: int | None = None) -> np.ndarray:
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
+        self.t = 0
+        self.pos = self.rng.normal(0.0, RESET_NOISE, size=(self.num_envs, 2))
+        return self._obs()
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, bool]:
+        self.pos = self.pos + np.clip(actions, -1.0, 1.0)
+        self.t += 1
+        return self._obs(), self.t >= self.horizon
+
+    def features(self) -> np.ndarray:
+        return self.pos.copy()
+
+    def geometry(self) -> list:
+        import trimesh
+
+        # A thin floor tile under the drawing area so the scene has a surface to click on.
+        floor = trimesh.creation.box(extents=(2 * BOUND, 2 * BOUND, 0.02))
+        floor.apply_translation((0.0, 0.0, -0.02))
+        return [floor]
+
+
+class PointMassEnv(gym.Env):
+    """Single-env gymnasium view of the point-mass; reward 0 (the trainer supplies the f-MAX reward)."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, horizon: int = SPEC.default_horizon):
+        self._vec = PointMassVectorEnv(1, horizon)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(3,), dtype=np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        obs = self._vec.reset(seed=int(self.np_random.integers(2**31)))
+        return obs[0], {"features": self._vec.features()[0]}
+
+    def step(self, action):
+        obs, truncated = self._vec.step(np.asarray(action, np.float64)[None])
+        return obs[0], 0.0, False, truncated, {"features": self._vec.features()[0]}

@@ -1,0 +1,153 @@
+"""Every hyperparameter of an f-MAX run in one dataclass, with named presets."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+from smm_studio import UserError
+
+
+@dataclass
+class TrainConfig:
+    # what to match
+    env: str = "point-mass"
+    """CLI env name."""
+    target_name: str = "infinity"
+    """Scripted target name or the file it came from (the run keeps its own copy as target.npz)."""
+    divergence: str = "rkl"
+    """Divergence id (see smm_studio.fmax.divergences)."""
+    horizon: int = 120
+    """Episode length; set from the target."""
+    seed: int = 0
+    preset: str = "fast"
+    # budget: whichever comes first
+    minutes: float | None = None
+    env_steps: int | None = None
+    # collection
+    num_envs: int = 16
+    """Envs stepped together as one batch."""
+    steps_per_iter: int = 960
+    """Env steps collected between training phases (summed over envs)."""
+    warmup_steps: int = 1920
+    """Random-action env steps before training starts."""
+    buffer_size: int = 12_000
+    """Replay size; small keeps the discriminator's negatives near on-policy."""
+    # discriminator
+    disc_updates_per_iter: int = 10
+    disc_batch: int = 512
+    """Target and policy samples each."""
+    disc_hidden: int = 128
+    disc_blocks: int = 5
+    disc_lr: float = 3e-4
+    grad_pen_weight: float = 1.0
+    logit_clamp: float = 10.0
+    initial_disc_updates: int = 200
+    """Discriminator-only updates before the first SAC update."""
+    # SAC
+    sac_updates_per_iter: int = 60
+    sac_batch: int = 256
+    hidden: tuple[int, ...] = (64, 64, 64, 64)
+    lr: float = 1e-3
+    gamma: float = 0.99
+    tau: float = 0.01
+    reward_scale: float = 1.0
+    auto_temperature: bool = False
+    temperature: float = 0.1
+    """Fixed SAC temperature (with reward_scale, as the paper); the initial value when auto_temperature."""
+    target_entropy_per_dim: float = -1.0
+    # bookkeeping
+    eval_every_steps: int = 9600
+    eval_episodes: int = 16
+    eval_deterministic: bool = False
+    metric_radius: float = 1.0
+    knn_k: int = 5
+    checkpoint_every_s: float = 60.0
+    snapshot_every_evals: int = 5
+    render_frames: bool = False
+    """Write a rendered frame per evaluation (MuJoCo envs; for the studio's monitor)."""
+    threads: int = 1
+    """torch intra-op threads: one keeps a core free for the studio and survives a busy machine."""
+
+    def validate(self) -> None:
+        for name in ("horizon", "num_envs", "steps_per_iter", "buffer_size", "disc_batch", "sac_batch",
+                     "disc_hidden", "eval_every_steps", "eval_episodes", "threads"):
+            if getattr(self, name) < 1:
+                raise UserError(f"{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
+        for name in ("warmup_steps", "disc_updates_per_iter", "sac_updates_per_iter", "initial_disc_updates",
+                     "disc_blocks"):
+            if getattr(self, name) < 0:
+                raise UserError(f"{name.replace('_', '-')} must be >= 0, got {getattr(self, name)}")
+        for name in ("lr", "disc_lr", "reward_scale", "metric_radius", "checkpoint_every_s"):
+            if not getattr(self, name) > 0:
+                raise UserError(f"{name.replace('_', '-')} must be > 0, got {getattr(self, name)}")
+        if self.minutes is not None and not self.minutes > 0:
+            raise UserError(f"--minutes must be > 0, got {self.minutes}")
+        if self.env_steps is not None and self.env_steps < 1:
+            raise UserError(f"--env-steps must be >= 1, got {self.env_steps}")
+        if not 0 < self.gamma < 1 or not 0 < self.tau <= 1:
+            raise UserError("gamma must be in (0, 1) and tau in (0, 1]")
+        if self.temperature <= 0:
+            raise UserError(f"temperature must be > 0, got {self.temperature}")
+        if self.grad_pen_weight < 0:
+            raise UserError(f"grad-pen-weight must be >= 0, got {self.grad_pen_weight}")
+        if self.num_envs > self.steps_per_iter:
+            raise UserError("num-envs cannot exceed steps-per-iter")
+
+    def to_json(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_json(cls, data: dict) -> "TrainConfig":
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(data) - known
+        if unknown:
+            raise UserError(f"unknown config fields: {sorted(unknown)}")
+        data = dict(data)
+        if "hidden" in data:
+            data["hidden"] = tuple(data["hidden"])
+        return cls(**data)
+
+
+# The released code's schedules (reference-facts.md), one per env. Env steps are per train call.
+PAPER_SCHEDULES: dict[str, dict] = {
+    "point-mass": dict(steps_per_iter=2400, disc_updates_per_iter=20, sac_updates_per_iter=5, disc_batch=800,
+                       sac_batch=256, buffer_size=12_000, warmup_steps=1200, grad_pen_weight=1.0, reward_scale=1.0,
+                       hidden=(64, 64, 64, 64)),
+    "pusher-draw": dict(steps_per_iter=5000, disc_updates_per_iter=20, sac_updates_per_iter=20, disc_batch=800,
+                        sac_batch=800, buffer_size=50_000, warmup_steps=2400, grad_pen_weight=0.25,
+                        reward_scale=2.0, hidden=(128, 128, 128)),
+    "pusher-push": dict(steps_per_iter=2000, disc_updates_per_iter=20, sac_updates_per_iter=20, disc_batch=800,
+                        sac_batch=800, buffer_size=20_000, warmup_steps=20_000, grad_pen_weight=0.5,
+                        reward_scale=0.5, hidden=(128, 128, 128)),
+    "fetch-push": dict(steps_per_iter=10_000, disc_updates_per_iter=20, sac_updates_per_iter=20, disc_batch=800,
+                       sac_batch=800, buffer_size=50_000, warmup_steps=10_000, grad_pen_weight=1.0,
+                       reward_scale=1.0, hidden=(256, 256, 256)),
+}
+PAPER_COMMON = dict(temperature=1.0, auto_temperature=False, lr=3e-4, disc_lr=3e-4, tau=0.005, gamma=0.99,
+                    initial_disc_updates=1000, num_envs=1, eval_deterministic=True)
+
+# Tuned on this project's 2-core CPU target (see README "Presets").
+FAST_SCHEDULES: dict[str, dict] = {
+    "point-mass": dict(),
+    "pusher-draw": dict(hidden=(128, 128, 128), buffer_size=50_000, metric_radius=0.05, num_envs=10,
+                        steps_per_iter=1000, sac_updates_per_iter=50, eval_every_steps=10_000),
+    "pusher-push": dict(hidden=(128, 128, 128), buffer_size=20_000, metric_radius=0.05, num_envs=10,
+                        steps_per_iter=1000, sac_updates_per_iter=50, eval_every_steps=10_000),
+    "fetch-push": dict(hidden=(256, 256), buffer_size=50_000, metric_radius=0.02, num_envs=10,
+                       steps_per_iter=1000, sac_updates_per_iter=50, eval_every_steps=10_000),
+}
+PRESETS = ("fast", "paper")
+
+
+def preset_config(preset: str, env: str, **overrides) -> TrainConfig:
+    """A TrainConfig for `env` from a named preset, with explicit overrides on top."""
+    if preset == "fast":
+        base = FAST_SCHEDULES.get(env, {})
+    elif preset == "paper":
+        base = {**PAPER_COMMON, **PAPER_SCHEDULES.get(env, {})}
+    else:
+        raise UserError(f"unknown preset {preset!r}; choose one of: {', '.join(PRESETS)}")
+    if env in ("pusher-draw", "pusher-push", "fetch-push"):
+        base = {**base, "metric_radius": FAST_SCHEDULES[env]["metric_radius"]}
+    return TrainConfig(env=env, preset=preset, **{**base, **overrides})

@@ -1,0 +1,78 @@
+"""The discriminator D(s) = sigmoid(l(s)): target samples are labelled 1, policy states 0.
+
+Architecture from the paper: a linear embedding to 128, residual blocks x + tanh(BN(Linear(x))), a linear head,
+logits clamped to [-10, 10]. Inputs are standardised by the target's mean and std so one architecture fits every
+feature scale. Trained with BCE plus a WGAN-GP gradient penalty on target/policy interpolates.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+
+class ResidualBlock(nn.Module):
+    def __init__(self, width: int):
+        super().__init__()
+        self.linear = nn.Linear(width, width)
+        self.norm = nn.BatchNorm1d(width)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x + torch.tanh(self.norm(self.linear(x)))
+
+
+class Discriminator(nn.Module):
+    def __init__(self, feature_mean: torch.Tensor, feature_std: torch.Tensor, hidden: int = 128, blocks: int = 5,
+                 logit_clamp: float = 10.0):
+        super().__init__()
+        self.register_buffer("feature_mean", feature_mean.float())
+        self.register_buffer("feature_std", feature_std.float())
+        self.embed = nn.Linear(len(feature_mean), hidden)
+        self.blocks = nn.Sequential(*[ResidualBlock(hidden) for _ in range(blocks)])
+        self.head = nn.Linear(hidden, 1)
+        self.logit_clamp = logit_clamp
+
+    def forward(self, features: torch.Tensor) -> torch.Tensor:
+        """Logits [batch], an estimate of log p_target - log p_policy."""
+        x = (features - self.feature_mean) / self.feature_std
+        return self.head(self.blocks(self.embed(x))).squeeze(-1).clamp(-self.logit_clamp, self.logit_clamp)
+
+    @torch.no_grad()
+    def logits_eval(self, features: torch.Tensor) -> torch.Tensor:
+        """Logits with BatchNorm in eval mode (running statistics), as used for rewards."""
+        was_training = self.training
+        self.eval()
+        logits = self(features)
+        self.train(was_training)
+        return logits
+
+
+class DiscriminatorTrainer:
+    """Owns the discriminator's optimiser and its loss (BCE + gradient penalty)."""
+
+    def __init__(self, disc: Discriminator, lr: float, grad_pen_weight: float):
+        self.disc = disc
+        self.grad_pen_weight = grad_pen_weight
+        self.optim = torch.optim.Adam(disc.parameters(), lr=lr, betas=(0.0, 0.999), fused=True)
+
+    def update(self, target: torch.Tensor, policy: torch.Tensor) -> dict[str, torch.Tensor]:
+        """One step on equal-sized target and policy batches; returns detached statistics."""
+        n = len(target)
+        logits = self.disc(torch.cat([target, policy]))
+        labels = torch.cat([torch.ones(n), torch.zeros(len(policy))])
+        bce = F.binary_cross_entropy_with_logits(logits, labels)
+        loss = bce
+        grad_pen = torch.zeros(())
+        if self.grad_pen_weight > 0:
+            eps = torch.rand(n, 1)
+            mixed = (eps * target + (1 - eps) * policy).requires_grad_(True)
+            (grad,) = torch.autograd.grad(self.disc(mixed).sum(), mixed, create_graph=True)
+            grad_pen = (grad.norm(dim=1) - 1).pow(2).mean()
+            loss = loss + self.grad_pen_weight * grad_pen
+        self.optim.zero_grad(set_to_none=True)
+        loss.backward()
+        self.optim.step()
+        with torch.no_grad():
+            accuracy = ((logits > 0).float() == labels).float().mean()
+        return {"disc_loss": bce.detach(), "grad_pen": grad_pen.detach(), "disc_accuracy": accuracy}

@@ -1,0 +1,115 @@
+"""The f-divergence table: each entry's f, its conjugate f*, and the policy reward as a function of the logit.
+
+Convention (the paper's): the discriminator logit l(s) estimates log p_target(s) - log p_policy(s), u = e^l is the
+density ratio, and D_f(target || policy) = E_policy[f(u)]. At the optimal critic T = f'(u), the variational bound
+E_target[T] - E_policy[f*(T)] is tight, and the f-MAX policy reward is f*(f'(u)) = u f'(u) - f(u).
+Three entries replace that generic reward by the forms used in practice: AIRL (l, the reverse-KL reward up to the
+constant -1), FAIRL (-l e^l, since the forward-KL f-MAX reward u carries no signal) and GAIL's log D.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import torch
+import torch.nn.functional as F
+
+from smm_studio import UserError
+
+Fn = Callable[[torch.Tensor], torch.Tensor]
+
+
+@dataclass(frozen=True)
+class Divergence:
+    name: str  # CLI id
+    label: str  # what it is, for help text and the studio
+    f: Fn  # f(u) on density ratios u > 0
+    f_prime_of_logit: Fn  # T(l) = f'(e^l): the optimal variational critic as a function of the logit
+    conjugate: Fn  # f*(t)
+    reward_of_logit: Fn | None = None  # None: the generic f-MAX reward
+
+    def fmax_reward(self, logit: torch.Tensor) -> torch.Tensor:
+        """f*(f'(u)) = u f'(u) - f(u), u = e^l."""
+        u = torch.exp(logit)
+        return u * self.f_prime_of_logit(logit) - self.f(u)
+
+    def reward(self, logit: torch.Tensor) -> torch.Tensor:
+        """The reward the policy is trained on."""
+        return self.reward_of_logit(logit) if self.reward_of_logit is not None else self.fmax_reward(logit)
+
+    def variational_estimate(self, logit_target: torch.Tensor, logit_policy: torch.Tensor) -> torch.Tensor:
+        """E_target[T] - E_policy[f*(T)] with T = f'(e^l): equals D_f(target || policy) at the optimal logit."""
+        return self.f_prime_of_logit(logit_target).mean() - self.conjugate(self.f_prime_of_logit(logit_policy)).mean()
+
+
+def _xlogx(u: torch.Tensor) -> torch.Tensor:
+    return torch.special.xlogy(u, u)
+
+
+DIVERGENCES: dict[str, Divergence] = {
+    d.name: d
+    for d in [
+        Divergence(
+            "rkl",
+            "reverse KL(policy || target), AIRL reward r = l",
+            f=lambda u: -torch.log(u),
+            f_prime_of_logit=lambda l: -torch.exp(-l),
+            conjugate=lambda t: -1.0 - torch.log(-t),
+            reward_of_logit=lambda l: l,
+        ),
+        Divergence(
+            "fkl",
+            "forward KL(target || policy), FAIRL reward r = -l e^l",
+            f=_xlogx,
+            f_prime_of_logit=lambda l: l + 1.0,
+            conjugate=lambda t: torch.exp(t - 1.0),
+            reward_of_logit=lambda l: -l * torch.exp(l),
+        ),
+        Divergence(
+            "js",
+            "Jensen-Shannon, GAIL reward r = log D = -softplus(-l)",
+            f=lambda u: _xlogx(u) - (u + 1.0) * torch.log((u + 1.0) / 2.0),
+            f_prime_of_logit=lambda l: torch.log(torch.tensor(2.0)) - F.softplus(-l),
+            conjugate=lambda t: -torch.log(2.0 - torch.exp(t)),
+            reward_of_logit=lambda l: -F.softplus(-l),
+        ),
+        Divergence(
+            "js-neglog",
+            "Jensen-Shannon, GAIL reward r = -log(1 - D) = softplus(l) (the f-MAX reward up to a constant)",
+            f=lambda u: _xlogx(u) - (u + 1.0) * torch.log((u + 1.0) / 2.0),
+            f_prime_of_logit=lambda l: torch.log(torch.tensor(2.0)) - F.softplus(-l),
+            conjugate=lambda t: -torch.log(2.0 - torch.exp(t)),
+            reward_of_logit=F.softplus,
+        ),
+        Divergence(
+            "chi2",
+            "Pearson chi-squared, f(u) = (u - 1)^2, f-MAX reward u^2 - 1",
+            f=lambda u: (u - 1.0) ** 2,
+            f_prime_of_logit=lambda l: 2.0 * (torch.exp(l) - 1.0),
+            conjugate=lambda t: t**2 / 4.0 + t,
+        ),
+        Divergence(
+            "hellinger",
+            "squared Hellinger, f(u) = (sqrt(u) - 1)^2, f-MAX reward sqrt(u) - 1",
+            f=lambda u: (torch.sqrt(u) - 1.0) ** 2,
+            f_prime_of_logit=lambda l: 1.0 - torch.exp(-l / 2.0),
+            conjugate=lambda t: t / (1.0 - t),
+        ),
+        Divergence(
+            "neyman",
+            "Neyman chi-squared, f(u) = (1 - u)^2 / u, f-MAX reward 2 - 2/u",
+            f=lambda u: (1.0 - u) ** 2 / u,
+            f_prime_of_logit=lambda l: 1.0 - torch.exp(-2.0 * l),
+            conjugate=lambda t: 2.0 - 2.0 * torch.sqrt(1.0 - t),
+        ),
+    ]
+}
+
+DIVERGENCE_NAMES: tuple[str, ...] = tuple(DIVERGENCES)
+
+
+def get_divergence(name: str) -> Divergence:
+    if name not in DIVERGENCES:
+        raise UserError(f"unknown divergence {name!r}; choose one of: {', '.join(DIVERGENCE_NAMES)}")
+    return DIVERGENCES[name]

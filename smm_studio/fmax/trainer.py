@@ -1,0 +1,249 @@
+"""The f-MAX training loop, top to bottom: collect with the policy, fit the discriminator, update SAC on rewards
+recomputed from the current discriminator, evaluate, snapshot, checkpoint.
+
+Only the run store connects this module to the outside: it reads config.json and target.npz from a run folder and
+writes status, metrics, marginal snapshots and checkpoints there.
+"""
+
+from __future__ import annotations
+
+import signal
+import time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+
+from smm_studio import UserError
+from smm_studio.envs import get_spec, make_vector_env
+from smm_studio.fmax.buffer import ReplayBuffer
+from smm_studio.fmax.config import TrainConfig
+from smm_studio.fmax.discriminator import Discriminator, DiscriminatorTrainer
+from smm_studio.fmax.divergences import get_divergence
+from smm_studio.fmax.sac import SAC
+from smm_studio.metrics import match_metrics
+from smm_studio.runs.checkpoint import load_latest_checkpoint, save_checkpoint
+from smm_studio.runs.store import Run
+from smm_studio.targets import Target
+
+
+class FMaxAgent:
+    """Everything a run learns: SAC, the discriminator, the replay buffer and the counters; save/load as one."""
+
+    def __init__(self, config: TrainConfig, target: Target):
+        spec = get_spec(config.env)
+        self.config = config
+        self.spec = spec
+        self.divergence = get_divergence(config.divergence)
+        self.obs_scale = torch.tensor(spec.obs_scale or (1.0,) * spec.obs_dim, dtype=torch.float32)
+        self.target_samples = torch.as_tensor(target.samples, dtype=torch.float32)
+        self.sac = SAC(spec.obs_dim, spec.act_dim, tuple(config.hidden), config.lr, config.gamma, config.tau,
+                       config.temperature, config.auto_temperature, config.target_entropy_per_dim * spec.act_dim)
+        std = self.target_samples.std(0).clamp_min(1e-3)
+        self.disc = Discriminator(self.target_samples.mean(0), std, config.disc_hidden, config.disc_blocks,
+                                  config.logit_clamp)
+        self.disc_trainer = DiscriminatorTrainer(self.disc, config.disc_lr, config.grad_pen_weight)
+        self.buffer = ReplayBuffer(config.buffer_size, spec.obs_dim, spec.act_dim, spec.feature_dim)
+        self.counters = {"env_steps": 0, "sac_updates": 0, "disc_updates": 0, "wall_s": 0.0, "evals": 0}
+
+    def scale_obs(self, obs: np.ndarray) -> torch.Tensor:
+        return torch.from_numpy(obs) / self.obs_scale
+
+    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
+        """Batched actions [n, act_dim] for raw env observations [n, obs_dim]."""
+        return self.sac.policy.act(self.scale_obs(obs), deterministic).numpy()
+
+    def rewards(self, next_features: torch.Tensor) -> torch.Tensor:
+        return self.config.reward_scale * self.divergence.reward(self.disc.logits_eval(next_features))
+
+    # -- checkpoint state ------------------------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        return {
+            "sac": self.sac.state_dict(),
+            "disc": self.disc.state_dict(),
+            "optimizers": {k: o.state_dict() for k, o in self.sac.optimizers().items()}
+            | {"disc": self.disc_trainer.optim.state_dict()},
+            "buffer": self.buffer.state_dict(),
+            "counters": dict(self.counters),
+            "torch_rng": torch.get_rng_state(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.sac.load_state_dict(state["sac"])
+        self.disc.load_state_dict(state["disc"])
+        for name, optim in self.sac.optimizers().items():
+            optim.load_state_dict(state["optimizers"][name])
+        self.disc_trainer.optim.load_state_dict(state["optimizers"]["disc"])
+        self.buffer.load_state_dict(state["buffer"])
+        self.counters = dict(state["counters"])
+        torch.set_rng_state(state["torch_rng"])
+
+
+def load_agent(run_dir: str | Path) -> FMaxAgent:
+    """The agent of a run at its newest good checkpoint."""
+    run = Run(run_dir)
+    agent = FMaxAgent(TrainConfig.from_json(run.config()), run.target())
+    found = load_latest_checkpoint(run.checkpoints_dir)
+    if found is None:
+        raise UserError(f"run {str(run.path)!r} has no usable checkpoint yet")
+    agent.load_state_dict(found[1])
+    return agent
+
+
+def rollout_features(agent: FMaxAgent, episodes: int, deterministic: bool, seed: int) -> np.ndarray:
+    """Matched features of full episodes, [episodes, horizon, d], all episodes stepped as one batch."""
+    env = make_vector_env(agent.config.env, episodes, agent.config.horizon)
+    obs = env.reset(seed=seed)
+    states = []
+    done = False
+    while not done:
+        obs, done = env.step(agent.act(obs, deterministic))
+        states.append(env.features())
+    env.close()
+    return np.stack(states, axis=1)
+
+
+class Trainer:
+    """Runs one run folder's training until its budget is spent or it is asked to stop (SIGTERM/SIGINT)."""
+
+    def __init__(self, run: Run, resume: bool = False, on_progress: Callable[[dict, dict | None], None] | None = None):
+        self.run = run
+        self.config = TrainConfig.from_json(run.config())
+        self.config.validate()
+        self.target = run.target()
+        torch.set_num_threads(self.config.threads)
+        torch.manual_seed(self.config.seed)
+        self.agent = FMaxAgent(self.config, self.target)
+        self.env = make_vector_env(self.config.env, self.config.num_envs, self.config.horizon)
+        self.rng = np.random.default_rng(self.config.seed)
+        self.on_progress = on_progress
+        self.stop_requested = False
+        self.resumed_from = None
+        if resume:
+            found = load_latest_checkpoint(run.checkpoints_dir)
+            if found is not None:
+                self.resumed_from, state = found
+                self.agent.load_state_dict(state)
+                self.rng.bit_generator.state = state["np_rng"]
+                run.truncate_metrics(self.agent.counters["env_steps"])
+
+    def _request_stop(self, *_) -> None:
+        self.stop_requested = True
+
+    def _budget_left(self) -> bool:
+        c, cfg = self.agent.counters, self.config
+        if cfg.env_steps is not None and c["env_steps"] >= cfg.env_steps:
+            return False
+        if cfg.minutes is not None and c["wall_s"] >= cfg.minutes * 60:
+            return False
+        return True
+
+    def _status(self, state: str, **extra) -> None:
+        import os
+
+        c = self.agent.counters
+        self.run.write_status(state, pid=os.getpid(), env_steps=c["env_steps"], wall_s=c["wall_s"],
+                              total_env_steps=self.config.env_steps,
+                              deadline_s=self.config.minutes * 60 if self.config.minutes else None, **extra)
+
+    def checkpoint(self) -> None:
+        state = self.agent.state_dict() | {"np_rng": self.rng.bit_generator.state}
+        save_checkpoint(self.run.checkpoints_dir, self.agent.counters["env_steps"], state)
+
+    def collect(self, obs: np.ndarray, steps: int, random: bool) -> np.ndarray:
+        """Step the vector env for `steps` transitions (rounded up to whole batches) into the buffer."""
+        agent, env = self.agent, self.env
+        for _ in range(-(-steps // env.num_envs)):
+            if random:
+                action = self.rng.uniform(-1, 1, (env.num_envs, agent.spec.act_dim)).astype(np.float32)
+            else:
+                action = agent.act(obs)
+            next_obs, truncated = env.step(action)
+            agent.buffer.add(obs=agent.scale_obs(obs), action=torch.from_numpy(action),
+                             next_obs=agent.scale_obs(next_obs),
+                             next_features=torch.from_numpy(env.features()).float())
+            agent.counters["env_steps"] += env.num_envs
+            obs = env.reset() if truncated else next_obs
+        return obs
+
+    def train_phase(self, disc_updates: int) -> dict[str, torch.Tensor]:
+        agent, cfg = self.agent, self.config
+        stats: dict[str, torch.Tensor] = {}
+        targets = agent.target_samples
+        for _ in range(disc_updates):
+            policy = agent.buffer.sample(cfg.disc_batch)["next_features"]
+            target = targets[torch.randint(0, len(targets), (cfg.disc_batch,))]
+            stats = agent.disc_trainer.update(target, policy)
+        agent.counters["disc_updates"] += disc_updates
+        if cfg.sac_updates_per_iter == 0:
+            return stats
+        # All of this phase's minibatches at once: one discriminator pass for every reward (it is fixed here).
+        batch = agent.buffer.sample(cfg.sac_updates_per_iter * cfg.sac_batch)
+        rewards = agent.rewards(batch["next_features"])
+        for i in range(cfg.sac_updates_per_iter):
+            part = slice(i * cfg.sac_batch, (i + 1) * cfg.sac_batch)
+            stats |= agent.sac.update(batch["obs"][part], batch["action"][part], rewards[part],
+                                      batch["next_obs"][part])
+        agent.counters["sac_updates"] += cfg.sac_updates_per_iter
+        stats["mean_reward"] = rewards.mean()
+        return stats
+
+    def evaluate(self, stats: dict[str, torch.Tensor]) -> dict:
+        agent, cfg = self.agent, self.config
+        rollouts = rollout_features(agent, cfg.eval_episodes, cfg.eval_deterministic,
+                                    seed=int(self.rng.integers(2**31)))
+        features = rollouts.reshape(-1, rollouts.shape[-1])
+        c = agent.counters
+        row = {"env_steps": c["env_steps"], "sac_updates": c["sac_updates"], "disc_updates": c["disc_updates"],
+               "wall_s": round(c["wall_s"], 3)}
+        row |= match_metrics(self.target.samples, features, cfg.metric_radius, cfg.knn_k)
+        row |= {k: float(v) for k, v in stats.items()}
+        row["temperature"] = float(agent.sac.log_alpha.exp())
+        c["evals"] += 1
+        self.run.append_metrics(row)
+        self.run.save_marginal(c["env_steps"], features, rollouts, keep_snapshot=c["evals"] % cfg.snapshot_every_evals == 0)
+        return row
+
+    def train(self) -> dict | None:
+        """The loop. Returns the last metrics row."""
+        cfg, agent, c = self.config, self.agent, self.agent.counters
+        previous = {s: signal.signal(s, self._request_stop) for s in (signal.SIGTERM, signal.SIGINT)}
+        self._status("running")
+        obs = self.env.reset(seed=int(self.rng.integers(2**31)))
+        last_row, stats = None, {}
+        last_eval_steps = c["env_steps"]
+        last_checkpoint = time.monotonic()
+        clock = time.monotonic()
+        try:
+            while self._budget_left() and not self.stop_requested:
+                warming_up = c["env_steps"] < cfg.warmup_steps
+                obs = self.collect(obs, cfg.warmup_steps - c["env_steps"] if warming_up else cfg.steps_per_iter,
+                                   random=warming_up)
+                if c["env_steps"] >= cfg.warmup_steps:
+                    first = c["sac_updates"] == 0 and c["disc_updates"] == 0
+                    stats = self.train_phase(cfg.initial_disc_updates if first else cfg.disc_updates_per_iter)
+                now = time.monotonic()
+                c["wall_s"] += now - clock
+                clock = now
+                if stats and c["env_steps"] - last_eval_steps >= cfg.eval_every_steps:
+                    last_row = self.evaluate(stats)
+                    last_eval_steps = c["env_steps"]
+                    self._status("running")
+                if self.on_progress:
+                    self.on_progress(c, last_row)
+                if time.monotonic() - last_checkpoint >= cfg.checkpoint_every_s:
+                    self.checkpoint()
+                    last_checkpoint = time.monotonic()
+            if stats and last_eval_steps != c["env_steps"]:
+                last_row = self.evaluate(stats)
+            self.checkpoint()
+            self._status("stopped" if self.stop_requested and self._budget_left() else "finished")
+            return last_row
+        except BaseException as exc:
+            self._status("failed", message=f"{exc.__class__.__name__}: {exc}")
+            raise
+        finally:
+            for s, handler in previous.items():
+                signal.signal(s, handler)
+            self.env.close()

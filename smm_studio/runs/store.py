@@ -1,0 +1,261 @@
+"""Run folders: config, metrics, status, state-marginal snapshots and rollouts, all written atomically.
+
+runs/<run-id>/
+  config.json      the TrainConfig as JSON (written once at creation)
+  target.npz       the target the run matches
+  status.json      {"state", "pid", "env_steps", "total_env_steps", "deadline_s", "wall_s", "message", "updated"}
+  metrics.jsonl    one JSON object per evaluation (env_steps, sac_updates, disc_updates, wall_s, match metrics, ...)
+  marginals/       latest.npz (+ step-numbered snapshots): features [N, d] of recent policy states, rollouts [E, T, d]
+  checkpoints/     see smm_studio.runs.checkpoint
+  eval/            written by `smm-studio eval`
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from smm_studio import UserError
+from smm_studio.targets import Target, atomic_write_bytes, load_target_file
+
+STATES = ("created", "running", "finished", "stopped", "failed", "interrupted")
+_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$")
+
+
+def safe_name(name: str, what: str = "name") -> str:
+    """A run or target name that cannot escape its folder (no separators, no leading dot, no '..')."""
+    if not _NAME_RE.match(name) or ".." in name:
+        raise UserError(
+            f"invalid {what} {name!r}: use 1-100 letters, digits, '.', '_' or '-', starting with a letter or digit"
+        )
+    return name
+
+
+def atomic_write_json(path: Path, obj) -> None:
+    atomic_write_bytes(path, (json.dumps(obj, indent=1) + "\n").encode())
+
+
+def pid_alive(pid: int | None) -> bool:
+    if not pid:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    # A zombie child of ours has exited; treat it as gone.
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0] != "Z"
+    except OSError:
+        return True
+
+
+@dataclass
+class RunSummary:
+    """What a run list shows."""
+
+    run_id: str
+    path: Path
+    state: str
+    env: str
+    divergence: str
+    target: str
+    env_steps: int
+    total_env_steps: int | None
+    wall_s: float
+    deadline_s: float | None
+    last_metrics: dict | None
+
+    @property
+    def progress(self) -> float:
+        """Fraction done in [0, 1], by env steps or by wall time, whichever budget the run has."""
+        if self.state == "finished":
+            return 1.0
+        if self.total_env_steps:
+            return min(1.0, self.env_steps / self.total_env_steps)
+        if self.deadline_s:
+            return min(1.0, self.wall_s / self.deadline_s)
+        return 0.0
+
+    @property
+    def eta_s(self) -> float | None:
+        if self.state != "running" or self.progress <= 0:
+            return None
+        return self.wall_s * (1 - self.progress) / self.progress
+
+
+class Run:
+    """One run folder. Readers (the studio) and the single writer (its trainer) share it through atomic files."""
+
+    def __init__(self, path: str | os.PathLike):
+        self.path = Path(path)
+
+    @property
+    def run_id(self) -> str:
+        return self.path.name
+
+    # files
+    @property
+    def config_path(self) -> Path:
+        return self.path / "config.json"
+
+    @property
+    def metrics_path(self) -> Path:
+        return self.path / "metrics.jsonl"
+
+    @property
+    def marginals_dir(self) -> Path:
+        return self.path / "marginals"
+
+    @property
+    def checkpoints_dir(self) -> Path:
+        return self.path / "checkpoints"
+
+    @property
+    def eval_dir(self) -> Path:
+        return self.path / "eval"
+
+    def exists(self) -> bool:
+        return self.config_path.is_file()
+
+    def config(self) -> dict:
+        if not self.exists():
+            raise UserError(f"{str(self.path)!r} is not a run folder (no config.json)")
+        try:
+            return json.loads(self.config_path.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise UserError(f"run config {str(self.config_path)!r} is unreadable: {exc}") from None
+
+    def write_config(self, config: dict) -> None:
+        atomic_write_json(self.config_path, config)
+
+    def target(self) -> Target:
+        return load_target_file(self.path / "target.npz")
+
+    def write_target(self, target: Target) -> None:
+        target.save(self.path / "target.npz")
+
+    # status
+    def status(self) -> dict:
+        """The stored status; a 'running' run whose process is gone reads as 'interrupted'."""
+        try:
+            status = json.loads((self.path / "status.json").read_text())
+        except (OSError, json.JSONDecodeError):
+            status = {"state": "created"}
+        if status.get("state") == "running" and not pid_alive(status.get("pid")):
+            status["state"] = "interrupted"
+        return status
+
+    def write_status(self, state: str, **fields) -> None:
+        if state not in STATES:
+            raise ValueError(f"unknown run state {state!r}")
+        atomic_write_json(self.path / "status.json", {"state": state, "updated": time.time(), **fields})
+
+    # metrics
+    def append_metrics(self, row: dict) -> None:
+        # One short line per append: a crash can at worst leave one torn last line, which metrics() skips.
+        with open(self.metrics_path, "a") as f:
+            f.write(json.dumps(row) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+
+    def metrics(self) -> list[dict]:
+        if not self.metrics_path.is_file():
+            return []
+        rows = []
+        for line in self.metrics_path.read_text().splitlines():
+            try:
+                rows.append(json.loads(line))
+            except json.JSONDecodeError:
+                continue
+        return rows
+
+    def truncate_metrics(self, env_steps: int) -> None:
+        """Drop rows past `env_steps` (after resuming from an older checkpoint) so curves stay monotone."""
+        rows = [r for r in self.metrics() if r.get("env_steps", 0) <= env_steps]
+        atomic_write_bytes(self.metrics_path, "".join(json.dumps(r) + "\n" for r in rows).encode())
+
+    # state-marginal snapshots
+    def save_marginal(self, env_steps: int, features: np.ndarray, rollouts: np.ndarray, keep_snapshot: bool) -> None:
+        """features [N, d]: recent policy states; rollouts [E, T, d]: the latest full episodes."""
+        import io
+
+        buffer = io.BytesIO()
+        np.savez(buffer, features=features.astype(np.float32), rollouts=rollouts.astype(np.float32),
+                 env_steps=np.array(env_steps))
+        data = buffer.getvalue()
+        atomic_write_bytes(self.marginals_dir / "latest.npz", data)
+        if keep_snapshot:
+            atomic_write_bytes(self.marginals_dir / f"step_{env_steps:012d}.npz", data)
+
+    def latest_marginal(self) -> dict | None:
+        """{'features', 'rollouts', 'env_steps'} of the newest snapshot, or None."""
+        path = self.marginals_dir / "latest.npz"
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                return {"features": z["features"], "rollouts": z["rollouts"], "env_steps": int(z["env_steps"])}
+        except (OSError, ValueError, KeyError, EOFError):
+            return None
+
+    def frame_path(self) -> Path:
+        """Latest rendered frame (JPEG) of a MuJoCo run, written by the trainer when frame rendering is on."""
+        return self.marginals_dir / "frame.jpg"
+
+    def summary(self) -> RunSummary:
+        config = self.config()
+        status = self.status()
+        metrics = self.metrics()
+        return RunSummary(
+            run_id=self.run_id,
+            path=self.path,
+            state=status.get("state", "created"),
+            env=config.get("env", "?"),
+            divergence=config.get("divergence", "?"),
+            target=config.get("target_name", "?"),
+            env_steps=int(status.get("env_steps", metrics[-1]["env_steps"] if metrics else 0)),
+            total_env_steps=config.get("env_steps"),
+            wall_s=float(status.get("wall_s", 0.0)),
+            deadline_s=config.get("minutes") * 60.0 if config.get("minutes") else None,
+            last_metrics=metrics[-1] if metrics else None,
+        )
+
+
+class RunStore:
+    """A folder of run folders."""
+
+    def __init__(self, root: str | os.PathLike = "runs"):
+        self.root = Path(root)
+
+    def run(self, run_id: str) -> Run:
+        return Run(self.root / safe_name(run_id, "run name"))
+
+    def new_run_id(self, env: str, divergence: str, target: str) -> str:
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        base = re.sub(r"[^A-Za-z0-9._-]", "_", f"{stamp}-{env}-{target}-{divergence}")[:90]
+        run_id, i = base, 1
+        while (self.root / run_id).exists():
+            i += 1
+            run_id = f"{base}-{i}"
+        return run_id
+
+    def runs(self) -> list[Run]:
+        if not self.root.is_dir():
+            return []
+        return sorted((Run(p) for p in self.root.iterdir() if (p / "config.json").is_file()), key=lambda r: r.run_id)
+
+    def summaries(self) -> list[RunSummary]:
+        out = []
+        for run in self.runs():
+            try:
+                out.append(run.summary())
+            except UserError:
+                continue  # a half-created folder; skip it rather than break the list
+        return out

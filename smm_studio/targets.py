@@ -1,0 +1,220 @@
+"""Targets: sample clouds [N, d] over an env's matched features; the file format, validation and the registry.
+
+File format (`.npz`, loaded with allow_pickle=False): `samples` float [N, d]; `feature_names` str [d]; `env` str;
+optional `horizon` int and `sketch` str (the editable sketch spec as JSON). Scripted generators live in the
+top-level `targets/` folder, one module each (ENV, HORIZON, DEFAULT_N, DESCRIPTION, generate(n, rng)).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import io
+import os
+import tempfile
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from smm_studio import TARGET_SCRIPTS_DIR, UserError
+from smm_studio.envs import get_spec
+
+MIN_SAMPLES = 10
+MAX_SAMPLES = 200_000
+MAX_FILE_BYTES = 64 * 1024 * 1024
+MIN_FRACTION_IN_BOUNDS = 0.5
+
+
+@dataclass
+class Target:
+    samples: np.ndarray  # [N, d] float64
+    feature_names: tuple[str, ...]
+    env: str
+    horizon: int
+    name: str = "target"
+    sketch: str | None = None  # editable sketch spec (JSON), for targets drawn in the studio
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+    def to_bytes(self) -> bytes:
+        buffer = io.BytesIO()
+        extra = {} if self.sketch is None else {"sketch": np.array(self.sketch)}
+        np.savez(
+            buffer,
+            samples=self.samples,
+            feature_names=np.array(self.feature_names),
+            env=np.array(self.env),
+            horizon=np.array(self.horizon),
+            **extra,
+        )
+        return buffer.getvalue()
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write atomically (temp file, then rename): a crash never leaves a half-written target behind."""
+        path = Path(path)
+        atomic_write_bytes(path, self.to_bytes())
+        return path
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def validate(target: Target) -> None:
+    """Raise UserError naming the first problem with a target."""
+    spec = get_spec(target.env)
+    samples = target.samples
+    if samples.dtype.kind not in "fiu":
+        raise UserError(f"target samples must be numbers, got dtype {samples.dtype}")
+    if samples.ndim != 2:
+        raise UserError(f"target samples must be a 2-D array [N, d], got shape {samples.shape}")
+    n, d = samples.shape
+    if d != spec.feature_dim:
+        raise UserError(
+            f"target has {d} columns but env {spec.name!r} matches {spec.feature_dim} features "
+            f"({', '.join(spec.feature_names)})"
+        )
+    if n < MIN_SAMPLES:
+        raise UserError(f"target has {n} samples; at least {MIN_SAMPLES} are needed")
+    if n > MAX_SAMPLES:
+        raise UserError(f"target has {n} samples; the limit is {MAX_SAMPLES}")
+    if not np.isfinite(samples).all():
+        raise UserError(f"target has {int((~np.isfinite(samples)).any(axis=1).sum())} samples with NaN or inf")
+    if tuple(target.feature_names) != spec.feature_names:
+        raise UserError(
+            f"target features {list(target.feature_names)} do not match env {spec.name!r} "
+            f"features {list(spec.feature_names)}"
+        )
+    low, high = spec.bounds()
+    inside = ((samples >= low) & (samples <= high)).all(axis=1).mean()
+    if inside < MIN_FRACTION_IN_BOUNDS:
+        raise UserError(
+            f"only {inside:.0%} of target samples lie inside env {spec.name!r}'s reachable bounds "
+            f"{list(zip(spec.feature_low, spec.feature_high))}"
+        )
+    if not 1 <= target.horizon <= 100_000:
+        raise UserError(f"target horizon must be between 1 and 100000, got {target.horizon}")
+    target.samples = samples.astype(np.float64, copy=False)
+    target.feature_names = tuple(target.feature_names)
+
+
+def _read_str(archive, key: str) -> str:
+    value = archive[key]
+    if value.dtype.kind != "U" or value.ndim != 0:
+        raise UserError(f"target field {key!r} must be a single string, got dtype {value.dtype} shape {value.shape}")
+    return str(value)
+
+
+def target_from_bytes(data: bytes, name: str = "upload", env: str | None = None) -> Target:
+    """Parse a target file's bytes (never unpickling anything)."""
+    if len(data) == 0:
+        raise UserError(f"target file {name!r} is empty (0 bytes)")
+    if len(data) > MAX_FILE_BYTES:
+        raise UserError(f"target file {name!r} is {len(data) / 2**20:.1f} MiB; the limit is {MAX_FILE_BYTES // 2**20} MiB")
+    try:
+        archive = np.load(io.BytesIO(data), allow_pickle=False)
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
+        raise UserError(f"target file {name!r} is not a valid .npz archive ({exc.__class__.__name__})") from None
+    if not isinstance(archive, np.lib.npyio.NpzFile):
+        raise UserError(f"target file {name!r} is a single .npy array; a .npz with a 'samples' array is needed")
+    with archive:
+        try:
+            if "samples" not in archive.files:
+                raise UserError(f"target file {name!r} has no 'samples' array (found: {archive.files})")
+            samples = archive["samples"]
+            file_env = _read_str(archive, "env") if "env" in archive.files else None
+            if file_env is None and env is None:
+                raise UserError(f"target file {name!r} does not say which env it is for (no 'env' field)")
+            if file_env is not None and env is not None and file_env != env:
+                raise UserError(f"target file {name!r} is for env {file_env!r}, not {env!r}")
+            env = file_env or env
+            spec = get_spec(env)
+            if "feature_names" in archive.files:
+                names = archive["feature_names"]
+                if names.dtype.kind != "U" or names.ndim != 1:
+                    raise UserError(f"target field 'feature_names' must be a 1-D string array in {name!r}")
+                feature_names = tuple(str(s) for s in names)
+            else:
+                feature_names = spec.feature_names
+            horizon = spec.default_horizon
+            if "horizon" in archive.files:
+                h = archive["horizon"]
+                if h.dtype.kind not in "iu" or h.ndim != 0:
+                    raise UserError(f"target field 'horizon' must be one integer in {name!r}")
+                horizon = int(h)
+            sketch = _read_str(archive, "sketch") if "sketch" in archive.files else None
+        except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
+            # Object arrays (pickles) and corrupt members surface here, on first access.
+            raise UserError(f"target file {name!r} has an unreadable or pickled array ({exc})") from None
+    return Target(samples=samples, feature_names=feature_names, env=env, horizon=horizon, name=name, sketch=sketch)
+
+
+def load_target_file(path: str | os.PathLike, env: str | None = None) -> Target:
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"target file {str(path)!r} does not exist")
+    size = path.stat().st_size
+    if size > MAX_FILE_BYTES:
+        raise UserError(f"target file {str(path)!r} is {size / 2**20:.1f} MiB; the limit is {MAX_FILE_BYTES // 2**20} MiB")
+    return target_from_bytes(path.read_bytes(), name=path.stem, env=env)
+
+
+# --- scripted generators ---------------------------------------------------------------------------------------
+
+def _script_modules() -> dict[str, Path]:
+    return {p.stem.replace("_", "-"): p for p in sorted(TARGET_SCRIPTS_DIR.glob("*.py")) if not p.stem.startswith("_")}
+
+
+def _load_script(name: str):
+    scripts = _script_modules()
+    if name not in scripts:
+        raise UserError(f"unknown target {name!r}; scripted targets: {', '.join(scripts)}")
+    spec = importlib.util.spec_from_file_location(f"smm_targets_{name.replace('-', '_')}", scripts[name])
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def scripted_targets() -> dict[str, dict]:
+    """Name -> {env, horizon, default_n, description} for every generator in targets/."""
+    out = {}
+    for name in _script_modules():
+        m = _load_script(name)
+        out[name] = {"env": m.ENV, "horizon": m.HORIZON, "default_n": m.DEFAULT_N, "description": m.DESCRIPTION}
+    return out
+
+
+def make_scripted(name: str, n: int | None = None, seed: int = 0) -> Target:
+    module = _load_script(name)
+    n = module.DEFAULT_N if n is None else n
+    if n < MIN_SAMPLES or n > MAX_SAMPLES:
+        raise UserError(f"sample count must be between {MIN_SAMPLES} and {MAX_SAMPLES}, got {n}")
+    samples = module.generate(n, np.random.default_rng(seed))
+    spec = get_spec(module.ENV)
+    return Target(samples=samples, feature_names=spec.feature_names, env=module.ENV, horizon=module.HORIZON, name=name)
+
+
+def load_target(name_or_path: str, env: str | None = None, seed: int = 0) -> Target:
+    """A scripted target by name, or a target file by path."""
+    if name_or_path in _script_modules():
+        target = make_scripted(name_or_path, seed=seed)
+        if env is not None and target.env != env:
+            raise UserError(f"scripted target {name_or_path!r} is for env {target.env!r}, not {env!r}")
+        return target
+    if name_or_path.endswith(".npz") or os.sep in name_or_path or Path(name_or_path).exists():
+        return load_target_file(name_or_path, env=env)
+    raise UserError(
+        f"target {name_or_path!r} is neither a scripted target ({', '.join(_script_modules())}) nor an existing .npz file"
+    )

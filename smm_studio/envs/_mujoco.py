@@ -45,6 +45,7 @@ class PointGroup:
     columns: tuple[int, ...]  # 3 feature columns (x, y, z) or 2 (x, y) with the fixed height `z`
     z: float = 0.0
     rgba: tuple[float, float, float, float] = (1.0, 0.2, 0.2, 0.8)
+    radius: float = 0.01  # marker sphere radius in rendered frames
 
 
 class MujocoVectorEnv(VectorEnv):

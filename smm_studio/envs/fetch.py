@@ -75,10 +75,10 @@ class FetchPushVectorEnv(MujocoVectorEnv):
     """Fetch Push with x-y gripper actions; features are the block's x, y and the gripper's x, y."""
 
     spec = SPEC
-    camera = CameraView(lookat=(1.3, 0.75, 0.45), distance=1.5, azimuth=180.0, elevation=-40.0)
+    camera = CameraView(lookat=(1.3, 0.75, 0.42), distance=1.4, azimuth=150.0, elevation=-40.0)
     point_groups = (
-        PointGroup("object", (0, 1), z=0.425, rgba=(0.2, 0.5, 1.0, 0.8)),
-        PointGroup("gripper", (2, 3), z=0.435, rgba=(1.0, 0.25, 0.2, 0.8)),
+        PointGroup("object", (0, 1), z=0.425, rgba=(0.2, 0.5, 1.0, 0.8), radius=0.005),
+        PointGroup("gripper", (2, 3), z=0.435, rgba=(1.0, 0.6, 0.1, 0.8), radius=0.005),
     )
 
     def __init__(self, num_envs: int = 1, horizon: int = SPEC.default_horizon):

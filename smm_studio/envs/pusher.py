@@ -32,7 +32,9 @@ PUSH_TIP_LOW = (-0.7, -1.5, -0.4)
 OBJECT_LOW = (-0.8, -1.6)  # the object goes where the tip can push it, plus its radius
 OBJECT_HIGH = (1.0, 0.4)
 
-CAMERA = CameraView(lookat=(0.1, -0.5, -0.15), distance=2.6, azimuth=150.0, elevation=-35.0)
+DRAW_CAMERA = CameraView(lookat=(0.0, -0.6, -0.1), distance=2.6, azimuth=135.0, elevation=-30.0)
+TIP_RGBA = (1.0, 0.6, 0.1, 0.8)  # target markers: orange for the tip, blue for the object
+PUSH_CAMERA = CameraView(lookat=(0.45, -0.35, -0.3), distance=1.9, azimuth=160.0, elevation=-50.0)
 
 # obs = tip xyz, qpos[:7], qvel[:7] (+ object xy and its velocity for Push), t/T. Positions and angles are
 # O(1) already; joint speeds under random torques have a std of ~2 rad/s (peaks ~9).
@@ -67,7 +69,6 @@ class _PusherVectorEnv(MujocoVectorEnv):
     """What both Pusher envs share: the arm, its torque actions and its observation."""
 
     xml_name: str
-    camera = CAMERA
 
     def _load_model(self) -> mujoco.MjModel:
         model = mujoco.MjModel.from_xml_path(str(ASSETS_DIR / self.xml_name))
@@ -100,7 +101,8 @@ class PusherDrawVectorEnv(_PusherVectorEnv):
 
     spec = DRAW_SPEC
     xml_name = "pusher_draw.xml"
-    point_groups = (PointGroup("tip", (0, 1, 2), rgba=(1.0, 0.25, 0.2, 0.8)),)
+    camera = DRAW_CAMERA
+    point_groups = (PointGroup("tip", (0, 1, 2), rgba=TIP_RGBA),)
 
     def __init__(self, num_envs: int = 1, horizon: int = DRAW_SPEC.default_horizon):
         super().__init__(num_envs, horizon)
@@ -123,8 +125,9 @@ class PusherPushVectorEnv(_PusherVectorEnv):
 
     spec = PUSH_SPEC
     xml_name = "pusher_push.xml"
+    camera = PUSH_CAMERA
     point_groups = (
-        PointGroup("tip", (0, 1, 2), rgba=(1.0, 0.25, 0.2, 0.8)),
+        PointGroup("tip", (0, 1, 2), rgba=TIP_RGBA),
         PointGroup("object", (3, 4), z=OBJECT_Z, rgba=(0.2, 0.5, 1.0, 0.8)),
     )
 

@@ -1,0 +1,154 @@
+import io
+import pickle
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from smm_studio import UserError
+from smm_studio.targets import (
+    MAX_FILE_BYTES,
+    MAX_SAMPLES,
+    Target,
+    load_target,
+    load_target_file,
+    make_scripted,
+    scripted_targets,
+    target_from_bytes,
+)
+
+
+def npz_bytes(**arrays) -> bytes:
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    return buffer.getvalue()
+
+
+def npy_bytes(array) -> bytes:
+    buffer = io.BytesIO()
+    np.save(buffer, array)
+    return buffer.getvalue()
+
+
+GOOD = dict(samples=np.random.default_rng(0).normal(size=(100, 2)), feature_names=np.array(["x", "y"]),
+            env=np.array("point-mass"))
+
+
+def test_paper_generators_have_the_paper_sizes_and_shapes():
+    infinity = make_scripted("infinity")
+    assert infinity.samples.shape == (4000, 2) and infinity.horizon == 120
+    assert np.abs(infinity.samples[:, 0]).max() == pytest.approx(12 * np.sqrt(2), abs=1.5)
+    spiral = make_scripted("spiral")
+    assert spiral.samples.shape == (16000, 2) and spiral.horizon == 480
+    assert np.linalg.norm(spiral.samples, axis=1).max() == pytest.approx(16, abs=1.5)
+
+
+def test_generators_are_seeded():
+    np.testing.assert_array_equal(make_scripted("infinity", seed=3).samples, make_scripted("infinity", seed=3).samples)
+    assert not np.array_equal(make_scripted("infinity", seed=3).samples, make_scripted("infinity", seed=4).samples)
+
+
+def test_all_five_paper_targets_are_listed():
+    assert {"infinity", "spiral", "pusher-sin-trace", "pusher-push", "fetch-box"} <= set(scripted_targets())
+
+
+def test_save_and_load_round_trip(tmp_path):
+    target = make_scripted("spiral", n=500, seed=1)
+    target.sketch = '{"strokes": []}'
+    path = target.save(tmp_path / "s.npz")
+    loaded = load_target(str(path))
+    np.testing.assert_array_equal(loaded.samples, target.samples)
+    assert (loaded.env, loaded.horizon, loaded.feature_names, loaded.sketch) == (
+        "point-mass", 480, ("x", "y"), '{"strokes": []}')
+
+
+def test_save_is_atomic_and_keeps_the_old_file_on_failure(tmp_path, monkeypatch):
+    path = make_scripted("infinity", n=100).save(tmp_path / "t.npz")
+    before = path.read_bytes()
+    import smm_studio.targets as targets_module
+
+    def boom(*_a, **_k):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(targets_module.os, "replace", boom)
+    with pytest.raises(OSError):
+        make_scripted("infinity", n=200).save(path)
+    assert path.read_bytes() == before
+    assert [p.name for p in tmp_path.iterdir()] == ["t.npz"]  # no temp file left behind
+
+
+class Evil:
+    def __reduce__(self):
+        return (print, ("pwned",))
+
+
+BAD_FILES = {
+    "nan": (npz_bytes(**{**GOOD, "samples": np.full((100, 2), np.nan)}), "NaN or inf"),
+    "inf": (npz_bytes(**{**GOOD, "samples": np.r_[GOOD["samples"], [[np.inf, 0]]]}), "NaN or inf"),
+    "empty": (npz_bytes(**{**GOOD, "samples": np.zeros((0, 2))}), "0 samples"),
+    "one-d": (npz_bytes(**{**GOOD, "samples": np.zeros(100)}), "2-D"),
+    "three-d": (npz_bytes(**{**GOOD, "samples": np.zeros((10, 10, 2))}), "2-D"),
+    "wrong columns": (npz_bytes(**{**GOOD, "samples": np.zeros((100, 3))}), "3 columns"),
+    "strings": (npz_bytes(**{**GOOD, "samples": np.array([["a", "b"]] * 20)}), "numbers"),
+    "object array": (npz_bytes(**{**GOOD, "samples": np.array([[Evil(), 1]] * 20, dtype=object)}), "pickled"),
+    "no samples": (npz_bytes(env=np.array("point-mass")), "no 'samples'"),
+    "no env": (npz_bytes(samples=GOOD["samples"]), "which env"),
+    "unknown env": (npz_bytes(**{**GOOD, "env": np.array("mars-rover")}), "unknown env"),
+    "wrong names": (npz_bytes(**{**GOOD, "feature_names": np.array(["a", "b"])}), "do not match"),
+    "far away": (npz_bytes(**{**GOOD, "samples": np.full((100, 2), 1e30)}), "reachable bounds"),
+    "too many": (npz_bytes(**{**GOOD, "samples": np.zeros((MAX_SAMPLES + 1, 2))}), "limit"),
+    "too few": (npz_bytes(**{**GOOD, "samples": np.zeros((3, 2))}), "at least"),
+    "bad horizon": (npz_bytes(**GOOD, horizon=np.array(0)), "horizon"),
+    "float horizon": (npz_bytes(**GOOD, horizon=np.array(1.5)), "horizon"),
+    "random bytes": (np.random.default_rng(0).bytes(1000), "not a valid .npz"),
+    "zero bytes": (b"", "empty"),
+    "plain text": (b"x,y\n1,2\n3,4\n", "not a valid .npz"),
+    "pickle": (pickle.dumps({"samples": [[1, 2]]}), "not a valid .npz"),
+    "npy not npz": (npy_bytes(np.zeros((100, 2))), "single .npy"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_FILES))
+def test_bad_target_files_are_refused_with_a_named_problem(case):
+    data, message = BAD_FILES[case]
+    with pytest.raises(UserError, match=message):
+        target_from_bytes(data, name=case)
+
+
+def test_oversized_upload_is_refused_before_parsing():
+    with pytest.raises(UserError, match="MiB"):
+        target_from_bytes(b"\0" * (MAX_FILE_BYTES + 1), name="big")
+
+
+def test_missing_path_and_unknown_name(tmp_path):
+    with pytest.raises(UserError, match="does not exist"):
+        load_target_file(tmp_path / "nope.npz")
+    with pytest.raises(UserError, match="neither a scripted target"):
+        load_target("no-such-target")
+
+
+def test_scripted_target_for_the_wrong_env_is_refused():
+    with pytest.raises(UserError, match="is for env 'point-mass'"):
+        load_target("infinity", env="pusher-draw")
+
+
+@pytest.mark.parametrize("n", [0, -5, MAX_SAMPLES + 1])
+def test_bad_sample_counts_are_refused(n):
+    with pytest.raises(UserError, match="sample count"):
+        make_scripted("infinity", n=n)
+
+
+def test_target_constructor_validates():
+    with pytest.raises(UserError, match="NaN"):
+        Target(samples=np.full((20, 2), np.nan), feature_names=("x", "y"), env="point-mass", horizon=120)
+
+
+def test_cli_targets_make_and_list(tmp_path):
+    out = tmp_path / "inf.npz"
+    run = subprocess.run([sys.executable, "-m", "smm_studio", "targets", "make", "infinity", "--out", str(out),
+                          "--n", "500", "--seed", "2"], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    assert load_target_file(out).samples.shape == (500, 2)
+    listing = subprocess.run([sys.executable, "-m", "smm_studio", "targets", "list"], capture_output=True, text=True)
+    assert "spiral" in listing.stdout and "fetch-box" in listing.stdout

@@ -10,11 +10,15 @@ import importlib
 import os
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from smm_studio import UserError
 from smm_studio.envs import vector_env_class
+
+if TYPE_CHECKING:
+    from smm_studio.envs._mujoco import MujocoVectorEnv
 
 MAX_MARKERS = 500  # target samples drawn per frame; more only slows rendering and hides the robot
 VIDEO_SUFFIXES = (".mp4", ".gif")
@@ -38,12 +42,13 @@ def _select_gl_backend() -> str:
         context_class = importlib.import_module(_GL_MODULES[backend]).GLContext
         from mujoco.rendering.classic import gl_context
     except Exception as error:  # missing libraries surface as ImportError, OSError, AttributeError or GL errors
-        raise UserError(f"MUJOCO_GL={backend} is not usable here ({type(error).__name__}: {error}); {_GL_HELP}") from None
+        reason = f"{type(error).__name__}: {error}"
+        raise UserError(f"MUJOCO_GL={backend} is not usable here ({reason}); {_GL_HELP}") from None
     gl_context.GLContext = context_class
     return backend
 
 
-def _mujoco_env_class(env_name: str):
+def _mujoco_env_class(env_name: str) -> type[MujocoVectorEnv]:
     from smm_studio.envs._mujoco import MujocoVectorEnv
 
     cls = vector_env_class(env_name)
@@ -65,6 +70,8 @@ class FrameRenderer:
 
     One GL context per instance: build it once, call `render` per frame, `close` when done (or use `with`).
     Frames of any vector env of the same env name can be rendered: `render(vector_env, index)` draws env `index`.
+    `camera` is a free MjvCamera set to the env's default view; change its lookat, distance, azimuth and
+    elevation to move the view.
     """
 
     def __init__(self, env_name: str, width: int = 480, height: int = 360, target_samples: np.ndarray | None = None):
@@ -87,11 +94,12 @@ class FrameRenderer:
         try:
             self._renderer = mujoco.Renderer(model, height=height, width=width)
         except Exception as error:
-            raise UserError(f"could not start headless rendering with MUJOCO_GL={backend} ({error}); {_GL_HELP}") from None
+            reason = f"could not start headless rendering with MUJOCO_GL={backend} ({error})"
+            raise UserError(f"{reason}; {_GL_HELP}") from None
         # Marker spheres would cast shadows onto the scene that read as more points.
         self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
-        self._camera = mujoco.MjvCamera()
-        self._env.camera.apply(self._camera)
+        self.camera = mujoco.MjvCamera()
+        self._env.camera.apply(self.camera)
         # Sites are markers of the source models (Fetch's unused goal, the block's centre), not scene.
         self._option = mujoco.MjvOption()
         self._option.sitegroup[:] = 0
@@ -107,18 +115,20 @@ class FrameRenderer:
         samples = np.asarray(target_samples, np.float64)
         feature_dim = self._env.spec.feature_dim
         if samples.ndim != 2 or samples.shape[1] != feature_dim:
-            raise UserError(f"target samples must have shape [N, {feature_dim}] for {self._env.spec.name}, got {samples.shape}")
+            raise UserError(
+                f"target samples must have shape [N, {feature_dim}] for {self._env.spec.name}, got {samples.shape}"
+            )
         points = self._env.world_points(subsample(samples))
         for group in self._env.point_groups:
             self._markers.append((points[group.label], np.asarray(group.rgba, np.float32), group.radius))
 
-    def render(self, vector_env=None, index: int = 0) -> np.ndarray:
+    def render(self, vector_env: MujocoVectorEnv | None = None, index: int = 0) -> np.ndarray:
         """Frame [height, width, 3] uint8 of env `index` of `vector_env` (a vector env of this env name), or of
         the env's nominal start pose when `vector_env` is None."""
         import mujoco
 
         data = self._env.initial_data() if vector_env is None else vector_env.datas[index]
-        self._renderer.update_scene(data, camera=self._camera, scene_option=self._option)
+        self._renderer.update_scene(data, camera=self.camera, scene_option=self._option)
         scene = self._renderer.scene
         identity = np.eye(3).ravel()
         for points, rgba, radius in self._markers:

@@ -172,7 +172,8 @@ def _geom_mesh(model: mujoco.MjModel, geom: int):
         mesh_id = model.geom_dataid[geom]
         v0, nv = model.mesh_vertadr[mesh_id], model.mesh_vertnum[mesh_id]
         f0, nf = model.mesh_faceadr[mesh_id], model.mesh_facenum[mesh_id]
-        return trimesh.Trimesh(model.mesh_vert[v0 : v0 + nv].copy(), model.mesh_face[f0 : f0 + nf].copy(), process=False)
+        vertices, faces = model.mesh_vert[v0 : v0 + nv].copy(), model.mesh_face[f0 : f0 + nf].copy()
+        return trimesh.Trimesh(vertices, faces, process=False)
     return None
 
 

@@ -20,7 +20,14 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from smm_studio.envs._mujoco import CameraView, MujocoGymEnv, MujocoVectorEnv, PointGroup, joint_dof_address, joint_qpos_address
+from smm_studio.envs._mujoco import (
+    CameraView,
+    MujocoGymEnv,
+    MujocoVectorEnv,
+    PointGroup,
+    joint_dof_address,
+    joint_qpos_address,
+)
 from smm_studio.envs.base import EnvSpec
 
 N_SUBSTEPS = 20

@@ -11,7 +11,14 @@ import mujoco
 import numpy as np
 
 from smm_studio import ASSETS_DIR
-from smm_studio.envs._mujoco import CameraView, MujocoGymEnv, MujocoVectorEnv, PointGroup, joint_dof_address, joint_qpos_address
+from smm_studio.envs._mujoco import (
+    CameraView,
+    MujocoGymEnv,
+    MujocoVectorEnv,
+    PointGroup,
+    joint_dof_address,
+    joint_qpos_address,
+)
 from smm_studio.envs.base import EnvSpec
 
 FRAME_SKIP = 5
@@ -70,10 +77,12 @@ class _PusherVectorEnv(MujocoVectorEnv):
 
     xml_name: str
 
+    def __init__(self, num_envs: int, horizon: int):
+        super().__init__(num_envs, horizon)
+        self._tip = self.model.body("tips_arm").id
+
     def _load_model(self) -> mujoco.MjModel:
-        model = mujoco.MjModel.from_xml_path(str(ASSETS_DIR / self.xml_name))
-        self._tip = model.body("tips_arm").id
-        return model
+        return mujoco.MjModel.from_xml_path(str(ASSETS_DIR / self.xml_name))
 
     def initial_data(self) -> mujoco.MjData:
         data = mujoco.MjData(self.model)

@@ -199,3 +199,15 @@ def test_fetch_gripper_pushes_the_block():
         env.step(0.5 * direction[None])
     moved = env.features()[0, :2] - start[:2]
     assert moved @ direction > 0.05
+
+
+@pytest.mark.parametrize("name", ENV_NAMES)
+def test_default_target_lies_inside_the_bounds(name):
+    from smm_studio.targets import make_scripted, validate
+
+    spec = get_spec(name)
+    target = make_scripted(spec.default_target)
+    assert target.env == name
+    validate(target)
+    low, high = spec.bounds()
+    assert np.all(target.samples >= low) and np.all(target.samples <= high)

@@ -62,7 +62,7 @@ SPEC = EnvSpec(
     # grip xyz, grip velocity, block xyz, block - grip, block quaternion, block linear and angular velocity, t/T
     obs_dim=3 + 3 + 3 + 3 + 4 + 3 + 3 + 1,
     act_dim=2,
-    default_target="fetch_box",
+    default_target="fetch-box",
     # Positions are ~1 m in world coordinates; the block-to-gripper offset is ~0.1 m; speeds are O(1) m/s.
     obs_scale=(1.0,) * 6 + (1.0,) * 3 + (0.1,) * 3 + (1.0,) * 4 + (1.0,) * 6 + (1.0,),
 )

@@ -55,7 +55,7 @@ DRAW_SPEC = EnvSpec(
     default_horizon=500,
     obs_dim=3 + 2 * ARM_JOINTS + 1,
     act_dim=ARM_JOINTS,
-    default_target="pusher_sin_trace",
+    default_target="pusher-sin-trace",
     obs_scale=_ARM_OBS_SCALE + (1.0,),
 )
 
@@ -67,7 +67,7 @@ PUSH_SPEC = EnvSpec(
     default_horizon=200,
     obs_dim=3 + 2 * ARM_JOINTS + 4 + 1,
     act_dim=ARM_JOINTS,
-    default_target="pusher_push",
+    default_target="pusher-push",
     obs_scale=_ARM_OBS_SCALE + (1.0, 1.0, 1.0, 1.0, 1.0),
 )
 

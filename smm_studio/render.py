@@ -9,6 +9,7 @@ from __future__ import annotations
 import importlib
 import os
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -18,6 +19,8 @@ from smm_studio import UserError
 from smm_studio.envs import vector_env_class
 
 if TYPE_CHECKING:
+    import mujoco
+
     from smm_studio.envs._mujoco import MujocoVectorEnv
 
 MAX_MARKERS = 500  # target samples drawn per frame; more only slows rendering and hides the robot
@@ -69,6 +72,8 @@ class FrameRenderer:
     """Renders RGB frames of one MuJoCo env's states, optionally with target markers.
 
     One GL context per instance: build it once, call `render` per frame, `close` when done (or use `with`).
+    A GL context can only be current in one thread, so all GL work runs on the instance's own worker thread:
+    `render` may be called from any thread (calls are serialised).
     Frames of any vector env of the same env name can be rendered: `render(vector_env, index)` draws env `index`.
     `camera` is a free MjvCamera set to the env's default view; change its lookat, distance, azimuth and
     elevation to move the view.
@@ -91,9 +96,11 @@ class FrameRenderer:
         # The offscreen framebuffer must hold the frame; the models' default is 640x480.
         model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
         model.vis.global_.offheight = max(model.vis.global_.offheight, height)
+        self._gl_thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="smm-render")
         try:
-            self._renderer = mujoco.Renderer(model, height=height, width=width)
+            self._renderer = self._gl_thread.submit(mujoco.Renderer, model, height=height, width=width).result()
         except Exception as error:
+            self._gl_thread.shutdown()
             reason = f"could not start headless rendering with MUJOCO_GL={backend} ({error})"
             raise UserError(f"{reason}; {_GL_HELP}") from None
         # Marker spheres would cast shadows onto the scene that read as more points.
@@ -125,9 +132,12 @@ class FrameRenderer:
     def render(self, vector_env: MujocoVectorEnv | None = None, index: int = 0) -> np.ndarray:
         """Frame [height, width, 3] uint8 of env `index` of `vector_env` (a vector env of this env name), or of
         the env's nominal start pose when `vector_env` is None."""
+        data = self._env.initial_data() if vector_env is None else vector_env.datas[index]
+        return self._gl_thread.submit(self._render_data, data).result()
+
+    def _render_data(self, data: mujoco.MjData) -> np.ndarray:
         import mujoco
 
-        data = self._env.initial_data() if vector_env is None else vector_env.datas[index]
         self._renderer.update_scene(data, camera=self.camera, scene_option=self._option)
         scene = self._renderer.scene
         identity = np.eye(3).ravel()
@@ -141,8 +151,12 @@ class FrameRenderer:
         return self._renderer.render()
 
     def close(self) -> None:
-        """Free the GL context (do it explicitly: a context freed at interpreter exit can raise)."""
-        self._renderer.close()
+        """Free the GL context (do it explicitly: a context freed at interpreter exit can raise). Idempotent."""
+        if self._renderer is None:
+            return
+        self._gl_thread.submit(self._renderer.close).result()
+        self._gl_thread.shutdown()
+        self._renderer = None
 
     def __enter__(self) -> FrameRenderer:
         return self

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import threading
+
 import imageio.v3 as iio
 import numpy as np
 import pytest
@@ -56,6 +58,18 @@ def test_fetch_frames_follow_the_env_state():
     env.reset(seed=0)  # the two blocks start in different places
     with FrameRenderer("fetch-push", W, H) as frames:
         assert not np.array_equal(frames.render(env, 0), frames.render(env, 1))
+
+
+def test_render_from_another_thread():
+    """The studio renders from its callback threads; the GL context lives on the renderer's own thread."""
+    with FrameRenderer("pusher-push", W, H) as frames:
+        here = frames.render()
+        there = []
+        worker = threading.Thread(target=lambda: there.append(frames.render()))
+        worker.start()
+        worker.join()
+        frames.close()  # closing twice is harmless
+    np.testing.assert_array_equal(here, there[0])
 
 
 def test_target_shape_is_checked():

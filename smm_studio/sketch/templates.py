@@ -1,0 +1,34 @@
+"""The paper's joint targets as editable sketches (the studio's starting points for Pusher Push and Fetch Push)."""
+
+from __future__ import annotations
+
+from typing import Callable
+
+from smm_studio.sketch.spec import Blob, Episode, Leg, Region, Ring, SketchSpec
+
+
+def pusher_push() -> SketchSpec:
+    """Per imagined episode: the tip goes from its start A to the object (drawn in a box minus a disc around the
+    goal), then tip and object dwell at the goal C (targets/pusher_push.py as strokes)."""
+    return SketchSpec("pusher-push", samples=20_000, heights={"object": -0.275}, strokes=[
+        Blob((0.821, -0.5999, -0.000126), 0.0, group="tip", id="A"),
+        Region("box", (0.45, -0.2, -0.275), (0.2, 0.15, 0.05), group="object", id="object-start"),
+        Region("sphere", (0.45, -0.05, -0.275), (0.17, 0.0, 0.0), subtract=True, group="object", id="near-goal"),
+        Blob((0.45, -0.05, -0.275), 0.02, group="object", id="C"),
+    ], couplings=[Episode(start={"tip": "A", "object": "object-start"}, legs=[
+        Leg(50, "move", {"tip": "@object"}),
+        Leg(50, "dwell", {"object": "C", "tip": "@object"}),
+    ])])
+
+
+def fetch_push() -> SketchSpec:
+    """The block anywhere in a box on the table minus a disc around its start; the gripper 4-6 cm from the block
+    (targets/fetch_box.py as strokes)."""
+    return SketchSpec("fetch-push", samples=10_000, heights={"object": 0.425, "gripper": 0.435}, strokes=[
+        Region("box", (1.31697, 0.74910, 0.425), (0.175, 0.25, 0.05), group="object", id="table-box"),
+        Region("cylinder", (1.34197, 0.74910, 0.425), (0.08, 0.0, 0.05), subtract=True, group="object",
+               id="start-disc"),
+    ], couplings=[Ring("gripper", "object", 0.04, 0.06)])
+
+
+TEMPLATES: dict[str, Callable[[], SketchSpec]] = {"pusher-push": pusher_push, "fetch-push": fetch_push}

@@ -1,0 +1,243 @@
+"""Live monitor: follows the run store from a background thread. Each shown run's state-marginal cloud (own colour)
+and last rollouts on the scene; the focused run's curves and rendered frame; a table comparing the shown runs."""
+
+from __future__ import annotations
+
+import threading
+import time
+import zlib
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+import viser
+
+from smm_studio import UserError
+from smm_studio.runs import Run, RunSummary
+from smm_studio.studio.envview import EnvView, env_view
+from smm_studio.studio.geometry import to_scene
+
+if TYPE_CHECKING:
+    from smm_studio.studio.app import StudioApp
+
+POLL_S = 0.1  # snapshot checks are one stat() per shown run: cheap enough for 10 Hz overlays
+LIST_EVERY = 10  # the run list and curves (whole metrics files) at 1 Hz
+MAX_ROLLOUTS = 8
+NONE = "(none)"
+PALETTE = ((31, 119, 180), (44, 160, 44), (148, 103, 189), (23, 190, 207), (188, 189, 34), (227, 119, 194),
+           (140, 86, 75), (127, 127, 127))
+PLOTS = {
+    "match": (("precision", "#1c7ed6"), ("recall", "#37b24d")),
+    "distance": (("chamfer", "#f59f00"), ("kl_policy_target", "#ae3ec9"), ("kl_target_policy", "#e8590c")),
+    "training": (("disc_loss", "#495057"), ("mean_reward", "#d6336c")),
+}
+TABLE = ("precision", "recall", "chamfer", "kl_policy_target", "kl_target_policy", "mean_reward")
+
+
+def run_color(run_id: str) -> tuple[int, int, int]:
+    """Stable across restarts: the colour follows the run id."""
+    return PALETTE[zlib.crc32(run_id.encode()) % len(PALETTE)]
+
+
+@dataclass
+class _Overlay:
+    view: EnvView
+    stamp: int = -1  # mtime_ns of the snapshot on the scene
+    root: viser.FrameHandle | None = None
+    clouds: dict[str, viser.PointCloudHandle] = field(default_factory=dict)
+
+
+class MonitorPanel:
+    def __init__(self, app: "StudioApp"):
+        self.app = app
+        self.server = app.server
+        self.shown: set[str] = set()
+        self.overlays: dict[str, _Overlay] = {}
+        self.overlay_updates = 0  # point-cloud updates sent (benchmarks and tests read it)
+        self.summaries: list[RunSummary] = []
+        self._metrics_seen: tuple[str, int] = ("", -1)
+        self._frame_seen: tuple[str, int] = ("", -1)
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        gui = self.server.gui
+        self.focus_run = gui.add_dropdown("Run", (NONE,))
+        self.show_rollouts = gui.add_checkbox("Show last rollouts", True)
+        self.plots = {
+            name: gui.add_uplot(
+                data=(np.zeros(0),) + tuple(np.zeros(0) for _ in series),
+                series=({"label": "env steps"},) + tuple({"label": k, "stroke": c, "width": 2} for k, c in series),
+                scales={"x": {"time": False}}, title=name, aspect=2.0,
+            )
+            for name, series in PLOTS.items()
+        }
+        self.frame = gui.add_image(np.zeros((8, 8, 3), np.uint8), label="rendered frame", visible=False)
+        gui.add_markdown("**Shown runs** (tick *Show on the scene* in the run list):")
+        self.table = gui.add_markdown("none")
+
+        @self.focus_run.on_update
+        def _(_) -> None:
+            self._metrics_seen = self._frame_seen = ("", -1)
+
+        @self.show_rollouts.on_update
+        def _(_) -> None:
+            for overlay in self.overlays.values():
+                overlay.stamp = -1  # redraw with or without rollouts
+
+    # --- control ----------------------------------------------------------------------------------------------
+
+    def start(self) -> None:
+        self._thread = threading.Thread(target=self._loop, name="studio-monitor", daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5)
+
+    def set_shown(self, run_id: str, on: bool) -> None:
+        with self.app.lock:
+            if on:
+                self.shown.add(run_id)
+            else:
+                self.shown.discard(run_id)
+                overlay = self.overlays.pop(run_id, None)
+                if overlay is not None and overlay.root is not None:
+                    overlay.root.remove()  # cascades to its clouds and rollouts
+            row = self.app.runs.rows.get(run_id)
+            if row is not None and row.show.value != on:
+                row.show.value = on
+
+    def focus(self, run_id: str) -> None:
+        options = tuple(self.focus_run.options)
+        if run_id not in options:
+            self.focus_run.options = tuple(o for o in options if o != NONE) + (run_id,)
+        self.focus_run.value = run_id
+
+    # --- polling ----------------------------------------------------------------------------------------------
+
+    def _loop(self) -> None:
+        tick = 0
+        while not self._stop.is_set():
+            try:
+                self.poll(full=tick % LIST_EVERY == 0)
+            except Exception as exc:  # keep following runs whatever one snapshot does; say so in the log
+                print(f"studio monitor: {exc.__class__.__name__}: {exc}")
+            tick += 1
+            self._stop.wait(POLL_S)
+
+    def poll(self, full: bool = True) -> None:
+        """One pass: overlays of shown runs; with `full`, also the run list, curves, frame and table."""
+        if full:
+            self.summaries = self.app.store.summaries()
+            self.app.runs.sync(self.summaries)
+            ids = tuple(s.run_id for s in self.summaries)
+            if ids and tuple(self.focus_run.options) != ids:
+                current = self.focus_run.value
+                self.focus_run.options = ids
+                self.focus_run.value = current if current in ids else ids[-1]
+            self._update_curves()
+            self._update_table()
+        for run_id in sorted(self.shown):
+            self._update_overlay(run_id)
+        self._update_frame()
+
+    def _update_overlay(self, run_id: str) -> None:
+        run = self.app.store.run(run_id)
+        try:
+            stamp = (run.marginals_dir / "latest.npz").stat().st_mtime_ns
+        except OSError:
+            return
+        overlay = self.overlays.get(run_id)
+        if overlay is None:
+            try:
+                overlay = self.overlays[run_id] = _Overlay(env_view(run.config()["env"]))
+            except (UserError, ImportError, KeyError) as exc:
+                print(f"studio monitor: cannot show {run_id}: {exc}")
+                self.shown.discard(run_id)
+                return
+        if overlay.stamp == stamp:
+            return  # unchanged snapshot: send nothing
+        snapshot = run.latest_marginal()
+        if snapshot is None or snapshot["features"].shape[1:] != (overlay.view.spec.feature_dim,):
+            return
+        overlay.stamp = stamp
+        view, color = overlay.view, np.array(run_color(run_id), np.uint8)
+        scene = self.server.scene
+        with self.server.atomic():
+            if overlay.root is None:
+                overlay.root = scene.add_frame(f"/runs/{run_id}", show_axes=False)
+            for g in view.groups:
+                points = to_scene(snapshot["features"], g, view.heights.get(g.name, 0.0))
+                cloud = overlay.clouds.get(g.label)
+                if cloud is not None and len(cloud.points) == len(points):
+                    cloud.points = points
+                else:
+                    overlay.clouds[g.label] = scene.add_point_cloud(
+                        f"/runs/{run_id}/marginal/{g.label}", points, color, point_size=view.point_size,
+                        precision="float32")
+            rollouts = snapshot["rollouts"][:MAX_ROLLOUTS]
+            segments = [
+                np.stack([line[:-1], line[1:]], axis=1)
+                for episode in rollouts if len(episode) > 1
+                for line in [to_scene(episode, view.groups[0], view.heights.get(view.groups[0].name, 0.0))]
+            ]
+            if segments and self.show_rollouts.value:
+                scene.add_line_segments(f"/runs/{run_id}/rollouts", np.concatenate(segments), color,
+                                        thickness=view.point_size * 0.5)
+            else:
+                scene.add_line_segments(f"/runs/{run_id}/rollouts", np.zeros((1, 2, 3), np.float32), color,
+                                        visible=False)
+        self.overlay_updates += 1
+
+    def _focused(self) -> Run | None:
+        value = self.focus_run.value
+        return None if value == NONE else self.app.store.run(value)
+
+    def _update_curves(self) -> None:
+        run = self._focused()
+        if run is None:
+            return
+        rows = run.metrics()
+        if self._metrics_seen == (run.run_id, len(rows)):
+            return
+        self._metrics_seen = (run.run_id, len(rows))
+        x = np.array([r.get("env_steps", 0) for r in rows], float)
+        for name, series in PLOTS.items():
+            ys = tuple(np.array([float(r.get(k, np.nan)) for r in rows]) for k, _ in series)
+            self.plots[name].data = (x,) + ys
+
+    def _update_frame(self) -> None:
+        run = self._focused()
+        if run is None:
+            self.frame.visible = False
+            return
+        path = run.frame_path()
+        try:
+            stamp = path.stat().st_mtime_ns
+        except OSError:
+            self.frame.visible = False
+            return
+        if self._frame_seen == (run.run_id, stamp):
+            return
+        from PIL import Image  # only MuJoCo runs write frames
+
+        try:
+            with Image.open(path) as image:
+                self.frame.image = np.asarray(image.convert("RGB"))
+        except OSError:
+            return  # caught mid-write; the next poll gets it
+        self._frame_seen = (run.run_id, stamp)
+        self.frame.visible = True
+
+    def _update_table(self) -> None:
+        shown = [s for s in self.summaries if s.run_id in self.shown]
+        if not shown:
+            self.table.content = "none"
+            return
+        head = "| run | state | env steps | " + " | ".join(TABLE) + " |"
+        lines = [head, "|" + "---|" * (3 + len(TABLE))]
+        for s in shown:
+            m = s.last_metrics or {}
+            cells = [f"{m[k]:.3g}" if isinstance(m.get(k), (int, float)) else "–" for k in TABLE]
+            lines.append(f"| {s.run_id} | {s.state} | {s.env_steps:,} | " + " | ".join(cells) + " |")
+        self.table.content = "\n".join(lines)

@@ -1,0 +1,175 @@
+"""Runs panel: choose divergence (with its reward shape r(l)), preset, seed and budget; start, stop, resume; the
+list of every run in the run store with its state, progress and ETA."""
+
+from __future__ import annotations
+
+import subprocess
+from typing import TYPE_CHECKING
+
+import numpy as np
+import torch
+import viser
+
+from smm_studio import UserError
+from smm_studio.fmax.config import PRESETS, preset_config
+from smm_studio.fmax.divergences import DIVERGENCES, get_divergence
+from smm_studio.runs import Run, RunSummary
+from smm_studio.runs.launch import create_run, start_training, stop_training
+
+if TYPE_CHECKING:
+    from smm_studio.studio.app import StudioApp
+
+LOGITS = np.linspace(-4.0, 4.0, 161)
+RESUMABLE = ("stopped", "interrupted", "failed")
+
+
+def reward_curve(divergence: str) -> np.ndarray:
+    """r(l) on LOGITS, clipped so the steep ones still show the others' shape."""
+    with torch.no_grad():
+        r = get_divergence(divergence).reward(torch.as_tensor(LOGITS)).numpy()
+    return np.clip(r, -10.0, 10.0)
+
+
+def format_eta(seconds: float | None) -> str:
+    if seconds is None:
+        return "–"
+    seconds = int(seconds)
+    return f"{seconds // 60}:{seconds % 60:02d}"
+
+
+class RunRow:
+    """One run in the list: state line, progress bar, overlay toggle, stop and resume."""
+
+    def __init__(self, panel: "RunsPanel", summary: RunSummary):
+        gui = panel.app.server.gui
+        self.run_id = summary.run_id
+        with panel.list_folder:
+            self.folder = gui.add_folder(summary.run_id, expand_by_default=False)
+        with self.folder:
+            self.line = gui.add_markdown("")
+            self.progress = gui.add_progress_bar(0.0, animated=False)
+            self.show = gui.add_checkbox("Show on the scene", False)
+            self.stop = gui.add_button("Stop", icon=viser.Icon.PLAYER_STOP)
+            self.resume = gui.add_button("Resume", icon=viser.Icon.PLAYER_PLAY)
+
+        @self.show.on_update
+        def _(_) -> None:
+            panel.app.monitor.set_shown(self.run_id, self.show.value)
+
+        @self.stop.on_click
+        def _(event: viser.GuiEvent) -> None:
+            panel.stop(event.client, self.run_id)
+
+        @self.resume.on_click
+        def _(event: viser.GuiEvent) -> None:
+            panel.resume(event.client, self.run_id)
+
+    def update(self, s: RunSummary) -> None:
+        steps = f"{s.env_steps:,}" + (f" / {s.total_env_steps:,}" if s.total_env_steps else "")
+        metrics = s.last_metrics or {}
+        match = f" · precision {metrics['precision']:.2f}, recall {metrics['recall']:.2f}" \
+            if "precision" in metrics and "recall" in metrics else ""
+        self.line.content = (f"**{s.state}** · {s.env} · {s.divergence} · {s.target} · {steps} steps · "
+                             f"ETA {format_eta(s.eta_s)}{match}")
+        self.progress.value = round(100.0 * s.progress, 1)
+        self.stop.disabled = s.state != "running"
+        self.resume.disabled = s.state not in RESUMABLE
+
+
+class RunsPanel:
+    def __init__(self, app: "StudioApp"):
+        self.app = app
+        self.rows: dict[str, RunRow] = {}
+        self.processes: dict[str, subprocess.Popen] = {}
+        gui = app.server.gui
+        self.divergence = gui.add_dropdown("Divergence", tuple(DIVERGENCES), initial_value="rkl")
+        self.divergence_label = gui.add_markdown("")
+        self.reward_plot = gui.add_uplot(
+            data=(LOGITS, reward_curve("rkl")),
+            series=({"label": "logit l"}, {"label": "r(l)", "stroke": "#d9480f", "width": 2}),
+            scales={"x": {"time": False}}, title="policy reward r(l)", aspect=2.0,
+        )
+        self.preset = gui.add_dropdown("Preset", PRESETS, initial_value="fast")
+        self.seed = gui.add_number("Seed", 0, min=0, step=1)
+        self.minutes = gui.add_number("Budget (minutes, 0: none)", 2.0, min=0.0, step=0.5)
+        self.env_steps = gui.add_number("Budget (env steps, 0: none)", 0, min=0, step=1000)
+        self.start_button = gui.add_button("Start run", icon=viser.Icon.PLAYER_PLAY, color="green")
+        self.list_folder = gui.add_folder("Runs")
+        with self.list_folder:
+            self.empty = gui.add_markdown("No runs yet.")
+        self._show_divergence()
+
+        @self.divergence.on_update
+        def _(_) -> None:
+            self._show_divergence()
+
+        @self.start_button.on_click
+        def _(event: viser.GuiEvent) -> None:
+            self.start(event.client)
+
+    def _show_divergence(self) -> None:
+        d = get_divergence(self.divergence.value)
+        self.divergence_label.content = d.label
+        self.reward_plot.data = (LOGITS, reward_curve(d.name))
+
+    # --- actions ----------------------------------------------------------------------------------------------
+
+    def start(self, client: viser.ClientHandle | None) -> Run | None:
+        app = self.app
+        target = app.target
+        if target is None:
+            app.notify(client, "No target", "load or draw a target first")
+            return None
+        minutes = float(self.minutes.value) or None
+        env_steps = int(self.env_steps.value) or None
+        try:
+            config = preset_config(self.preset.value, target.env, divergence=self.divergence.value,
+                                   seed=int(self.seed.value), minutes=minutes, env_steps=env_steps,
+                                   target_name=target.name, horizon=target.horizon)
+            config.validate()
+        except UserError as exc:
+            app.notify(client, "Run not started", str(exc))
+            return None
+        if minutes is None and env_steps is None:
+            app.notify(client, "Run not started", "give the run a budget in minutes or env steps")
+            return None
+        run = create_run(app.store, config.to_json(), target)
+        self.processes[run.run_id] = start_training(run)
+        app.notify(client, "Run started", run.run_id, error=False)
+        app.monitor.set_shown(run.run_id, True)
+        app.monitor.focus(run.run_id)
+        self.sync(app.store.summaries())
+        return run
+
+    def stop(self, client: viser.ClientHandle | None, run_id: str) -> None:
+        if not stop_training(self.app.store.run(run_id)):
+            self.app.notify(client, "Not running", f"{run_id} has no live trainer process")
+
+    def resume(self, client: viser.ClientHandle | None, run_id: str) -> None:
+        run = self.app.store.run(run_id)
+        state = run.status().get("state")
+        if state not in RESUMABLE:
+            self.app.notify(client, "Cannot resume", f"{run_id} is {state}; only {', '.join(RESUMABLE)} runs resume")
+            return
+        self.processes[run_id] = start_training(run, resume=True)
+        self.app.monitor.set_shown(run_id, True)
+
+    def close(self) -> None:
+        """Reap the trainer processes we started (they keep running: runs outlive the studio)."""
+        for process in self.processes.values():
+            process.poll()
+
+    # --- list -------------------------------------------------------------------------------------------------
+
+    def sync(self, summaries: list[RunSummary]) -> None:
+        """Add rows for new runs (also ones started elsewhere) and update every row; called by the monitor."""
+        with self.app.lock:
+            for s in summaries:
+                row = self.rows.get(s.run_id)
+                if row is None:
+                    row = self.rows[s.run_id] = RunRow(self, s)
+                    row.show.value = s.run_id in self.app.monitor.shown
+                row.update(s)
+            self.empty.visible = not self.rows
+            for process in self.processes.values():
+                process.poll()  # reap finished children so they do not linger as zombies

@@ -1,0 +1,575 @@
+"""Sketch panel: draw strokes by clicking the scene, edit them, couple feature groups, preview the target live."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from typing import TYPE_CHECKING
+
+import numpy as np
+import trimesh
+import viser
+
+from smm_studio import UserError
+from smm_studio.sketch import Blob, Curve, Region, Ring, SketchSpec, sketch_to_samples
+from smm_studio.sketch.sample import stroke_label
+from smm_studio.sketch.spec import REGION_SHAPES, Stroke
+from smm_studio.sketch.templates import TEMPLATES
+from smm_studio.studio.envview import EnvView
+from smm_studio.studio.geometry import to_scene
+from smm_studio.targets import MAX_SAMPLES, MIN_SAMPLES, Target
+
+if TYPE_CHECKING:
+    from smm_studio.studio.app import StudioApp
+
+TOOLS = ("curve", "region", "blob", "off")
+NO_STROKE = "(none)"
+PREVIEW_SEED = 0  # a fixed seed: the preview changes only when the drawing does
+STROKE_COLOR = (40, 40, 40)
+SELECTED_COLOR = (255, 140, 0)
+SUBTRACT_COLOR = (220, 40, 40)
+PREVIEW_COLOR = (250, 160, 40)
+
+
+class SketchPanel:
+    def __init__(self, app: "StudioApp"):
+        self.app = app
+        self.server = app.server
+        self.view: EnvView | None = None
+        self.spec = SketchSpec("point-mass")
+        self.undo_stack: list[str] = []
+        self.redo_stack: list[str] = []
+        self.selected: int | None = None  # stroke index
+        self.selected_point: int | None = None  # control point / vertex index within it; -1: a centre or mean
+        self.preview: np.ndarray | None = None  # the last good samples
+        self.preview_error: str | None = None
+        self._syncing = False  # set while the panel writes its own controls, so their callbacks stay quiet
+        self._strokes_root: viser.FrameHandle | None = None
+        self._gizmo: viser.TransformControlsHandle | None = None
+        self._gizmo_moved = False
+        gui = self.server.gui
+
+        self.tool = gui.add_dropdown("Click adds", TOOLS, initial_value="curve",
+                                     hint="What a click in the scene adds; clicking a control point selects it.")
+        self.group = gui.add_dropdown("Feature group", ("position",))
+        self.samples = gui.add_number("Sample count", 4000, min=0, step=100,
+                                      hint=f"Samples in the whole target, {MIN_SAMPLES}-{MAX_SAMPLES}.")
+        self.status = gui.add_markdown("")
+        self.use_button = gui.add_button("Use as target", icon=viser.Icon.TARGET, color="green")
+        with gui.add_folder("Stroke"):
+            self.stroke = gui.add_dropdown("Selected", (NO_STROKE,))
+            self.info = gui.add_markdown("")
+            self.new_curve = gui.add_button("New curve", icon=viser.Icon.PLUS)
+            self.closed = gui.add_checkbox("Closed", False)
+            self.radius = gui.add_number("Tube radius", 0.3, min=0.0, step=0.01)
+            self.weight = gui.add_number("Weight", 1.0, min=0.0, step=0.1)
+            self.shape = gui.add_dropdown("Region shape", REGION_SHAPES, initial_value="box")
+            self.size = gui.add_vector3("Region size", (2.0, 2.0, 1.0), min=(0.0, 0.0, 0.0), step=0.01,
+                                        hint="Box: half-extents; sphere: radius (x); cylinder and polygon: radius "
+                                             "(x) and half-height (z).")
+            self.subtract = gui.add_checkbox("Subtract", False)
+            self.std = gui.add_number("Blob std", 1.0, min=0.0, step=0.01)
+            with gui.add_folder("Edit", expand_by_default=False):
+                self.delete_point = gui.add_button("Delete point", icon=viser.Icon.X)
+                self.delete_stroke = gui.add_button("Delete stroke", icon=viser.Icon.TRASH)
+        with gui.add_folder("History", expand_by_default=False):
+            self.undo_button = gui.add_button("Undo", icon=viser.Icon.ARROW_BACK_UP)
+            self.redo_button = gui.add_button("Redo", icon=viser.Icon.ARROW_FORWARD_UP)
+            self.clear_button = gui.add_button("Clear sketch", icon=viser.Icon.ERASER)
+        with gui.add_folder("Couple groups", expand_by_default=False):
+            gui.add_markdown("Ring: a group follows another at a distance in [r min, r max]. Episodes and the "
+                             "rest: edit the couplings as JSON (see `smm_studio.sketch.spec`).")
+            self.ring_group = gui.add_dropdown("Ring group", ("position",))
+            self.ring_anchor = gui.add_dropdown("Ring anchor", ("position",))
+            self.ring_min = gui.add_number("r min", 0.04, min=0.0, step=0.01)
+            self.ring_max = gui.add_number("r max", 0.06, min=0.0, step=0.01)
+            self.add_ring = gui.add_button("Add ring")
+            self.couplings_json = gui.add_text("Couplings", "[]", multiline=True)
+            self.apply_couplings = gui.add_button("Apply couplings")
+            self.template = gui.add_button("Load the paper's sketch", visible=False)
+        self._wire()
+        app.scene.click_listeners.append(self.on_scene_point)
+
+    # --- wiring -----------------------------------------------------------------------------------------------
+
+    def _wire(self) -> None:
+        @self.use_button.on_click
+        def _(event: viser.GuiEvent) -> None:
+            self.use_as_target(event.client)
+
+        @self.samples.on_update
+        def _(event: viser.GuiEvent) -> None:
+            if self._syncing:
+                return
+            n = int(self.samples.value)
+            if not MIN_SAMPLES <= n <= MAX_SAMPLES:
+                self.app.notify(event.client, "Sample count out of range",
+                                f"{n} samples; the sample count must be between {MIN_SAMPLES} and {MAX_SAMPLES}")
+            self.edit(lambda: setattr(self.spec, "samples", n))
+
+        @self.group.on_update
+        def _(_) -> None:
+            if self._syncing or self.view is None:
+                return
+            group = self._group_name(self.group.value)
+            if "z" not in self.view.group(group).axes:
+                self.app.scene.set_plane_height(self.view.heights.get(group, 0.0))
+
+        @self.stroke.on_update
+        def _(_) -> None:
+            if self._syncing:
+                return
+            labels = self._stroke_labels()
+            self.select(labels.index(self.stroke.value) - 1 if self.stroke.value in labels else None)
+
+        @self.new_curve.on_click
+        def _(_) -> None:
+            def add() -> None:
+                self.spec.strokes.append(Curve([], closed=self.closed.value, radius=float(self.radius.value),
+                                               weight=float(self.weight.value), group=self._current_group(),
+                                               id=self._new_id("c")))
+                self.selected, self.selected_point = len(self.spec.strokes) - 1, None
+            self.tool.value = "curve"
+            self.edit(add)
+
+        def stroke_field(handle, kinds: tuple[type, ...], name: str, convert) -> None:
+            @handle.on_update
+            def _(_) -> None:
+                stroke = self.current()
+                if self._syncing or not isinstance(stroke, kinds):
+                    return
+                self.edit(lambda: setattr(stroke, name, convert(handle.value)))
+
+        stroke_field(self.closed, (Curve,), "closed", bool)
+        stroke_field(self.radius, (Curve,), "radius", float)
+        stroke_field(self.weight, (Curve, Region, Blob), "weight", float)
+        stroke_field(self.shape, (Region,), "shape", str)
+        stroke_field(self.size, (Region,), "size", lambda v: tuple(float(x) for x in v))
+        stroke_field(self.subtract, (Region,), "subtract", bool)
+        stroke_field(self.std, (Blob,), "std", float)
+
+        @self.delete_point.on_click
+        def _(event: viser.GuiEvent) -> None:
+            stroke = self.current()
+            points = _point_list(stroke)
+            if points is None or self.selected_point is None or self.selected_point < 0:
+                self.app.notify(event.client, "No point selected", "click a curve point or polygon vertex first")
+                return
+            index = self.selected_point
+
+            def drop() -> None:
+                del points[index]
+                self.selected_point = None
+            self.edit(drop)
+
+        @self.delete_stroke.on_click
+        def _(event: viser.GuiEvent) -> None:
+            if self.selected is None:
+                self.app.notify(event.client, "No stroke selected", "choose a stroke to delete")
+                return
+            index = self.selected
+
+            def drop() -> None:
+                del self.spec.strokes[index]
+                self.selected = self.selected_point = None
+            self.edit(drop)
+
+        @self.undo_button.on_click
+        def _(_) -> None:
+            self.step_history(self.undo_stack, self.redo_stack)
+
+        @self.redo_button.on_click
+        def _(_) -> None:
+            self.step_history(self.redo_stack, self.undo_stack)
+
+        @self.clear_button.on_click
+        def _(_) -> None:
+            def clear() -> None:
+                self.spec.strokes.clear()
+                self.spec.couplings.clear()
+                self.selected = self.selected_point = None
+            self.edit(clear)
+
+        @self.add_ring.on_click
+        def _(event: viser.GuiEvent) -> None:
+            ring = Ring(self._group_name(self.ring_group.value), self._group_name(self.ring_anchor.value),
+                        float(self.ring_min.value), float(self.ring_max.value))
+            if ring.group == ring.anchor:
+                self.app.notify(event.client, "Ring needs two groups", "pick different ring group and anchor")
+                return
+            self.edit(lambda: self.spec.couplings.append(ring))
+
+        @self.apply_couplings.on_click
+        def _(event: viser.GuiEvent) -> None:
+            try:
+                data = json.loads(self.couplings_json.value)
+                parsed = SketchSpec.from_dict({**self.spec.to_dict(), "couplings": data}).couplings
+            except (json.JSONDecodeError, UserError) as exc:
+                self.app.notify(event.client, "Couplings not applied", str(exc))
+                return
+            self.edit(lambda: setattr(self.spec, "couplings", parsed))
+
+        @self.template.on_click
+        def _(_) -> None:
+            template = TEMPLATES.get(self.spec.env)
+            if template is not None:
+                self.edit(lambda: self._replace(template()))
+
+    # --- state ------------------------------------------------------------------------------------------------
+
+    def reset(self, view: EnvView, spec: SketchSpec | None = None) -> None:
+        """A fresh (or the given) sketch for `view`'s env; history cleared."""
+        self.view = view
+        self.undo_stack.clear()
+        self.redo_stack.clear()
+        labels = tuple(g.label for g in view.groups)
+        self._syncing = True
+        try:
+            for handle in (self.group, self.ring_group, self.ring_anchor):
+                handle.options = labels
+            self.group.value = labels[0]
+            self.ring_group.value, self.ring_anchor.value = labels[-1], labels[0]
+            self.group.visible = len(labels) > 1
+            self.template.visible = view.name in TEMPLATES
+            self.radius.value = self.std.value = _round(view.scale / 200)
+            half = _round(view.scale / 20)
+            self.size.value = (half, half, half)
+        finally:
+            self._syncing = False
+        self._replace(spec or SketchSpec(view.name, heights=dict(view.heights)))
+        self.refresh()
+
+    def _replace(self, spec: SketchSpec) -> None:
+        assert self.view is not None
+        spec.env = self.view.name
+        spec.heights = {**self.view.heights, **spec.heights}
+        self.spec = spec
+        self.selected = self.selected_point = None
+
+    def current(self) -> Stroke | None:
+        if self.selected is None or not 0 <= self.selected < len(self.spec.strokes):
+            return None
+        return self.spec.strokes[self.selected]
+
+    def edit(self, change) -> None:
+        """Apply one user edit: remember the old spec for undo, change, redraw."""
+        with self.app.lock:
+            before = self.spec.to_json()
+            change()
+            if self.spec.to_json() != before:
+                self.undo_stack.append(before)
+                self.redo_stack.clear()
+            self.refresh()
+
+    def step_history(self, source: list[str], sink: list[str]) -> None:
+        with self.app.lock:
+            if not source:
+                return
+            sink.append(self.spec.to_json())
+            self.spec = SketchSpec.from_json(source.pop())
+            self.selected = self.selected_point = None
+            self.refresh()
+
+    def select(self, index: int | None, point: int | None = None) -> None:
+        with self.app.lock:
+            self.selected = index if index is not None and 0 <= index < len(self.spec.strokes) else None
+            self.selected_point = point if self.selected is not None else None
+            self.refresh(resample=False)
+
+    def _new_id(self, prefix: str) -> str:
+        taken = {s.id for s in self.spec.strokes}
+        i = 1
+        while f"{prefix}{i}" in taken:
+            i += 1
+        return f"{prefix}{i}"
+
+    def _group_name(self, label: str) -> str:
+        assert self.view is not None
+        return next((g.name for g in self.view.groups if g.label == label), self.view.groups[0].name)
+
+    def _current_group(self) -> str:
+        return self._group_name(self.group.value)
+
+    def _stroke_labels(self) -> list[str]:
+        labels = [NO_STROKE]
+        for i, s in enumerate(self.spec.strokes):
+            what = {"curve": lambda: f"{len(s.points)} points", "region": lambda: ("- " if s.subtract else "+ ") + s.shape,
+                    "blob": lambda: f"std {s.std:g}"}[s.kind]()
+            group = f" · {s.group}" if s.group else ""
+            labels.append(f"{i + 1}: {s.kind} {s.id} ({what}){group}")
+        return labels
+
+    # --- clicks -----------------------------------------------------------------------------------------------
+
+    def on_scene_point(self, client: viser.ClientHandle | None, point: np.ndarray, origin: np.ndarray,
+                       direction: np.ndarray) -> None:
+        tool = self.tool.value
+        if tool == "off" or self.view is None:
+            return
+        picked = self._pick(origin, direction)
+        if picked is not None:
+            self.select(*picked)
+            return
+        group = self._current_group()
+        p = tuple(float(x) for x in point)
+        stroke = self.current()
+
+        def add() -> None:
+            if tool == "curve":
+                if isinstance(stroke, Curve) and stroke.group == group:
+                    stroke.points.append(p)
+                    self.selected_point = len(stroke.points) - 1
+                else:
+                    self.spec.strokes.append(Curve([p], closed=self.closed.value, radius=float(self.radius.value),
+                                                   weight=float(self.weight.value), group=group,
+                                                   id=self._new_id("c")))
+                    self.selected, self.selected_point = len(self.spec.strokes) - 1, 0
+            elif tool == "region":
+                shape = self.shape.value
+                if shape == "polygon" and isinstance(stroke, Region) and stroke.shape == "polygon" \
+                        and stroke.group == group:
+                    stroke.vertices.append(p[:2])
+                    self.selected_point = len(stroke.vertices) - 1
+                    return
+                self.spec.strokes.append(Region(
+                    shape, p, tuple(float(x) for x in self.size.value), [p[:2]] if shape == "polygon" else [],
+                    subtract=self.subtract.value, weight=float(self.weight.value), group=group,
+                    id=self._new_id("r")))
+                self.selected, self.selected_point = len(self.spec.strokes) - 1, 0 if shape == "polygon" else -1
+            else:
+                self.spec.strokes.append(Blob(p, float(self.std.value), weight=float(self.weight.value),
+                                              group=group, id=self._new_id("b")))
+                self.selected, self.selected_point = len(self.spec.strokes) - 1, -1
+        self.edit(add)
+
+    def handles(self) -> list[tuple[int, int, np.ndarray]]:
+        """(stroke, point, scene position) of every draggable point: curve points, polygon vertices, centres."""
+        assert self.view is not None
+        out = []
+        for i, s in enumerate(self.spec.strokes):
+            z = self.view.heights.get(s.group)
+            if isinstance(s, Curve):
+                out += [(i, j, _at_height(q, z)) for j, q in enumerate(s.points)]
+            elif isinstance(s, Region) and s.shape == "polygon":
+                out += [(i, j, _at_height((v[0], v[1], s.center[2]), z)) for j, v in enumerate(s.vertices)]
+            else:
+                out.append((i, -1, _at_height(s.center if isinstance(s, Region) else s.mean, z)))
+        return out
+
+    def _pick(self, origin: np.ndarray, direction: np.ndarray) -> tuple[int, int] | None:
+        """The handle nearest the click ray, if the ray passes within a few point sizes of it."""
+        assert self.view is not None
+        direction = direction / max(np.linalg.norm(direction), 1e-12)
+        best, best_d = None, 3 * self.view.point_size * 2
+        for i, j, q in self.handles():
+            rel = q - origin
+            d = float(np.linalg.norm(rel - (rel @ direction) * direction))
+            if d < best_d:
+                best, best_d = (i, j), d
+        return best
+
+    def move_selected(self, position: np.ndarray) -> None:
+        """Move the selected handle (the gizmo's drag)."""
+        stroke = self.current()
+        if stroke is None or self.selected_point is None:
+            return
+        p = tuple(float(x) for x in position)
+        j = self.selected_point
+        if isinstance(stroke, Curve) and 0 <= j < len(stroke.points):
+            planar = stroke.group in self.spec.heights
+            stroke.points[j] = (p[0], p[1], stroke.points[j][2]) if planar else p
+        elif isinstance(stroke, Region) and stroke.shape == "polygon" and 0 <= j < len(stroke.vertices):
+            stroke.vertices[j] = p[:2]
+        elif isinstance(stroke, Region):
+            stroke.center = p
+        elif isinstance(stroke, Blob):
+            stroke.mean = p
+
+    # --- target -----------------------------------------------------------------------------------------------
+
+    def samples_now(self) -> np.ndarray:
+        assert self.view is not None
+        return sketch_to_samples(self.spec, self.view.spec.feature_names, np.random.default_rng(PREVIEW_SEED))
+
+    def use_as_target(self, client: viser.ClientHandle | None) -> Target | None:
+        assert self.view is not None
+        try:
+            target = Target(self.samples_now(), self.view.spec.feature_names, self.view.name,
+                            self.view.spec.default_horizon, name="sketch", sketch=self.spec.to_json())
+        except UserError as exc:
+            self.app.notify(client, "Cannot use the sketch as target", str(exc))
+            return None
+        self.app.set_target(target)
+        return target
+
+    # --- drawing ----------------------------------------------------------------------------------------------
+
+    def refresh(self, resample: bool = True) -> None:
+        """Sync controls with the spec, redraw strokes, recompute the preview cloud."""
+        if self.view is None:
+            return
+        with self.app.lock, self.server.atomic():
+            self._sync_controls()
+            self._draw_strokes()
+            if resample:
+                self._draw_preview()
+
+    def _sync_controls(self) -> None:
+        self._syncing = True
+        try:
+            labels = self._stroke_labels()
+            self.stroke.options = labels
+            self.stroke.value = labels[self.selected + 1] if self.current() is not None else NO_STROKE
+            self.samples.value = self.spec.samples
+            s = self.current()
+            if isinstance(s, (Curve, Region, Blob)):
+                self.weight.value = s.weight
+            if isinstance(s, Curve):
+                self.closed.value, self.radius.value = s.closed, s.radius
+            if isinstance(s, Region):
+                self.shape.value, self.size.value, self.subtract.value = s.shape, tuple(s.size), s.subtract
+            if isinstance(s, Blob):
+                self.std.value = s.std
+            self.couplings_json.value = json.dumps([dataclasses.asdict(c) for c in self.spec.couplings])
+            self.undo_button.disabled = not self.undo_stack
+            self.redo_button.disabled = not self.redo_stack
+            if s is None:
+                self.info.content = f"{len(self.spec.strokes)} strokes. Click the scene to add a {self.tool.value}."
+            else:
+                point = "" if self.selected_point is None else f", point {self.selected_point}"
+                self.info.content = f"**{stroke_label(s, self.selected)}**{point}: {_describe(s)}"
+        finally:
+            self._syncing = False
+
+    def _draw_strokes(self) -> None:
+        assert self.view is not None
+        scene = self.server.scene
+        if self._strokes_root is not None:
+            self._strokes_root.remove()
+        self._strokes_root = scene.add_frame("/sketch/strokes", show_axes=False)
+        size = self.view.point_size
+        for i, s in enumerate(self.spec.strokes):
+            color = SELECTED_COLOR if i == self.selected else (
+                SUBTRACT_COLOR if isinstance(s, Region) and s.subtract else STROKE_COLOR)
+            z = self.view.heights.get(s.group)
+            base = f"/sketch/strokes/{i}"
+            if isinstance(s, Curve):
+                pts = np.array([_at_height(q, z) for q in s.points], np.float32).reshape(-1, 3)
+                if len(pts):
+                    scene.add_point_cloud(f"{base}/points", pts, np.array(color, np.uint8), point_size=size * 4,
+                                          point_shape="circle", precision="float32")
+                if len(pts) >= 2:
+                    scene.add_spline_catmull_rom(f"{base}/line", pts, curve_type="catmullrom", tension=0.5,
+                                                 closed=s.closed, thickness=size * 0.8, color=color)
+            elif isinstance(s, Region):
+                mesh = _region_mesh(s, z)
+                if mesh is not None:
+                    scene.add_mesh_simple(f"{base}/shape", mesh.vertices, mesh.faces, color=color, wireframe=True)
+                if s.shape == "polygon" and s.vertices:
+                    zz = s.center[2] if z is None else z
+                    pts = np.array([(v[0], v[1], zz) for v in s.vertices], np.float32)
+                    scene.add_point_cloud(f"{base}/points", pts, np.array(color, np.uint8), point_size=size * 4,
+                                          point_shape="circle", precision="float32")
+                    loop = np.stack([pts, np.roll(pts, -1, axis=0)], axis=1)
+                    scene.add_line_segments(f"{base}/outline", loop, color, thickness=size * 0.8)
+            else:
+                mesh = trimesh.creation.icosphere(subdivisions=1, radius=max(2 * s.std, size * 2))
+                scene.add_mesh_simple(f"{base}/shape", mesh.vertices, mesh.faces, color=color, wireframe=True,
+                                      position=_at_height(s.mean, z))
+        self._place_gizmo()
+
+    def _place_gizmo(self) -> None:
+        assert self.view is not None
+        position = next((q for i, j, q in self.handles() if i == self.selected and j == self.selected_point), None)
+        if position is None:
+            if self._gizmo is not None:
+                self._gizmo.remove()
+                self._gizmo = None
+            return
+        if self._gizmo is None:
+            self._gizmo = self.server.scene.add_transform_controls(
+                "/sketch/gizmo", scale=self.view.scale * 0.06, disable_rotations=True, depth_test=False)
+
+            @self._gizmo.on_update
+            def _(event) -> None:
+                assert self._gizmo is not None
+                with self.app.lock:
+                    if not self._gizmo_moved:  # one undo step per drag
+                        self.undo_stack.append(self.spec.to_json())
+                        self.redo_stack.clear()
+                        self._gizmo_moved = True
+                    self.move_selected(np.asarray(self._gizmo.position))
+                    self.refresh()
+                if getattr(event, "phase", "end") == "end":
+                    self._gizmo_moved = False
+        self._gizmo.position = tuple(float(x) for x in position)
+
+    def _draw_preview(self) -> None:
+        assert self.view is not None
+        scene = self.server.scene
+        try:
+            samples = self.samples_now()
+            self.preview, self.preview_error = samples, None
+            self.status.content = f"Preview: {len(samples)} samples."
+        except UserError as exc:
+            self.preview, self.preview_error = None, str(exc)
+            self.status.content = f"Preview: {exc}" if self.spec.strokes else "Nothing drawn yet."
+        for g in self.view.groups:
+            name = f"/sketch/preview/{g.label}"
+            if self.preview is None:
+                scene.add_point_cloud(name, np.zeros((0, 3), np.float32), PREVIEW_COLOR, visible=False)
+                continue
+            scene.add_point_cloud(name, to_scene(self.preview, g, self.view.heights.get(g.name, 0.0)),
+                                  np.array(PREVIEW_COLOR, np.uint8), point_size=self.view.point_size,
+                                  precision="float32")
+
+
+# --- helpers ------------------------------------------------------------------------------------------------------
+
+def _round(x: float) -> float:
+    return float(f"{x:.1g}")
+
+
+def _at_height(q, z: float | None) -> np.ndarray:
+    """A stroke's scene point; a planar group's strokes are shown at its height."""
+    p = np.array(q, dtype=float)
+    if z is not None:
+        p[2] = z
+    return p
+
+
+def _point_list(stroke: Stroke | None) -> list | None:
+    if isinstance(stroke, Curve):
+        return stroke.points
+    if isinstance(stroke, Region) and stroke.shape == "polygon":
+        return stroke.vertices
+    return None
+
+
+def _describe(s: Stroke) -> str:
+    if isinstance(s, Curve):
+        return f"{len(s.points)} points, {'closed' if s.closed else 'open'}, tube {s.radius:g}, weight {s.weight:g}"
+    if isinstance(s, Region):
+        return f"{'subtract' if s.subtract else 'add'} {s.shape} at {_fmt(s.center)} size {_fmt(s.size)}"
+    return f"blob at {_fmt(s.mean)}, std {s.std:g}, weight {s.weight:g}"
+
+
+def _fmt(v) -> str:
+    return "(" + ", ".join(f"{x:.3g}" for x in v) + ")"
+
+
+def _region_mesh(region: Region, z: float | None) -> trimesh.Trimesh | None:
+    """A wireframe of an additive or subtracted solid (polygons are drawn as outlines instead)."""
+    size = np.abs(np.asarray(region.size, float))
+    center = _at_height(region.center, z)
+    tiny = 1e-6
+    if region.shape == "box":
+        mesh = trimesh.creation.box(extents=np.maximum(2 * size, tiny))
+    elif region.shape == "sphere":
+        mesh = trimesh.creation.icosphere(subdivisions=2, radius=max(size[0], tiny))
+    elif region.shape == "cylinder":
+        mesh = trimesh.creation.cylinder(radius=max(size[0], tiny), height=max(2 * size[2], tiny), sections=24)
+    else:
+        return None
+    mesh.apply_translation(center)
+    return mesh

@@ -1,0 +1,7 @@
+#!/usr/bin/env bash
+# Install smm-studio and its dev tools into the current Python. torch goes first and pinned to the CPU build:
+# any looser requirement would pull a multi-GB CUDA wheel.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+python -m pip install -q --disable-pip-version-check "torch==2.13.0"
+python -m pip install -q --disable-pip-version-check -e ".[dev]"

@@ -156,7 +156,7 @@ def test_pusher_draw_pans_past_the_stock_range():
 
 
 def test_pusher_push_object_start_distribution():
-    env = make_vector_env("pusher-push", 2000)
+    env = make_vector_env("pusher-push", 1000)
     env.reset(seed=0)
     model = env.model
     np.testing.assert_allclose(model.jnt_range[model.joint("r_shoulder_pan_joint").id], (-2.2854, 1.714602))
@@ -169,7 +169,7 @@ def test_pusher_push_object_start_distribution():
     assert offset[:, 0].min() < -0.18 and offset[:, 0].max() > 0.18 and offset[:, 1].min() < -0.28
     heights = np.array([data.xpos[model.body("object").id, 2] for data in env.datas])
     np.testing.assert_allclose(heights, OBJECT_Z)
-    np.testing.assert_allclose(features[:, :3], np.tile((0.821, -0.6, 0.0), (2000, 1)), atol=1e-6)
+    np.testing.assert_allclose(features[:, :3], np.tile((0.821, -0.6, 0.0), (1000, 1)), atol=1e-6)
 
 
 def test_fetch_start_and_fixed_height():

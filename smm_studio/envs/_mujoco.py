@@ -135,6 +135,19 @@ class MujocoVectorEnv(VectorEnv):
         return points
 
 
+# MjData's arena (contacts, constraint solver scratch) defaults to ~14 MB per MjData, reserved up front; these
+# models use under 0.1 MB (measured with data.maxuse_arena / maxuse_stack over random rollouts), and a vector
+# env holds one MjData per env, so 1 MB each leaves a 10x margin without reserving gigabytes for large batches.
+ARENA_BYTES = 1 << 20
+
+
+def load_model(path: str | os.PathLike) -> mujoco.MjModel:
+    """Compile an MJCF file as is, except for the smaller per-MjData arena above."""
+    spec = mujoco.MjSpec.from_file(str(path))
+    spec.memory = ARENA_BYTES
+    return spec.compile()
+
+
 def joint_qpos_address(model: mujoco.MjModel, name: str) -> int:
     return int(model.jnt_qposadr[model.joint(name).id])
 

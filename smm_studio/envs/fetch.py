@@ -27,6 +27,7 @@ from smm_studio.envs._mujoco import (
     PointGroup,
     joint_dof_address,
     joint_qpos_address,
+    load_model,
 )
 from smm_studio.envs.base import EnvSpec
 
@@ -105,7 +106,7 @@ class FetchPushVectorEnv(MujocoVectorEnv):
         self._velocity = np.empty(6)
 
     def _load_model(self) -> mujoco.MjModel:
-        model = mujoco.MjModel.from_xml_path(str(fetch_model_path()))
+        model = load_model(fetch_model_path())
         # The mocap weld holds the gripper exactly at the mocap pose (zero relative pose, identity rotation)
         # rather than at the offset the two bodies happen to have in the model's reference pose.
         for eq in range(model.neq):

@@ -18,6 +18,7 @@ from smm_studio.envs._mujoco import (
     PointGroup,
     joint_dof_address,
     joint_qpos_address,
+    load_model,
 )
 from smm_studio.envs.base import EnvSpec
 
@@ -82,7 +83,7 @@ class _PusherVectorEnv(MujocoVectorEnv):
         self._tip = self.model.body("tips_arm").id
 
     def _load_model(self) -> mujoco.MjModel:
-        return mujoco.MjModel.from_xml_path(str(ASSETS_DIR / self.xml_name))
+        return load_model(ASSETS_DIR / self.xml_name)
 
     def initial_data(self) -> mujoco.MjData:
         data = mujoco.MjData(self.model)

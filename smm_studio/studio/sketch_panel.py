@@ -267,7 +267,9 @@ class SketchPanel:
                 return
             sink.append(self.spec.to_json())
             self.spec = SketchSpec.from_json(source.pop())
-            self.selected = self.selected_point = None
+            if self.current() is None:
+                self.selected = None
+            self.selected_point = None
             self.refresh()
 
     def select(self, index: int | None, point: int | None = None) -> None:

@@ -119,10 +119,12 @@ class TargetsPanel:
     def refresh(self) -> None:
         """Options for the current env; the description of the current target."""
         app = self.app
-        names = [n for n, info in scripted_targets().items() if info["env"] == app.env]
-        self.scripted.options = tuple(names) or (NONE,)
+        names = [n for n, info in scripted_targets().items() if app.view and info["env"] == app.view.name]
         saved = sorted(p.stem for p in app.targets_dir.glob("*.npz")) if app.targets_dir.is_dir() else []
-        self.saved.options = tuple(saved) or (NONE,)
+        for dropdown, options in ((self.scripted, names), (self.saved, saved)):
+            current = dropdown.value
+            dropdown.options = tuple(options) or (NONE,)
+            dropdown.value = current if current in options else dropdown.options[0]
         t = app.target
         if t is None:
             self.info.content = "No target yet."

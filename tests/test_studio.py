@@ -1,0 +1,275 @@
+"""The studio without a browser: build it on a local viser server and drive its handles, callbacks and click rays."""
+
+from __future__ import annotations
+
+import io
+import json
+
+import numpy as np
+import pytest
+import viser
+
+from smm_studio.fmax.config import preset_config
+from smm_studio.runs import RunStore
+from smm_studio.runs.launch import create_run
+from smm_studio.sketch import Curve, Region
+from smm_studio.studio import build_app
+from smm_studio.studio.runs_panel import LOGITS, reward_curve
+from smm_studio.targets import MAX_FILE_BYTES, MAX_SAMPLES, load_target_file, make_scripted
+
+DOWN = np.array([0.0, 0.0, -1.0])
+
+
+@pytest.fixture
+def app(tmp_path):
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    studio = build_app(server, tmp_path / "runs", tmp_path / "targets")
+    studio.monitor.close()  # tests call poll() themselves, so nothing races them
+    yield studio
+    studio.close()
+    server.stop()
+
+
+def click(app, x: float, y: float, z: float = 50.0) -> None:
+    """A click ray straight down onto the horizontal drawing plane."""
+    app.scene.handle_ray(None, np.array([x, y, z]), DOWN)
+
+
+def press(button) -> None:
+    """Setting a button's value runs its on_click callbacks (event.client is None), as a browser click would."""
+    button.value = True
+
+
+def last_notice(app) -> str:
+    title, body = app.notifications[-1]
+    return f"{title}: {body}"
+
+
+def test_opens_on_point_mass_with_the_infinity_target(app):
+    assert app.env.value == "point-mass"
+    assert app.target.name == "infinity" and app.target.samples.shape == (4000, 2)
+    assert app.runs.divergence.value == "rkl"
+
+
+def test_clicks_on_the_plane_draw_a_curve_that_becomes_the_target(app):
+    for x, y in [(0, 0), (10, 5), (20, 0), (10, -5)]:
+        click(app, x, y)
+    (curve,) = app.sketch.spec.strokes
+    assert isinstance(curve, Curve)
+    np.testing.assert_allclose(np.array(curve.points)[:, :2], [(0, 0), (10, 5), (20, 0), (10, -5)])
+    assert app.sketch.preview.shape == (4000, 2)  # the live preview
+    press(app.sketch.use_button)
+    target = app.target
+    assert target.name == "sketch" and target.samples.shape == (4000, 2)
+    assert json.loads(target.sketch)["strokes"][0]["kind"] == "curve"
+
+
+def test_tilted_plane_and_surface_clicks(app):
+    app.scene.orientation.value = "x = const"
+    app.scene.offset.value = 5.0
+    app.scene.handle_ray(None, np.array([50.0, 1.0, 2.0]), np.array([-1.0, 0.0, 0.0]))
+    np.testing.assert_allclose(app.sketch.spec.strokes[0].points[0], (5.0, 1.0, 2.0))
+    app.scene.lands_on.value = "surfaces"
+    app.scene.handle_ray(None, np.array([3.0, 4.0, 50.0]), DOWN)  # the point-mass floor tile, top at z = -0.01
+    np.testing.assert_allclose(app.sketch.spec.strokes[0].points[1], (3.0, 4.0, -0.01), atol=1e-9)
+
+
+def test_regions_blobs_weights_and_subtraction(app):
+    app.sketch.tool.value = "region"
+    app.sketch.size.value = (10.0, 10.0, 1.0)
+    click(app, 0, 0)
+    app.sketch.stroke.value = "(none)"  # controls now set up the next stroke instead of editing the box
+    app.sketch.shape.value = "sphere"
+    app.sketch.size.value = (3.0, 0.0, 0.0)
+    app.sketch.subtract.value = True
+    click(app, 0.5, 8)
+    box, region = app.sketch.spec.strokes
+    assert box.shape == "box" and not box.subtract
+    assert isinstance(region, Region) and region.subtract and region.shape == "sphere"
+    click(app, 0, 0)  # on the box's centre handle: selects it rather than adding a stroke
+    assert app.sketch.selected == 0 and len(app.sketch.spec.strokes) == 2
+    app.sketch.stroke.value = "(none)"
+    app.sketch.tool.value = "blob"
+    app.sketch.std.value = 0.5
+    click(app, 30, 30)
+    app.sketch.weight.value = 0.25
+    assert app.sketch.spec.strokes[2].weight == 0.25
+    samples = app.sketch.preview
+    assert (np.linalg.norm(samples - [0.5, 8], axis=1) > 3 - 1e-9).all()
+
+
+def test_drag_delete_undo_redo(app):
+    for x, y in [(0, 0), (10, 0), (20, 5)]:
+        click(app, x, y)
+    click(app, 10, 0)  # picks the middle control point
+    assert app.sketch.selected_point == 1 and app.sketch._gizmo is not None
+    app.sketch.move_selected(np.array([10.0, 7.0, 0.0]))
+    assert app.sketch.spec.strokes[0].points[1][:2] == (10.0, 7.0)
+    press(app.sketch.delete_point)
+    assert len(app.sketch.spec.strokes[0].points) == 2
+    press(app.sketch.undo_button)
+    assert len(app.sketch.spec.strokes[0].points) == 3
+    press(app.sketch.redo_button)
+    assert len(app.sketch.spec.strokes[0].points) == 2
+    press(app.sketch.delete_stroke)
+    assert not app.sketch.spec.strokes
+
+
+@pytest.mark.parametrize("draw, message", [
+    (lambda app: click(app, 1, 1), "at least 2"),
+    (lambda app: (setattr(app.sketch.tool, "value", "region"), setattr(app.sketch.size, "value", (4.0, 0.0, 1.0)),
+                  click(app, 0, 0)), "zero volume"),
+    (lambda app: (setattr(app.sketch.tool, "value", "region"), click(app, 0, 0),
+                  setattr(app.sketch.stroke, "value", "(none)"), setattr(app.sketch.subtract, "value", True),
+                  setattr(app.sketch.shape, "value", "sphere"), setattr(app.sketch.size, "value", (50.0, 0.0, 0.0)),
+                  click(app, 20, 20)), "nothing is left"),
+])
+def test_bad_sketches_notify_and_keep_the_target(app, draw, message):
+    before = app.target
+    draw(app)
+    press(app.sketch.use_button)
+    assert message in last_notice(app)
+    assert app.target is before
+
+
+@pytest.mark.parametrize("count", [0, MAX_SAMPLES + 1])
+def test_sample_count_out_of_range_notifies(app, count):
+    click(app, 0, 0)
+    click(app, 10, 10)
+    app.sketch.samples.value = count
+    assert "sample count" in last_notice(app)
+    press(app.sketch.use_button)
+    assert "sample count" in last_notice(app) and app.target.name == "infinity"
+
+
+def test_save_reopen_and_edit_a_drawn_target(app, tmp_path):
+    for x, y in [(0, 0), (10, 5), (20, 0)]:
+        click(app, x, y)
+    press(app.sketch.use_button)
+    app.targets.name.value = "my-curve"
+    press(app.targets.save)
+    path = tmp_path / "targets" / "my-curve.npz"
+    assert load_target_file(path).sketch is not None
+    press(app.sketch.clear_button)
+    assert not app.sketch.spec.strokes
+    press(app.targets.load_scripted)
+    assert app.target.name == app.targets.scripted.value
+    assert "my-curve" in app.targets.saved.options
+    app.targets.saved.value = "my-curve"
+    press(app.targets.open_saved)
+    assert app.target.name == "my-curve"
+    assert len(app.sketch.spec.strokes[0].points) == 3  # editable again
+
+
+def test_bad_names_and_uploads_notify_and_touch_nothing(app, tmp_path):
+    app.targets.name.value = "../escape"
+    press(app.targets.save)
+    assert "invalid target name" in last_notice(app)
+    assert not (tmp_path / "escape.npz").exists() and not (tmp_path / "targets").exists()
+    before = app.target
+    app.targets.upload_bytes(None, "big.npz", b"\0" * (MAX_FILE_BYTES + 1))
+    assert "limit" in last_notice(app)
+    app.targets.upload_bytes(None, "junk.npz", b"not a zip file")
+    assert "not a valid .npz" in last_notice(app)
+    buffer = io.BytesIO()
+    np.savez(buffer, samples=np.zeros((50, 3)), env=np.array("point-mass"))
+    app.targets.upload_bytes(None, "wide.npz", buffer.getvalue())
+    assert "columns" in last_notice(app)
+    assert app.target is before
+
+
+def test_upload_a_target_file(app):
+    target = make_scripted("spiral")
+    app.targets.upload_bytes(None, "spiral.npz", target.to_bytes())
+    assert app.target.name == "spiral" and len(app.target.samples) == len(target.samples)
+
+
+def test_divergence_dropdown_redraws_the_reward_shape(app):
+    app.runs.divergence.value = "fkl"
+    x, y = app.runs.reward_plot.data
+    np.testing.assert_allclose(x, LOGITS)
+    np.testing.assert_allclose(y, reward_curve("fkl"))
+    assert "forward KL" in app.runs.divergence_label.content
+
+
+def test_start_needs_a_budget(app):
+    app.runs.minutes.value = 0
+    app.runs.env_steps.value = 0
+    press(app.runs.start_button)
+    assert "budget" in last_notice(app) and not app.store.runs()
+
+
+def fake_run(store: RunStore, state: str = "running"):
+    """A run folder as a trainer would leave it, without training."""
+    target = make_scripted("infinity", n=500)
+    run = create_run(store, preset_config("fast", "point-mass", env_steps=10_000).to_json(), target)
+    run.write_status(state, env_steps=4000, wall_s=10.0, pid=None)
+    run.append_metrics({"env_steps": 2000, "precision": 0.2, "recall": 0.1, "chamfer": 5.0, "disc_loss": 1.3,
+                        "mean_reward": -1.0})
+    run.append_metrics({"env_steps": 4000, "precision": 0.5, "recall": 0.4, "chamfer": 2.0, "disc_loss": 1.1,
+                        "mean_reward": -0.5})
+    rng = np.random.default_rng(0)
+    run.save_marginal(4000, rng.normal(size=(2000, 2)), rng.normal(size=(4, 120, 2)), keep_snapshot=False)
+    return run
+
+
+def test_run_list_monitor_overlay_and_compare_table(app):
+    run = fake_run(app.store, "stopped")
+    other = fake_run(app.store, "finished")
+    app.monitor.poll()
+    assert set(app.runs.rows) == {run.run_id, other.run_id}  # runs from before the studio started
+    row = app.runs.rows[run.run_id]
+    assert "stopped" in row.line.content and row.progress.value == 40.0 and not row.resume.disabled
+    row.show.value = True
+    app.runs.rows[other.run_id].show.value = True
+    app.monitor.poll()
+    assert app.monitor.overlay_updates == 2
+    assert len(app.monitor.overlays[run.run_id].clouds["position"].points) == 2000
+    app.monitor.poll()
+    assert app.monitor.overlay_updates == 2  # unchanged snapshots send nothing
+    assert run.run_id in app.monitor.table.content and other.run_id in app.monitor.table.content
+    app.monitor.focus(run.run_id)
+    app.monitor.poll()
+    x, precision, recall = app.monitor.plots["match"].data
+    np.testing.assert_allclose(x, [2000, 4000])
+    np.testing.assert_allclose(precision, [0.2, 0.5])
+    run.save_marginal(6000, np.zeros((3000, 2)), np.zeros((2, 120, 2)), keep_snapshot=False)
+    app.monitor.poll(full=False)
+    assert len(app.monitor.overlays[run.run_id].clouds["position"].points) == 3000
+    row.show.value = False
+    assert run.run_id not in app.monitor.overlays
+
+
+def test_unavailable_env_is_left_out_of_the_dropdown(tmp_path, monkeypatch):
+    import smm_studio.studio.app as studio_app
+
+    real = studio_app.env_availability
+
+    def without_pusher():
+        out = real()
+        out["pusher-draw"] = "ImportError: No module named 'mujoco'"
+        return out
+
+    monkeypatch.setattr(studio_app, "env_availability", without_pusher)
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        studio = build_app(server, tmp_path / "runs", tmp_path / "targets")
+        studio.monitor.close()
+        assert "pusher-draw" not in studio.env.options and "point-mass" in studio.env.options
+        assert not studio.switch_env(None, "no-such-env")
+        assert "Cannot open env" in last_notice(studio) and studio.env.value == "point-mass"
+        studio.close()
+    finally:
+        server.stop()
+
+
+def test_fetch_push_template_builds_the_paper_target_in_the_ui(app):
+    pytest.importorskip("mujoco")
+    assert app.switch_env(None, "fetch-push")
+    assert app.sketch.template.visible
+    press(app.sketch.template)
+    press(app.sketch.use_button)
+    target = app.target
+    assert target.name == "sketch" and target.env == "fetch-push" and target.samples.shape == (10_000, 4)
+    gap = np.linalg.norm(target.samples[:, 2:] - target.samples[:, :2], axis=1)
+    assert gap.min() >= 0.04 - 1e-9 and gap.max() <= 0.06 + 1e-9

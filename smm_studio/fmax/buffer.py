@@ -32,6 +32,12 @@ class ReplayBuffer:
         idx = torch.randint(0, self.size, (batch_size,), generator=generator)
         return {key: value[idx] for key, value in self.data.items()}
 
+    def sample_recent(self, batch_size: int, recent: int) -> dict[str, torch.Tensor]:
+        """A minibatch from the newest `recent` transitions only (near on-policy, for the discriminator)."""
+        recent = min(recent, self.size)
+        idx = (self.pos - 1 - torch.randint(0, recent, (batch_size,))) % self.capacity
+        return {key: value[idx] for key, value in self.data.items()}
+
     def state_dict(self) -> dict:
         return {"data": {k: v[: self.size].clone() for k, v in self.data.items()}, "pos": self.pos, "size": self.size}
 

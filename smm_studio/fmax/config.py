@@ -42,6 +42,9 @@ class TrainConfig:
     disc_lr: float = 3e-4
     grad_pen_weight: float = 1.0
     logit_clamp: float = 10.0
+    disc_recent_steps: int | None = 1920
+    """Discriminator negatives come from this many newest transitions (None: the whole buffer), so the logit
+    tracks the current policy's marginal even when SAC replays older data."""
     initial_disc_updates: int = 200
     """Discriminator-only updates before the first SAC update."""
     # SAC
@@ -87,6 +90,8 @@ class TrainConfig:
             raise UserError(f"--env-steps must be >= 1, got {self.env_steps}")
         if not 0 < self.gamma < 1 or not 0 < self.tau <= 1:
             raise UserError("gamma must be in (0, 1) and tau in (0, 1]")
+        if self.disc_recent_steps is not None and self.disc_recent_steps < 1:
+            raise UserError(f"disc-recent-steps must be >= 1, got {self.disc_recent_steps}")
         if self.temperature <= 0:
             raise UserError(f"temperature must be > 0, got {self.temperature}")
         if self.grad_pen_weight < 0:
@@ -124,7 +129,7 @@ PAPER_SCHEDULES: dict[str, dict] = {
                        sac_batch=800, buffer_size=50_000, warmup_steps=10_000, grad_pen_weight=1.0,
                        reward_scale=1.0, hidden=(256, 256, 256)),
 }
-PAPER_COMMON = dict(temperature=1.0, auto_temperature=False, lr=3e-4, disc_lr=3e-4, tau=0.005, gamma=0.99,
+PAPER_COMMON = dict(disc_recent_steps=None, temperature=1.0, auto_temperature=False, lr=3e-4, disc_lr=3e-4, tau=0.005, gamma=0.99,
                     initial_disc_updates=1000, num_envs=1, eval_deterministic=True)
 
 # Tuned on this project's 2-core CPU target (see README "Presets").

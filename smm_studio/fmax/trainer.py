@@ -172,7 +172,8 @@ class Trainer:
         stats: dict[str, torch.Tensor] = {}
         targets = agent.target_samples
         for _ in range(disc_updates):
-            policy = agent.buffer.sample(cfg.disc_batch)["next_features"]
+            policy = (agent.buffer.sample(cfg.disc_batch) if cfg.disc_recent_steps is None else
+                      agent.buffer.sample_recent(cfg.disc_batch, cfg.disc_recent_steps))["next_features"]
             target = targets[torch.randint(0, len(targets), (cfg.disc_batch,))]
             stats = agent.disc_trainer.update(target, policy)
         agent.counters["disc_updates"] += disc_updates

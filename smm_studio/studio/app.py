@@ -68,6 +68,10 @@ class StudioApp:
             if self.view is not None and self.env.value != self.view.name:
                 self.switch_env(event.client, self.env.value)
 
+        @server.on_client_connect
+        def _(client: viser.ClientHandle) -> None:
+            self.frame_camera(client)
+
         self.switch_env(None, DEFAULT_ENV)
         self.monitor.start()
 
@@ -99,7 +103,19 @@ class StudioApp:
             self.sketch.reset(view, spec)
             self.set_target(target)
             self.server.scene.set_up_direction("+z")
+            for c in self.server.get_clients().values():
+                self.frame_camera(c)
             return True
+
+    def frame_camera(self, client: viser.ClientHandle) -> None:
+        """Look at the env's drawing space from above and in front, so the drawing plane fills the view."""
+        if self.view is None:
+            return
+        centre = (self.view.low + self.view.high) / 2
+        distance = self.view.scale * 0.9
+        with client.atomic():
+            client.camera.position = tuple(centre + distance * np.array([0.0, -0.55, 0.85]))
+            client.camera.look_at = tuple(centre)
 
     def set_target(self, target: Target, spec: SketchSpec | None = None) -> None:
         """Make `target` current (switching env when it is for another); a given sketch goes into the editor."""

@@ -127,9 +127,9 @@ def cmd_train(args) -> int:
         for key in overrides:
             if key not in fields:
                 raise UserError(f"--set: unknown config field {key!r}")
-        config = preset_config(args.preset, target.env, target_name=target_name, divergence=args.divergence,
-                               horizon=target.horizon, seed=args.seed, minutes=args.minutes,
-                               env_steps=args.env_steps, **overrides)
+        fields_from_args = dict(target_name=target_name, divergence=args.divergence, horizon=target.horizon,
+                                seed=args.seed, minutes=args.minutes, env_steps=args.env_steps)
+        config = preset_config(args.preset, target.env, **(fields_from_args | overrides))
         if config.minutes is None and config.env_steps is None:
             config.minutes = 5.0
         try:

@@ -58,6 +58,10 @@ class TrainConfig:
     auto_temperature: bool = False
     temperature: float = 0.1
     """Fixed SAC temperature (with reward_scale, as the paper); the initial value when auto_temperature."""
+    temperature_final: float | None = None
+    """With a fixed temperature: decay it towards this value (explore broadly first, then tighten the match)."""
+    temperature_halflife_steps: int = 50_000
+    """Env steps over which the gap to temperature_final halves."""
     target_entropy_per_dim: float = -1.0
     # bookkeeping
     eval_every_steps: int = 9600
@@ -92,8 +96,10 @@ class TrainConfig:
             raise UserError("gamma must be in (0, 1) and tau in (0, 1]")
         if self.disc_recent_steps is not None and self.disc_recent_steps < 1:
             raise UserError(f"disc-recent-steps must be >= 1, got {self.disc_recent_steps}")
-        if self.temperature <= 0:
-            raise UserError(f"temperature must be > 0, got {self.temperature}")
+        if self.temperature <= 0 or (self.temperature_final is not None and self.temperature_final <= 0):
+            raise UserError("temperature and temperature-final must be > 0")
+        if self.temperature_halflife_steps < 1:
+            raise UserError(f"temperature-halflife-steps must be >= 1, got {self.temperature_halflife_steps}")
         if self.grad_pen_weight < 0:
             raise UserError(f"grad-pen-weight must be >= 0, got {self.grad_pen_weight}")
         if self.num_envs > self.steps_per_iter:

@@ -167,8 +167,15 @@ class Trainer:
             obs = env.reset() if truncated else next_obs
         return obs
 
+    def scheduled_temperature(self) -> float:
+        cfg = self.config
+        decay = 0.5 ** (self.agent.counters["env_steps"] / cfg.temperature_halflife_steps)
+        return cfg.temperature_final + (cfg.temperature - cfg.temperature_final) * decay
+
     def train_phase(self, disc_updates: int) -> dict[str, torch.Tensor]:
         agent, cfg = self.agent, self.config
+        if cfg.temperature_final is not None and not cfg.auto_temperature:
+            agent.sac.log_alpha.data.fill_(np.log(self.scheduled_temperature()))
         stats: dict[str, torch.Tensor] = {}
         targets = agent.target_samples
         for _ in range(disc_updates):

@@ -1,0 +1,53 @@
+"""The CLI's happy path end to end: train a tiny run, evaluate it, read what eval wrote."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+
+TINY = ["--set", "warmup_steps=960", "--set", "eval_every_steps=960", "--set", "initial_disc_updates=5",
+        "--set", "num_envs=8", "--set", "steps_per_iter=480", "--set", "sac_updates_per_iter=10"]
+
+
+def smm(*args, check=True):
+    result = subprocess.run([sys.executable, "-m", "smm_studio", *map(str, args)], capture_output=True, text=True,
+                            timeout=300)
+    if check:
+        assert result.returncode == 0, result.stderr
+    return result
+
+
+def test_train_then_eval_writes_states_metrics_and_plot(tmp_path):
+    run_dir = tmp_path / "run"
+    smm("train", "--env", "point-mass", "--target", "infinity", "--divergence", "js", "--seed", "1",
+        "--env-steps", "2880", "--run-dir", run_dir, "--no-progress", *TINY)
+    rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    assert rows[-1]["env_steps"] >= 2880
+    config = json.loads((run_dir / "config.json").read_text())
+    assert (config["divergence"], config["seed"], config["horizon"], config["num_envs"]) == ("js", 1, 120, 8)
+
+    result = smm("eval", run_dir, "--episodes", "7", "--json")
+    metrics = json.loads(result.stdout.strip().splitlines()[-1])
+    assert {"precision", "recall", "chamfer", "kl_policy_target", "kl_target_policy"} <= set(metrics)
+    assert metrics["deterministic"] is False
+    with np.load(run_dir / "eval" / "states.npz", allow_pickle=False) as states:
+        assert states["features"].shape == (7 * 120, 2)
+    assert (run_dir / "eval" / "marginal.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+    deterministic = json.loads(smm("eval", run_dir, "--episodes", "3", "--deterministic", "--json").stdout)
+    assert deterministic["deterministic"] is True and deterministic["episodes"] == 3
+
+
+def test_resume_extends_a_finished_run(tmp_path):
+    run_dir = tmp_path / "run"
+    smm("train", "--target", "infinity", "--env-steps", "1920", "--run-dir", run_dir, "--no-progress", *TINY)
+    smm("train", "--run-dir", run_dir, "--resume", "--env-steps", "3840", "--no-progress")
+    steps = [json.loads(line)["env_steps"] for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    assert steps == sorted(set(steps)) and steps[-1] >= 3840
+
+
+def test_help_lists_every_command():
+    out = smm("--help").stdout
+    for command in ("train", "eval", "render", "targets", "serve"):
+        assert command in out

@@ -1,0 +1,78 @@
+"""Short f-MAX training runs, judged by measured match metrics (budgets in env steps, never seconds)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from smm_studio.fmax.config import preset_config
+from smm_studio.fmax.trainer import Trainer, load_agent, rollout_features
+from smm_studio.metrics import match_metrics
+from smm_studio.runs import RunStore
+from smm_studio.runs.launch import create_run
+from smm_studio.targets import Target
+
+FAST = dict(num_envs=8, steps_per_iter=480, warmup_steps=960, eval_every_steps=2400, initial_disc_updates=50,
+            disc_recent_steps=960, checkpoint_every_s=1e9, eval_episodes=16)
+
+
+def blob_target(centre=(6.0, 0.0), std=0.7, horizon=40) -> Target:
+    samples = np.random.default_rng(0).normal(centre, std, size=(2000, 2))
+    return Target(samples=samples, feature_names=("x", "y"), env="point-mass", horizon=horizon, name="blob")
+
+
+def train_blob(tmp_path, divergence: str, env_steps: int = 19_200):
+    config = preset_config("fast", "point-mass", divergence=divergence, horizon=40, target_name="blob",
+                           env_steps=env_steps, **FAST)
+    run = create_run(RunStore(tmp_path), config.to_json(), blob_target())
+    Trainer(run).train()
+    return run
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("divergence", ["rkl", "fkl", "js"])
+def test_training_moves_the_state_marginal_onto_the_target(tmp_path, divergence):
+    run = train_blob(tmp_path, divergence)
+    rows = run.metrics()
+    assert [r["env_steps"] for r in rows] == sorted(r["env_steps"] for r in rows)
+    first, last = rows[0], rows[-1]
+    # Starting near the origin, 6 units from the blob: the match must improve by a wide margin.
+    assert last["chamfer"] < 0.5 * first["chamfer"]
+    assert last["precision"] > first["precision"] + 0.3
+    assert last["kl_policy_target"] < first["kl_policy_target"] - 1.0
+    assert run.status()["state"] == "finished"
+
+
+def test_run_folder_has_everything_and_reloads(tmp_path):
+    run = train_blob(tmp_path, "rkl", env_steps=4800)
+    assert (run.path / "config.json").is_file() and (run.path / "target.npz").is_file()
+    rows = run.metrics()
+    assert rows and {"env_steps", "sac_updates", "disc_updates", "wall_s", "precision", "recall", "chamfer",
+                     "kl_policy_target", "kl_target_policy", "disc_loss", "mean_reward"} <= set(rows[-1])
+    marginal = run.latest_marginal()
+    assert marginal["features"].shape[1] == 2 and marginal["rollouts"].shape[1:] == (40, 2)
+    agent = load_agent(run.path)
+    assert agent.counters["env_steps"] == rows[-1]["env_steps"]
+    # The reloaded policy acts exactly as the trained one did: same deterministic rollout twice.
+    a = rollout_features(agent, 4, deterministic=True, seed=1)
+    b = rollout_features(load_agent(run.path), 4, deterministic=True, seed=1)
+    np.testing.assert_array_equal(a, b)
+    json.loads((run.path / "status.json").read_text())
+
+
+def test_rewards_are_recomputed_from_the_current_discriminator(tmp_path):
+    config = preset_config("fast", "point-mass", horizon=40, target_name="blob", env_steps=960, **FAST)
+    run = create_run(RunStore(tmp_path), config.to_json(), blob_target())
+    trainer = Trainer(run)
+    obs = trainer.env.reset(seed=0)
+    trainer.collect(obs, 960, random=True)
+    features = trainer.agent.buffer.data["next_features"][:256]
+    before = trainer.agent.rewards(features).clone()
+    trainer.train_phase(disc_updates=20)
+    assert not np.allclose(before.numpy(), trainer.agent.rewards(features).numpy())
+
+
+def test_eval_metrics_of_the_target_itself_are_perfect():
+    samples = blob_target().samples
+    m = match_metrics(samples, samples + 0.01, radius=0.5)
+    assert m["precision"] == 1.0 and m["recall"] == 1.0

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import importlib.util
 import io
+import math
 import os
 import tempfile
 import zipfile
@@ -54,14 +55,24 @@ class Target:
     def save(self, path: str | os.PathLike) -> Path:
         """Write atomically (temp file, then rename): a crash never leaves a half-written target behind."""
         path = Path(path)
-        atomic_write_bytes(path, self.to_bytes())
+        try:
+            atomic_write_bytes(path, self.to_bytes())
+        except (IsADirectoryError, NotADirectoryError, FileExistsError, PermissionError) as exc:
+            # The path is the user's choice (`targets make --out`, a studio name): say why it cannot be written.
+            raise UserError(f"cannot write target file {str(path)!r}: {exc.strerror}") from None
         return path
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Temp file in the same folder, fsync, rename, fsync the folder: a crash at any point leaves either the old
+    file or the new one (plus, at worst, a `.NAME.*.tmp` leftover)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        # mkstemp makes 0600 files; give the result ordinary permissions under the user's umask.
+        umask = os.umask(0)
+        os.umask(umask)
+        os.fchmod(fd, 0o666 & ~umask)
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
@@ -70,6 +81,11 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+    dir_fd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(dir_fd)  # makes the rename itself durable
+    finally:
+        os.close(dir_fd)
 
 
 def validate(target: Target) -> None:
@@ -110,11 +126,64 @@ def validate(target: Target) -> None:
     target.feature_names = tuple(target.feature_names)
 
 
-def _read_str(archive, key: str) -> str:
-    value = archive[key]
+def _read_str(arrays: dict[str, np.ndarray], key: str) -> str:
+    value = arrays[key]
     if value.dtype.kind != "U" or value.ndim != 0:
         raise UserError(f"target field {key!r} must be a single string, got dtype {value.dtype} shape {value.shape}")
     return str(value)
+
+
+_FIELDS = ("samples", "env", "feature_names", "horizon", "sketch")
+
+
+def _read_member(archive: zipfile.ZipFile, member: str, key: str, name: str) -> np.ndarray:
+    """One .npy member, refusing object dtypes and any size beyond the file limit before allocating it: the zip's
+    declared size bounds what is decompressed (a zip bomb stops there) and the header's shape is checked against
+    the bytes actually present (a 16-byte member cannot claim a 16 TiB array)."""
+    info = archive.getinfo(member)
+    if info.file_size > MAX_FILE_BYTES:
+        raise UserError(f"array {key!r} in target file {name!r} unpacks to {info.file_size / 2**20:.0f} MiB; "
+                        f"the limit is {MAX_FILE_BYTES // 2**20} MiB")
+    raw = io.BytesIO(archive.read(info))
+    version = np.lib.format.read_magic(raw)
+    if version == (1, 0):
+        shape, _, dtype = np.lib.format.read_array_header_1_0(raw)
+    elif version == (2, 0):
+        shape, _, dtype = np.lib.format.read_array_header_2_0(raw)
+    else:
+        raise ValueError(f"unsupported .npy format version {version}")
+    if dtype.hasobject:
+        raise UserError(f"array {key!r} in target file {name!r} holds pickled Python objects; only numbers and "
+                        f"strings are accepted")
+    if math.prod(shape) * dtype.itemsize > len(raw.getbuffer()) - raw.tell():
+        raise ValueError(f"array {key!r} is truncated")
+    raw.seek(0)
+    return np.lib.format.read_array(raw, allow_pickle=False)
+
+
+def _read_arrays(data: bytes, name: str) -> dict[str, np.ndarray]:
+    """The target fields present in a .npz file's bytes."""
+    if data.startswith(b"\x93NUMPY"):
+        raise UserError(f"target file {name!r} is a single .npy array; a .npz with a 'samples' array is needed")
+    try:
+        archive = zipfile.ZipFile(io.BytesIO(data))
+    except Exception as exc:  # zipfile raises many kinds on corrupt input; any of them means "not an archive"
+        raise UserError(f"target file {name!r} is not a valid .npz archive ({exc.__class__.__name__})") from None
+    with archive:
+        members = {m[: -len(".npy")]: m for m in archive.namelist() if m.endswith(".npy")}
+        if "samples" not in members:
+            raise UserError(f"target file {name!r} has no 'samples' array (found: {sorted(members)})")
+        arrays = {}
+        for key in _FIELDS:
+            if key in members:
+                try:
+                    arrays[key] = _read_member(archive, members[key], key, name)
+                except UserError:
+                    raise
+                except Exception as exc:  # corrupt zip members and .npy headers surface as many exception kinds
+                    raise UserError(f"target file {name!r} has an unreadable array {key!r} "
+                                    f"({exc.__class__.__name__}: {exc})") from None
+    return arrays
 
 
 def target_from_bytes(data: bytes, name: str = "upload", env: str | None = None) -> Target:
@@ -123,48 +192,36 @@ def target_from_bytes(data: bytes, name: str = "upload", env: str | None = None)
         raise UserError(f"target file {name!r} is empty (0 bytes)")
     if len(data) > MAX_FILE_BYTES:
         raise UserError(f"target file {name!r} is {len(data) / 2**20:.1f} MiB; the limit is {MAX_FILE_BYTES // 2**20} MiB")
-    try:
-        archive = np.load(io.BytesIO(data), allow_pickle=False)
-    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
-        raise UserError(f"target file {name!r} is not a valid .npz archive ({exc.__class__.__name__})") from None
-    if not isinstance(archive, np.lib.npyio.NpzFile):
-        raise UserError(f"target file {name!r} is a single .npy array; a .npz with a 'samples' array is needed")
-    with archive:
-        try:
-            if "samples" not in archive.files:
-                raise UserError(f"target file {name!r} has no 'samples' array (found: {archive.files})")
-            samples = archive["samples"]
-            file_env = _read_str(archive, "env") if "env" in archive.files else None
-            if file_env is None and env is None:
-                raise UserError(f"target file {name!r} does not say which env it is for (no 'env' field)")
-            if file_env is not None and env is not None and file_env != env:
-                raise UserError(f"target file {name!r} is for env {file_env!r}, not {env!r}")
-            env = file_env or env
-            spec = get_spec(env)
-            if "feature_names" in archive.files:
-                names = archive["feature_names"]
-                if names.dtype.kind != "U" or names.ndim != 1:
-                    raise UserError(f"target field 'feature_names' must be a 1-D string array in {name!r}")
-                feature_names = tuple(str(s) for s in names)
-            else:
-                feature_names = spec.feature_names
-            horizon = spec.default_horizon
-            if "horizon" in archive.files:
-                h = archive["horizon"]
-                if h.dtype.kind not in "iu" or h.ndim != 0:
-                    raise UserError(f"target field 'horizon' must be one integer in {name!r}")
-                horizon = int(h)
-            sketch = _read_str(archive, "sketch") if "sketch" in archive.files else None
-        except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
-            # Object arrays (pickles) and corrupt members surface here, on first access.
-            raise UserError(f"target file {name!r} has an unreadable or pickled array ({exc})") from None
-    return Target(samples=samples, feature_names=feature_names, env=env, horizon=horizon, name=name, sketch=sketch)
+    arrays = _read_arrays(data, name)
+    file_env = _read_str(arrays, "env") if "env" in arrays else None
+    if file_env is None and env is None:
+        raise UserError(f"target file {name!r} does not say which env it is for (no 'env' field)")
+    if file_env is not None and env is not None and file_env != env:
+        raise UserError(f"target file {name!r} is for env {file_env!r}, not {env!r}")
+    env = file_env or env
+    spec = get_spec(env)
+    if "feature_names" in arrays:
+        names = arrays["feature_names"]
+        if names.dtype.kind != "U" or names.ndim != 1:
+            raise UserError(f"target field 'feature_names' must be a 1-D string array in {name!r}")
+        feature_names = tuple(str(s) for s in names)
+    else:
+        feature_names = spec.feature_names
+    horizon = spec.default_horizon
+    if "horizon" in arrays:
+        h = arrays["horizon"]
+        if h.dtype.kind not in "iu" or h.ndim != 0:
+            raise UserError(f"target field 'horizon' must be one integer in {name!r}")
+        horizon = int(h)
+    sketch = _read_str(arrays, "sketch") if "sketch" in arrays else None
+    return Target(samples=arrays["samples"], feature_names=feature_names, env=env, horizon=horizon, name=name,
+                  sketch=sketch)
 
 
 def load_target_file(path: str | os.PathLike, env: str | None = None) -> Target:
     path = Path(path)
     if not path.is_file():
-        raise UserError(f"target file {str(path)!r} does not exist")
+        raise UserError(f"target file {str(path)!r} " + ("is not a file" if path.exists() else "does not exist"))
     size = path.stat().st_size
     if size > MAX_FILE_BYTES:
         raise UserError(f"target file {str(path)!r} is {size / 2**20:.1f} MiB; the limit is {MAX_FILE_BYTES // 2**20} MiB")

@@ -14,22 +14,40 @@ from pathlib import Path
 
 import torch
 
+from smm_studio import UserError
 from smm_studio.targets import atomic_write_bytes
 
 KEEP = 2
+
+
+def _hash_path(path: Path) -> Path:
+    return path.with_suffix(".sha256")
 
 
 def save_checkpoint(directory: Path, env_steps: int, state: dict) -> Path:
     buffer = io.BytesIO()
     torch.save(state, buffer)
     data = buffer.getvalue()
+    directory.mkdir(parents=True, exist_ok=True)
+    for leftover in directory.glob(".ckpt_*.tmp"):  # temp files of writes that a crash interrupted
+        leftover.unlink(missing_ok=True)
     path = directory / f"ckpt_{env_steps:012d}.pt"
     atomic_write_bytes(path, data)
-    atomic_write_bytes(path.with_suffix(".sha256"), hashlib.sha256(data).hexdigest().encode())
-    for old in checkpoint_paths(directory)[:-KEEP]:
-        old.unlink(missing_ok=True)
-        old.with_suffix(".sha256").unlink(missing_ok=True)
+    atomic_write_bytes(_hash_path(path), hashlib.sha256(data).hexdigest().encode())
+    _prune(directory, path)
     return path
+
+
+def _prune(directory: Path, newest: Path) -> None:
+    """Keep `newest` and the KEEP - 1 hashed checkpoints before it. One with more env steps than `newest` can only
+    be a damaged one that a resume skipped; it goes too, or the next resume would try it first again, and a stale
+    unhashed file must not take the place of a good older one."""
+    older = [p for p in checkpoint_paths(directory) if p.name < newest.name and _hash_path(p).is_file()]
+    keep = {newest, *older[len(older) - (KEEP - 1):]}
+    for path in checkpoint_paths(directory):
+        if path not in keep:
+            path.unlink(missing_ok=True)
+            _hash_path(path).unlink(missing_ok=True)
 
 
 def checkpoint_paths(directory: Path) -> list[Path]:
@@ -40,22 +58,32 @@ def checkpoint_paths(directory: Path) -> list[Path]:
 def _verified(path: Path) -> dict | None:
     try:
         data = path.read_bytes()
-        expected = path.with_suffix(".sha256").read_text().strip()
-    except OSError:
+        expected = _hash_path(path).read_text().strip()
+    except (OSError, UnicodeDecodeError):
         return None
     if hashlib.sha256(data).hexdigest() != expected:
         return None
     try:
-        return torch.load(io.BytesIO(data), weights_only=True)
+        # weights_only: tensors and plain containers only, so a crafted file cannot run code when loaded.
+        state = torch.load(io.BytesIO(data), weights_only=True)
     except Exception:  # a hash match but unloadable file means a format problem; treat it as corrupt too
         return None
+    return state if isinstance(state, dict) else None
 
 
 def load_latest_checkpoint(directory: Path) -> tuple[Path, dict] | None:
-    """The newest checkpoint that verifies, skipping (and reporting on stderr) any that do not."""
+    """The newest checkpoint that verifies (None when there is none at all). Damaged ones are skipped with a warning
+    on stderr; when every one is damaged this raises rather than let a resume silently start over."""
+    skipped = []
     for path in reversed(checkpoint_paths(directory)):
         state = _verified(path)
         if state is not None:
+            if skipped:
+                print(f"warning: skipped incomplete or corrupted checkpoint(s) {', '.join(skipped)}; "
+                      f"using {path.name}", file=sys.stderr)
             return path, state
-        print(f"warning: checkpoint {path.name} is incomplete or corrupted; trying an older one", file=sys.stderr)
+        skipped.append(path.name)
+    if skipped:
+        raise UserError(f"every checkpoint in {str(directory)!r} is incomplete or corrupted ({', '.join(skipped)}); "
+                        f"delete them to start the run over")
     return None

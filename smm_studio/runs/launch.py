@@ -8,17 +8,24 @@ import subprocess
 import sys
 from pathlib import Path
 
+from smm_studio import UserError
 from smm_studio.runs.store import Run, RunStore, pid_alive, safe_name
 from smm_studio.targets import Target
 
 
 def create_run(store: RunStore, config: dict, target: Target, run_id: str | None = None) -> Run:
     """A new run folder holding its config and its own copy of the target; nothing is started."""
-    run_id = safe_name(run_id, "run name") if run_id else store.new_run_id(
+    # `is None`, not falsiness: an empty name (from `--run-dir /` or `.`) is refused, not replaced by a new one.
+    run_id = safe_name(run_id, "run name") if run_id is not None else store.new_run_id(
         config["env"], config["divergence"], config["target_name"]
     )
     run = store.run(run_id)
-    run.path.mkdir(parents=True, exist_ok=False)
+    if run.path.exists() and (not run.path.is_dir() or any(run.path.iterdir())):
+        raise UserError(f"run folder {str(run.path)!r} already exists and is not empty; choose a new or empty folder")
+    try:
+        run.path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"cannot create run folder {str(run.path)!r}: {exc.strerror}") from None
     run.write_target(target)
     run.write_config(config)
     run.write_status("created", env_steps=0)

@@ -30,7 +30,8 @@ _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$")
 
 def safe_name(name: str, what: str = "name") -> str:
     """A run or target name that cannot escape its folder (no separators, no leading dot, no '..')."""
-    if not _NAME_RE.match(name) or ".." in name:
+    # fullmatch: with match, "$" also accepts a trailing newline.
+    if not isinstance(name, str) or not _NAME_RE.fullmatch(name) or ".." in name:
         raise UserError(
             f"invalid {what} {name!r}: use 1-100 letters, digits, '.', '_' or '-', starting with a letter or digit"
         )
@@ -161,9 +162,11 @@ class Run:
 
     # metrics
     def append_metrics(self, row: dict) -> None:
-        # One short line per append: a crash can at worst leave one torn last line, which metrics() skips.
-        with open(self.metrics_path, "a") as f:
-            f.write(json.dumps(row) + "\n")
+        # One short line per append: a crash can at worst leave one torn last line, which metrics() skips; the
+        # next append starts on a fresh line so that the torn fragment does not swallow it.
+        with open(self.metrics_path, "a+b") as f:
+            torn = f.tell() > 0 and os.pread(f.fileno(), 1, f.tell() - 1) != b"\n"
+            f.write((("\n" if torn else "") + json.dumps(row) + "\n").encode())
             f.flush()
             os.fsync(f.fileno())
 
@@ -171,11 +174,13 @@ class Run:
         if not self.metrics_path.is_file():
             return []
         rows = []
-        for line in self.metrics_path.read_text().splitlines():
+        for line in self.metrics_path.read_text(errors="replace").splitlines():
             try:
-                rows.append(json.loads(line))
+                row = json.loads(line)
             except json.JSONDecodeError:
                 continue
+            if isinstance(row, dict):
+                rows.append(row)
         return rows
 
     def truncate_metrics(self, env_steps: int) -> None:

@@ -44,7 +44,8 @@ class SketchPanel:
         self.preview: np.ndarray | None = None  # the last good samples
         self.preview_error: str | None = None
         self._syncing = False  # set while the panel writes its own controls, so their callbacks stay quiet
-        self._strokes_root: viser.FrameHandle | None = None
+        self._drawn: dict[int, tuple[str, viser.FrameHandle]] = {}  # stroke index -> (what was drawn, its node)
+        self._previews: dict[str, viser.PointCloudHandle] = {}
         self._gizmo: viser.TransformControlsHandle | None = None
         self._gizmo_moved = False
         gui = self.server.gui
@@ -219,6 +220,10 @@ class SketchPanel:
 
     def reset(self, view: EnvView, spec: SketchSpec | None = None) -> None:
         """A fresh (or the given) sketch for `view`'s env; history cleared."""
+        if view is not self.view:
+            for cloud in self._previews.values():
+                cloud.remove()
+            self._previews.clear()
         self.view = view
         self.undo_stack.clear()
         self.redo_stack.clear()
@@ -241,6 +246,9 @@ class SketchPanel:
 
     def _replace(self, spec: SketchSpec) -> None:
         assert self.view is not None
+        for _, root in self._drawn.values():
+            root.remove()
+        self._drawn.clear()
         spec.env = self.view.name
         spec.heights = {**self.view.heights, **spec.heights}
         self.spec = spec
@@ -420,65 +428,81 @@ class SketchPanel:
         self._syncing = True
         try:
             labels = self._stroke_labels()
-            self.stroke.options = labels
-            self.stroke.value = labels[self.selected + 1] if self.current() is not None else NO_STROKE
-            self.samples.value = self.spec.samples
+            if tuple(self.stroke.options) != tuple(labels):
+                self.stroke.options = labels
+            _set(self.stroke, labels[self.selected + 1] if self.current() is not None else NO_STROKE)
+            _set(self.samples, self.spec.samples)
             s = self.current()
             if isinstance(s, (Curve, Region, Blob)):
-                self.weight.value = s.weight
+                _set(self.weight, s.weight)
             if isinstance(s, Curve):
-                self.closed.value, self.radius.value = s.closed, s.radius
+                _set(self.closed, s.closed)
+                _set(self.radius, s.radius)
             if isinstance(s, Region):
-                self.shape.value, self.size.value, self.subtract.value = s.shape, tuple(s.size), s.subtract
+                _set(self.shape, s.shape)
+                _set(self.size, tuple(s.size))
+                _set(self.subtract, s.subtract)
             if isinstance(s, Blob):
-                self.std.value = s.std
-            self.couplings_json.value = json.dumps([dataclasses.asdict(c) for c in self.spec.couplings])
-            self.undo_button.disabled = not self.undo_stack
-            self.redo_button.disabled = not self.redo_stack
+                _set(self.std, s.std)
+            _set(self.couplings_json, json.dumps([dataclasses.asdict(c) for c in self.spec.couplings]))
+            _set(self.undo_button, not self.undo_stack, "disabled")
+            _set(self.redo_button, not self.redo_stack, "disabled")
             if s is None:
-                self.info.content = f"{len(self.spec.strokes)} strokes. Click the scene to add a {self.tool.value}."
+                info = f"{len(self.spec.strokes)} strokes. Click the scene to add a {self.tool.value}."
             else:
                 point = "" if self.selected_point is None else f", point {self.selected_point}"
-                self.info.content = f"**{stroke_label(s, self.selected)}**{point}: {_describe(s)}"
+                info = f"**{stroke_label(s, self.selected)}**{point}: {_describe(s)}"
+            _set(self.info, info, "content")
         finally:
             self._syncing = False
 
     def _draw_strokes(self) -> None:
+        """Redraw only the strokes that changed since the last call (a click touches one or two)."""
+        assert self.view is not None
+        for i in [i for i in self._drawn if i >= len(self.spec.strokes)]:
+            self._drawn.pop(i)[1].remove()
+        for i, s in enumerate(self.spec.strokes):
+            key = json.dumps([dataclasses.asdict(s), i == self.selected])
+            if i in self._drawn and self._drawn[i][0] == key:
+                continue
+            if i in self._drawn:
+                self._drawn[i][1].remove()
+            root = self.server.scene.add_frame(f"/sketch/strokes/{i}", show_axes=False)
+            self._drawn[i] = (key, root)
+            self._draw_stroke(i, s)
+        self._place_gizmo()
+
+    def _draw_stroke(self, i: int, s: Stroke) -> None:
         assert self.view is not None
         scene = self.server.scene
-        if self._strokes_root is not None:
-            self._strokes_root.remove()
-        self._strokes_root = scene.add_frame("/sketch/strokes", show_axes=False)
         size = self.view.point_size
-        for i, s in enumerate(self.spec.strokes):
-            color = SELECTED_COLOR if i == self.selected else (
-                SUBTRACT_COLOR if isinstance(s, Region) and s.subtract else STROKE_COLOR)
-            z = self.view.heights.get(s.group)
-            base = f"/sketch/strokes/{i}"
-            if isinstance(s, Curve):
-                pts = np.array([_at_height(q, z) for q in s.points], np.float32).reshape(-1, 3)
-                if len(pts):
-                    scene.add_point_cloud(f"{base}/points", pts, np.array(color, np.uint8), point_size=size * 4,
-                                          point_shape="circle", precision="float32")
-                if len(pts) >= 2:
-                    scene.add_spline_catmull_rom(f"{base}/line", pts, curve_type="catmullrom", tension=0.5,
-                                                 closed=s.closed, thickness=size * 0.8, color=color)
-            elif isinstance(s, Region):
-                mesh = _region_mesh(s, z)
-                if mesh is not None:
-                    scene.add_mesh_simple(f"{base}/shape", mesh.vertices, mesh.faces, color=color, wireframe=True)
-                if s.shape == "polygon" and s.vertices:
-                    zz = s.center[2] if z is None else z
-                    pts = np.array([(v[0], v[1], zz) for v in s.vertices], np.float32)
-                    scene.add_point_cloud(f"{base}/points", pts, np.array(color, np.uint8), point_size=size * 4,
-                                          point_shape="circle", precision="float32")
-                    loop = np.stack([pts, np.roll(pts, -1, axis=0)], axis=1)
-                    scene.add_line_segments(f"{base}/outline", loop, color, thickness=size * 0.8)
-            else:
-                mesh = trimesh.creation.icosphere(subdivisions=1, radius=max(2 * s.std, size * 2))
-                scene.add_mesh_simple(f"{base}/shape", mesh.vertices, mesh.faces, color=color, wireframe=True,
-                                      position=_at_height(s.mean, z))
-        self._place_gizmo()
+        color = SELECTED_COLOR if i == self.selected else (
+            SUBTRACT_COLOR if isinstance(s, Region) and s.subtract else STROKE_COLOR)
+        z = self.view.heights.get(s.group)
+        base = f"/sketch/strokes/{i}"
+        if isinstance(s, Curve):
+            pts = np.array([_at_height(q, z) for q in s.points], np.float32).reshape(-1, 3)
+            if len(pts):
+                scene.add_point_cloud(f"{base}/points", pts, np.array(color, np.uint8), point_size=size * 4,
+                                      point_shape="circle", precision="float32")
+            if len(pts) >= 2:
+                scene.add_spline_catmull_rom(f"{base}/line", pts, curve_type="catmullrom", tension=0.5,
+                                             closed=s.closed, thickness=size * 0.8, color=color)
+        elif isinstance(s, Region):
+            mesh = _region_mesh(s, z)
+            if mesh is not None:
+                scene.add_mesh_simple(f"{base}/shape", mesh.vertices, mesh.faces, color=color, wireframe=True)
+            if s.shape == "polygon" and s.vertices:
+                zz = s.center[2] if z is None else z
+                pts = np.array([(v[0], v[1], zz) for v in s.vertices], np.float32)
+                scene.add_point_cloud(f"{base}/points", pts, np.array(color, np.uint8), point_size=size * 4,
+                                      point_shape="circle", precision="float32")
+                loop = np.stack([pts, np.roll(pts, -1, axis=0)], axis=1)
+                scene.add_line_segments(f"{base}/outline", loop, color, thickness=size * 0.8)
+        else:
+            mesh = trimesh.creation.icosphere(subdivisions=1, radius=max(2 * s.std, size * 2))
+            scene.add_mesh_simple(f"{base}/shape", mesh.vertices, mesh.faces, color=color, wireframe=True,
+                                  position=_at_height(s.mean, z))
 
     def _place_gizmo(self) -> None:
         assert self.view is not None
@@ -517,16 +541,28 @@ class SketchPanel:
             self.preview, self.preview_error = None, str(exc)
             self.status.content = f"Preview: {exc}" if self.spec.strokes else "Nothing drawn yet."
         for g in self.view.groups:
-            name = f"/sketch/preview/{g.label}"
+            cloud = self._previews.get(g.label)
             if self.preview is None:
-                scene.add_point_cloud(name, np.zeros((0, 3), np.float32), PREVIEW_COLOR, visible=False)
+                if cloud is not None:
+                    cloud.visible = False
                 continue
-            scene.add_point_cloud(name, to_scene(self.preview, g, self.view.heights.get(g.name, 0.0)),
-                                  np.array(PREVIEW_COLOR, np.uint8), point_size=self.view.point_size,
-                                  precision="float32")
+            points = to_scene(self.preview, g, self.view.heights.get(g.name, 0.0))
+            if cloud is not None and len(cloud.points) == len(points):
+                cloud.points = points  # in place: one array message, no node churn
+                cloud.visible = True
+            else:
+                self._previews[g.label] = scene.add_point_cloud(
+                    f"/sketch/preview/{g.label}", points, np.array(PREVIEW_COLOR, np.uint8),
+                    point_size=self.view.point_size, precision="float32")
 
 
 # --- helpers ------------------------------------------------------------------------------------------------------
+
+def _set(handle, value, attribute: str = "value") -> None:
+    """Assign only on change: every assignment is a message to every browser."""
+    if getattr(handle, attribute) != value:
+        setattr(handle, attribute, value)
+
 
 def _round(x: float) -> float:
     return float(f"{x:.1g}")

@@ -178,6 +178,7 @@ def cmd_eval(args) -> int:
     from smm_studio.fmax.trainer import load_agent, rollout_features
     from smm_studio.metrics import match_metrics
     from smm_studio.plots import save_marginal_png
+    from smm_studio.task_metrics import task_metrics
     from smm_studio.runs import Run
     from smm_studio.targets import atomic_write_bytes
 
@@ -191,6 +192,7 @@ def cmd_eval(args) -> int:
     metrics = {"env_steps": agent.counters["env_steps"], "episodes": args.episodes,
                "deterministic": args.deterministic} | match_metrics(target.samples, features, radius,
                                                                     agent.config.knn_k)
+    metrics |= task_metrics(agent.config.env, rollouts)
     import io
 
     buffer = io.BytesIO()

@@ -49,3 +49,22 @@ def test_match_metrics_keys():
 def test_knn_kl_refuses_too_few_samples():
     with pytest.raises(ValueError, match="more than k"):
         knn_kl(np.zeros((3, 2)), np.zeros((10, 2)), k=5)
+
+
+def test_pusher_push_success_counts_final_object_positions_near_the_goal():
+    from smm_studio.task_metrics import PUSHER_GOAL, pusher_push
+
+    rollouts = np.zeros((4, 10, 5))
+    rollouts[:, -1, 3:5] = PUSHER_GOAL + np.array([[0.0, 0.0], [0.05, 0.0], [0.2, 0.0], [0.0, -0.5]])
+    assert pusher_push(rollouts)["push_success"] == 0.5
+
+
+def test_fetch_coverage_counts_cells_of_the_box_minus_the_hole():
+    from smm_studio.task_metrics import FETCH_BOX_HIGH, FETCH_BOX_LOW, fetch_push
+
+    rng = np.random.default_rng(0)
+    everywhere = rng.uniform(FETCH_BOX_LOW, FETCH_BOX_HIGH, size=(50, 400, 2))
+    full = fetch_push(np.concatenate([everywhere, everywhere], axis=-1))
+    assert full["box_cells_visited"] > 0.99 and full["block_in_box"] == 1.0
+    outside = fetch_push(np.full((2, 5, 4), 10.0))
+    assert outside == {"box_cells_visited": 0.0, "block_in_box": 0.0}

@@ -91,8 +91,10 @@ def load_agent(run_dir: str | Path) -> FMaxAgent:
     return agent
 
 
-def rollout_features(agent: FMaxAgent, episodes: int, deterministic: bool, seed: int) -> np.ndarray:
-    """Matched features of full episodes, [episodes, horizon, d], all episodes stepped as one batch."""
+def rollout_features(agent: FMaxAgent, episodes: int, deterministic: bool, seed: int,
+                     frame_path: Path | None = None) -> np.ndarray:
+    """Matched features of full episodes, [episodes, horizon, d], all episodes stepped as one batch.
+    With frame_path (MuJoCo envs), the first episode's final state is rendered there as a JPEG."""
     env = make_vector_env(agent.config.env, episodes, agent.config.horizon)
     obs = env.reset(seed=seed)
     states = []
@@ -100,8 +102,21 @@ def rollout_features(agent: FMaxAgent, episodes: int, deterministic: bool, seed:
     while not done:
         obs, done = env.step(agent.act(obs, deterministic))
         states.append(env.features())
+    if frame_path is not None:
+        save_frame(env, frame_path)
     env.close()
     return np.stack(states, axis=1)
+
+
+def save_frame(env, path: Path) -> None:
+    import imageio.v3 as iio
+
+    from smm_studio.render import FrameRenderer
+    from smm_studio.targets import atomic_write_bytes
+
+    with FrameRenderer(env.spec.name, width=320, height=240) as renderer:
+        frame = renderer.render(env, 0)
+    atomic_write_bytes(path, iio.imwrite("<bytes>", frame, extension=".jpg", quality=85))
 
 
 class Trainer:
@@ -199,8 +214,9 @@ class Trainer:
 
     def evaluate(self, stats: dict[str, torch.Tensor]) -> dict:
         agent, cfg = self.agent, self.config
+        frame = self.run.frame_path() if cfg.render_frames and cfg.env != "point-mass" else None
         rollouts = rollout_features(agent, cfg.eval_episodes, cfg.eval_deterministic,
-                                    seed=int(self.rng.integers(2**31)))
+                                    seed=int(self.rng.integers(2**31)), frame_path=frame)
         features = rollouts.reshape(-1, rollouts.shape[-1])
         c = agent.counters
         row = {"env_steps": c["env_steps"], "sac_updates": c["sac_updates"], "disc_updates": c["disc_updates"],

@@ -1,0 +1,42 @@
+"""Task-level success measures for the paper's MuJoCo tasks, computed from evaluated rollouts [E, T, d]."""
+
+from __future__ import annotations
+
+import numpy as np
+
+PUSHER_GOAL = np.array([0.45, -0.05])
+FETCH_TABLE_CENTRE = np.array([1.34196849, 0.74910081])
+FETCH_BOX_LOW = FETCH_TABLE_CENTRE + [-0.2, -0.25]
+FETCH_BOX_HIGH = FETCH_TABLE_CENTRE + [0.15, 0.25]
+FETCH_HOLE_RADIUS = 0.08
+FETCH_CELL = 0.02
+
+
+def pusher_push(rollouts: np.ndarray, success_radius: float = 0.1) -> dict[str, float]:
+    """Fraction of episodes ending with the object within `success_radius` of the goal (features 3:5)."""
+    final_distance = np.linalg.norm(rollouts[:, -1, 3:5] - PUSHER_GOAL, axis=1)
+    return {"push_success": float(np.mean(final_distance <= success_radius)),
+            "final_object_goal_distance": float(np.median(final_distance))}
+
+
+def fetch_push(rollouts: np.ndarray) -> dict[str, float]:
+    """Coverage of the target box by the block (features 0:2): visited 2 cm cells of the target's support, and the
+    fraction of block states inside the box."""
+    block = rollouts[..., :2].reshape(-1, 2)
+    shape = np.ceil((FETCH_BOX_HIGH - FETCH_BOX_LOW) / FETCH_CELL).astype(int)
+    centres = FETCH_BOX_LOW + (np.stack(np.meshgrid(np.arange(shape[0]), np.arange(shape[1]), indexing="ij"), -1)
+                               + 0.5) * FETCH_CELL
+    support = np.linalg.norm(centres - FETCH_TABLE_CENTRE, axis=-1) > FETCH_HOLE_RADIUS
+    inside = np.all((block >= FETCH_BOX_LOW) & (block < FETCH_BOX_HIGH), axis=1)
+    cells = ((block[inside] - FETCH_BOX_LOW) // FETCH_CELL).astype(int)
+    visited = np.zeros(shape, bool)
+    visited[cells[:, 0], cells[:, 1]] = True
+    return {"box_cells_visited": float((visited & support).sum() / support.sum()),
+            "block_in_box": float(inside.mean())}
+
+
+TASK_METRICS = {"pusher-push": pusher_push, "fetch-push": fetch_push}
+
+
+def task_metrics(env: str, rollouts: np.ndarray) -> dict[str, float]:
+    return TASK_METRICS[env](rollouts) if env in TASK_METRICS else {}

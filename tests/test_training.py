@@ -13,7 +13,7 @@ from smm_studio.runs.launch import create_run
 from smm_studio.targets import Target
 
 FAST = dict(num_envs=8, steps_per_iter=480, warmup_steps=960, eval_every_steps=2400, initial_disc_updates=50,
-            disc_recent_steps=960, checkpoint_every_s=1e9, eval_episodes=16)
+            disc_recent_episodes=1, checkpoint_every_s=1e9, eval_episodes=16)
 
 
 def blob_target(centre=(6.0, 0.0), std=0.7, horizon=40) -> Target:

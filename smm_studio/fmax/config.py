@@ -40,11 +40,11 @@ class TrainConfig:
     disc_hidden: int = 128
     disc_blocks: int = 5
     disc_lr: float = 3e-4
-    grad_pen_weight: float = 1.0
+    grad_pen_weight: float = 0.1
     logit_clamp: float = 10.0
-    disc_recent_steps: int | None = 1920
-    """Discriminator negatives come from this many newest transitions (None: the whole buffer), so the logit
-    tracks the current policy's marginal even when SAC replays older data."""
+    disc_recent_episodes: int | None = 1
+    """Discriminator negatives come from the newest this-many episodes of every env (None: the whole buffer), so
+    the logit tracks the current policy's marginal even when SAC replays older data."""
     initial_disc_updates: int = 200
     """Discriminator-only updates before the first SAC update."""
     # SAC
@@ -52,11 +52,12 @@ class TrainConfig:
     sac_batch: int = 256
     hidden: tuple[int, ...] = (64, 64, 64, 64)
     lr: float = 1e-3
-    gamma: float = 0.99
+    gamma: float = 0.9
+    """Short horizon: the matching reward is dense, and value propagates faster (0.9 beat 0.95 and 0.99)."""
     tau: float = 0.01
     reward_scale: float = 1.0
     auto_temperature: bool = False
-    temperature: float = 0.1
+    temperature: float = 1.0
     """Fixed SAC temperature (with reward_scale, as the paper); the initial value when auto_temperature."""
     temperature_final: float | None = None
     """With a fixed temperature: decay it towards this value (explore broadly first, then tighten the match)."""
@@ -94,8 +95,8 @@ class TrainConfig:
             raise UserError(f"--env-steps must be >= 1, got {self.env_steps}")
         if not 0 < self.gamma < 1 or not 0 < self.tau <= 1:
             raise UserError("gamma must be in (0, 1) and tau in (0, 1]")
-        if self.disc_recent_steps is not None and self.disc_recent_steps < 1:
-            raise UserError(f"disc-recent-steps must be >= 1, got {self.disc_recent_steps}")
+        if self.disc_recent_episodes is not None and self.disc_recent_episodes < 1:
+            raise UserError(f"disc-recent-episodes must be >= 1, got {self.disc_recent_episodes}")
         if self.temperature <= 0 or (self.temperature_final is not None and self.temperature_final <= 0):
             raise UserError("temperature and temperature-final must be > 0")
         if self.temperature_halflife_steps < 1:
@@ -135,18 +136,22 @@ PAPER_SCHEDULES: dict[str, dict] = {
                        sac_batch=800, buffer_size=50_000, warmup_steps=10_000, grad_pen_weight=1.0,
                        reward_scale=1.0, hidden=(256, 256, 256)),
 }
-PAPER_COMMON = dict(disc_recent_steps=None, temperature=1.0, auto_temperature=False, lr=3e-4, disc_lr=3e-4, tau=0.005, gamma=0.99,
+PAPER_COMMON = dict(disc_recent_episodes=None, temperature=1.0, auto_temperature=False, lr=3e-4, disc_lr=3e-4,
+                    tau=0.005, gamma=0.99,
                     initial_disc_updates=1000, num_envs=1, eval_deterministic=True)
 
 # Tuned on this project's 2-core CPU target (see README "Presets").
 FAST_SCHEDULES: dict[str, dict] = {
     "point-mass": dict(),
     "pusher-draw": dict(hidden=(128, 128, 128), buffer_size=50_000, metric_radius=0.05, num_envs=10,
-                        steps_per_iter=1000, sac_updates_per_iter=50, eval_every_steps=10_000),
-    "pusher-push": dict(hidden=(128, 128, 128), buffer_size=20_000, metric_radius=0.05, num_envs=10,
-                        steps_per_iter=1000, sac_updates_per_iter=50, eval_every_steps=10_000),
+                        steps_per_iter=1000, warmup_steps=5000, sac_updates_per_iter=50, eval_every_steps=10_000,
+                        reward_scale=2.0),
+    "pusher-push": dict(hidden=(128, 128, 128), buffer_size=50_000, metric_radius=0.05, num_envs=10,
+                        steps_per_iter=1000, warmup_steps=5000, sac_updates_per_iter=50, eval_every_steps=10_000,
+                        reward_scale=1.0),
     "fetch-push": dict(hidden=(256, 256), buffer_size=50_000, metric_radius=0.02, num_envs=10,
-                       steps_per_iter=1000, sac_updates_per_iter=50, eval_every_steps=10_000),
+                       steps_per_iter=1000, warmup_steps=5000, sac_updates_per_iter=50, eval_every_steps=10_000,
+                       reward_scale=1.0, eval_episodes=10),
 }
 PRESETS = ("fast", "paper")
 

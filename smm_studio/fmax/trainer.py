@@ -193,9 +193,10 @@ class Trainer:
             agent.sac.log_alpha.data.fill_(np.log(self.scheduled_temperature()))
         stats: dict[str, torch.Tensor] = {}
         targets = agent.target_samples
+        recent = None if cfg.disc_recent_episodes is None else cfg.disc_recent_episodes * cfg.num_envs * cfg.horizon
         for _ in range(disc_updates):
-            policy = (agent.buffer.sample(cfg.disc_batch) if cfg.disc_recent_steps is None else
-                      agent.buffer.sample_recent(cfg.disc_batch, cfg.disc_recent_steps))["next_features"]
+            policy = (agent.buffer.sample(cfg.disc_batch) if recent is None else
+                      agent.buffer.sample_recent(cfg.disc_batch, recent))["next_features"]
             target = targets[torch.randint(0, len(targets), (cfg.disc_batch,))]
             stats = agent.disc_trainer.update(target, policy)
         agent.counters["disc_updates"] += disc_updates

@@ -266,10 +266,84 @@ def test_unavailable_env_is_left_out_of_the_dropdown(tmp_path, monkeypatch):
 def test_fetch_push_template_builds_the_paper_target_in_the_ui(app):
     pytest.importorskip("mujoco")
     assert app.switch_env(None, "fetch-push")
-    assert app.sketch.template.visible
-    press(app.sketch.template)
+    assert app.sketch.couplings.template.visible
+    press(app.sketch.couplings.template)
     press(app.sketch.use_button)
     target = app.target
     assert target.name == "sketch" and target.env == "fetch-push" and target.samples.shape == (10_000, 4)
     gap = np.linalg.norm(target.samples[:, 2:] - target.samples[:, :2], axis=1)
     assert gap.min() >= 0.04 - 1e-9 and gap.max() <= 0.06 + 1e-9
+
+
+def test_rendered_frames_of_the_focused_run_show_in_the_monitor(app):
+    from PIL import Image
+
+    run = fake_run(app.store, "running")
+    app.monitor.poll()
+    app.monitor.focus(run.run_id)
+    app.monitor.poll()
+    assert not app.monitor.frame.visible  # no frame written: point-mass runs have none
+    Image.fromarray(np.full((48, 64, 3), 200, np.uint8)).save(run.frame_path())
+    app.monitor.poll()
+    assert app.monitor.frame.visible and app.monitor.frame.image.shape == (48, 64, 3)
+
+
+def test_serve_stops_cleanly_on_ctrl_c(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    code = ("from pathlib import Path; from smm_studio.studio import serve; "
+            f"serve(port=0, runs_dir=Path({str(tmp_path / 'runs')!r}), targets_dir=Path({str(tmp_path / 't')!r}))")
+    process = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        for line in process.stdout:
+            if "http://" in line or time.monotonic() > deadline:
+                break
+        time.sleep(1.0)
+        process.send_signal(signal.SIGINT)
+        assert process.wait(timeout=30) == 0
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+
+
+def test_pusher_push_target_built_by_clicks_and_the_episode_builder(app):
+    pytest.importorskip("mujoco")
+    sk = app.sketch
+
+    def add(group: str, tool: str, x: float, y: float, **controls) -> None:
+        sk.stroke.value = "(none)"  # set up a new stroke rather than edit the last one
+        sk.group.value = group
+        sk.tool.value = tool
+        for name, value in controls.items():
+            getattr(sk, name).value = value
+        click(app, x, y, z=5.0)
+
+    assert app.switch_env(None, "pusher-push")
+    add("tip", "blob", 0.821, -0.6, std=0.0)
+    assert app.scene.offset.value == 0.0 or sk.spec.strokes[0].mean[2] == app.scene.offset.value
+    add("object", "region", 0.45, -0.2, shape="box", size=(0.2, 0.15, 0.05), subtract=False)
+    assert app.scene.offset.value == pytest.approx(-0.275, abs=0.01)  # the object's plane: the table top
+    add("object", "region", 0.45, -0.05, shape="sphere", size=(0.17, 0.0, 0.0), subtract=True)
+    add("object", "blob", 0.30, -0.05, std=0.02)
+    assert [s.id for s in sk.spec.strokes] == ["b1", "r1", "r2", "b2"]
+    c = sk.couplings
+    c.starts["tip"].value, c.starts["object"].value = "b1", "r1"
+    c.leg_to["tip"].value, c.leg_to["object"].value = "@object", "(stay)"
+    c.leg_mode.value, c.leg_steps.value = "move", 50
+    press(c.add_leg)
+    c.leg_to["tip"].value, c.leg_to["object"].value = "@object", "b2"
+    c.leg_mode.value = "dwell"
+    press(c.add_leg)
+    press(sk.use_button)
+    target = app.target
+    assert target.name == "sketch", app.notifications
+    s = target.samples.reshape(-1, 100, 5)
+    np.testing.assert_allclose(s[:, 0, :2], np.tile([0.821, -0.6], (len(s), 1)))  # every episode starts at A
+    np.testing.assert_allclose(s[:, 49, :2], s[:, 49, 3:])  # the tip reaches the object
+    np.testing.assert_allclose(s[:, 50:, :2], s[:, 50:, 3:])  # and they dwell together near C
+    assert np.abs(s[:, 50:, 3:] - [0.30, -0.05]).max() < 0.15

@@ -112,10 +112,11 @@ class StudioApp:
         if self.view is None:
             return
         centre = (self.view.low + self.view.high) / 2
-        distance = self.view.scale * 0.9
+        scale = self.view.scale
+        look = centre + np.array([0.12 * scale, 0.0, 0.0])  # the control panel covers the right of the view
         with client.atomic():
-            client.camera.position = tuple(centre + distance * np.array([0.0, -0.55, 0.85]))
-            client.camera.look_at = tuple(centre)
+            client.camera.position = tuple(look + scale * np.array([0.0, -0.6, 0.95]))
+            client.camera.look_at = tuple(look)
 
     def set_target(self, target: Target, spec: SketchSpec | None = None) -> None:
         """Make `target` current (switching env when it is for another); a given sketch goes into the editor."""
@@ -158,12 +159,14 @@ def serve(host: str = "127.0.0.1", port: int = 8080, runs_dir: Path = Path("runs
         print(f"warning: serving on {host}: anyone who can reach this machine can start runs and read targets",
               file=sys.stderr)
     server = viser.ViserServer(host=host, port=port)
-    app = build_app(server, runs_dir, targets_dir)
+    app: StudioApp | None = None
     try:
+        app = build_app(server, runs_dir, targets_dir)
         while True:
             time.sleep(1.0)
     except KeyboardInterrupt:
-        pass
+        pass  # Ctrl-C, even while the app is still being built
     finally:
-        app.close()
+        if app is not None:
+            app.close()
         server.stop()

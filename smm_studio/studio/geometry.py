@@ -61,3 +61,10 @@ def group_bounds(group: FeatureGroup, low: np.ndarray, high: np.ndarray, height:
     lo[group.axis_index] = low[list(group.columns)]
     hi[group.axis_index] = high[list(group.columns)]
     return lo, hi
+
+
+def box_edges(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """The 12 edges of an axis-aligned box as line segments [12, 2, 3] (a flat box repeats some)."""
+    corners = np.array([[hi[i] if (k >> i) & 1 else lo[i] for i in range(3)] for k in range(8)], np.float32)
+    pairs = [(a, a | 1 << i) for a in range(8) for i in range(3) if not (a >> i) & 1]
+    return np.stack([corners[[a for a, _ in pairs]], corners[[b for _, b in pairs]]], axis=1)

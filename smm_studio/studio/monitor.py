@@ -64,7 +64,8 @@ class MonitorPanel:
         self.show_rollouts = gui.add_checkbox("Show last rollouts", True)
         self.plots = {
             name: gui.add_uplot(
-                data=(np.zeros(0),) + tuple(np.zeros(0) for _ in series),
+                # uPlot fixes its x scale on an empty first data set; one blank point keeps it live.
+                data=(np.zeros(1),) + tuple(np.full(1, np.nan) for _ in series),
                 series=({"label": "env steps"},) + tuple({"label": k, "stroke": c, "width": 2} for k, c in series),
                 scales={"x": {"time": False}}, title=name, aspect=2.0,
             )

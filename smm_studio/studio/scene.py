@@ -8,7 +8,7 @@ import numpy as np
 import viser
 
 from smm_studio.studio.envview import EnvView
-from smm_studio.studio.geometry import group_bounds, ray_plane
+from smm_studio.studio.geometry import box_edges, group_bounds, ray_plane
 
 if TYPE_CHECKING:
     from smm_studio.studio.app import StudioApp
@@ -64,12 +64,10 @@ class ScenePanel:
             low, high = view.spec.bounds()
             for g in view.groups:
                 lo, hi = group_bounds(g, low, high, view.heights.get(g.name, 0.0))
-                dims = np.maximum(hi - lo, view.scale * 1e-3)
-                scene.add_box(f"/env/bounds/{g.label}", color=(120, 120, 120), dimensions=tuple(dims),
-                              wireframe=True, position=tuple((lo + hi) / 2))
+                scene.add_line_segments(f"/env/bounds/{g.label}", box_edges(lo, hi), (120, 120, 120),
+                                        thickness=view.scale * 1.5e-3)
                 ranges = ", ".join(f"{a} [{low[c]:g}, {high[c]:g}]" for a, c in zip(g.axes, g.columns))
-                scene.add_label(f"/env/bounds/{g.label}/label", f"{g.label}: {ranges}",
-                                position=tuple(hi - (lo + hi) / 2))
+                scene.add_label(f"/env/bounds/{g.label}/label", f"{g.label}: {ranges}", position=tuple(hi))
             scene.add_frame("/env/axes", axes_length=view.scale * 0.08, axes_radius=view.scale * 0.002)
         self.orientation.value = "horizontal (z)"
         self._fit_offset_slider()

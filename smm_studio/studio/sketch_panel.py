@@ -11,10 +11,10 @@ import trimesh
 import viser
 
 from smm_studio import UserError
-from smm_studio.sketch import Blob, Curve, Region, Ring, SketchSpec, sketch_to_samples
+from smm_studio.sketch import Blob, Curve, Region, SketchSpec, sketch_to_samples
 from smm_studio.sketch.sample import stroke_label
 from smm_studio.sketch.spec import REGION_SHAPES, Stroke
-from smm_studio.sketch.templates import TEMPLATES
+from smm_studio.studio.couplings_panel import CouplingsPanel
 from smm_studio.studio.envview import EnvView
 from smm_studio.studio.geometry import to_scene
 from smm_studio.targets import MAX_SAMPLES, MIN_SAMPLES, Target
@@ -77,17 +77,7 @@ class SketchPanel:
             self.undo_button = gui.add_button("Undo", icon=viser.Icon.ARROW_BACK_UP)
             self.redo_button = gui.add_button("Redo", icon=viser.Icon.ARROW_FORWARD_UP)
             self.clear_button = gui.add_button("Clear sketch", icon=viser.Icon.ERASER)
-        with gui.add_folder("Couple groups", expand_by_default=False):
-            gui.add_markdown("Ring: a group follows another at a distance in [r min, r max]. Episodes and the "
-                             "rest: edit the couplings as JSON (see `smm_studio.sketch.spec`).")
-            self.ring_group = gui.add_dropdown("Ring group", ("position",))
-            self.ring_anchor = gui.add_dropdown("Ring anchor", ("position",))
-            self.ring_min = gui.add_number("r min", 0.04, min=0.0, step=0.01)
-            self.ring_max = gui.add_number("r max", 0.06, min=0.0, step=0.01)
-            self.add_ring = gui.add_button("Add ring")
-            self.couplings_json = gui.add_text("Couplings", "[]", multiline=True)
-            self.apply_couplings = gui.add_button("Apply couplings")
-            self.template = gui.add_button("Load the paper's sketch", visible=False)
+        self.couplings = CouplingsPanel(self)
         self._wire()
         app.scene.click_listeners.append(self.on_scene_point)
 
@@ -191,31 +181,6 @@ class SketchPanel:
                 self.selected = self.selected_point = None
             self.edit(clear)
 
-        @self.add_ring.on_click
-        def _(event: viser.GuiEvent) -> None:
-            ring = Ring(self._group_name(self.ring_group.value), self._group_name(self.ring_anchor.value),
-                        float(self.ring_min.value), float(self.ring_max.value))
-            if ring.group == ring.anchor:
-                self.app.notify(event.client, "Ring needs two groups", "pick different ring group and anchor")
-                return
-            self.edit(lambda: self.spec.couplings.append(ring))
-
-        @self.apply_couplings.on_click
-        def _(event: viser.GuiEvent) -> None:
-            try:
-                data = json.loads(self.couplings_json.value)
-                parsed = SketchSpec.from_dict({**self.spec.to_dict(), "couplings": data}).couplings
-            except (json.JSONDecodeError, UserError) as exc:
-                self.app.notify(event.client, "Couplings not applied", str(exc))
-                return
-            self.edit(lambda: setattr(self.spec, "couplings", parsed))
-
-        @self.template.on_click
-        def _(_) -> None:
-            template = TEMPLATES.get(self.spec.env)
-            if template is not None:
-                self.edit(lambda: self._replace(template()))
-
     # --- state ------------------------------------------------------------------------------------------------
 
     def reset(self, view: EnvView, spec: SketchSpec | None = None) -> None:
@@ -230,12 +195,10 @@ class SketchPanel:
         labels = tuple(g.label for g in view.groups)
         self._syncing = True
         try:
-            for handle in (self.group, self.ring_group, self.ring_anchor):
-                handle.options = labels
+            self.group.options = labels
             self.group.value = labels[0]
-            self.ring_group.value, self.ring_anchor.value = labels[-1], labels[0]
             self.group.visible = len(labels) > 1
-            self.template.visible = view.name in TEMPLATES
+            self.couplings.reset(view)
             self.radius.value = self.std.value = _round(view.scale / 200)
             half = _round(view.scale / 20)
             self.size.value = (half, half, half)
@@ -444,7 +407,7 @@ class SketchPanel:
                 _set(self.subtract, s.subtract)
             if isinstance(s, Blob):
                 _set(self.std, s.std)
-            _set(self.couplings_json, json.dumps([dataclasses.asdict(c) for c in self.spec.couplings]))
+            self.couplings.sync()
             _set(self.undo_button, not self.undo_stack, "disabled")
             _set(self.redo_button, not self.redo_stack, "disabled")
             if s is None:

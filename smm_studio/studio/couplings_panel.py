@@ -1,0 +1,153 @@
+"""Couplings panel: joint targets over several feature groups. A ring (one group around another), an imagined
+episode built leg by leg from the drawn strokes (e.g. Pusher Push: tip from A to the object, then both dwell at
+C), the paper's sketches as starting points, and the couplings as editable JSON."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from typing import TYPE_CHECKING
+
+import viser
+
+from smm_studio import UserError
+from smm_studio.sketch import Episode, Leg, Region, Ring, SketchSpec
+from smm_studio.sketch.spec import LEG_MODES
+from smm_studio.sketch.templates import TEMPLATES
+from smm_studio.studio.envview import EnvView
+
+if TYPE_CHECKING:
+    from smm_studio.studio.sketch_panel import SketchPanel
+
+STAY = "(stay)"
+
+
+class CouplingsPanel:
+    def __init__(self, sketch: "SketchPanel"):
+        self.sketch = sketch
+        self.app = sketch.app
+        self.view: EnvView | None = None
+        gui = self.app.server.gui
+        self.folder = gui.add_folder("Couple groups", expand_by_default=False)
+        with self.folder:
+            self.template = gui.add_button("Load the paper's sketch", visible=False)
+            with gui.add_folder("Ring"):
+                self.ring_group = gui.add_dropdown("Group", ("position",))
+                self.ring_anchor = gui.add_dropdown("Around", ("position",))
+                self.ring_min = gui.add_number("r min", 0.04, min=0.0, step=0.01)
+                self.ring_max = gui.add_number("r max", 0.06, min=0.0, step=0.01)
+                self.add_ring = gui.add_button("Add ring")
+            with gui.add_folder("Episode"):
+                gui.add_markdown("Per group: where an imagined episode starts (a stroke), then legs that move to "
+                                 "or dwell at a stroke or another group ('@group').")
+                self.episode_folder = gui.add_folder("Per group", expand_by_default=True)
+                self.leg_steps = gui.add_number("Leg points", 50, min=1, step=1)
+                self.leg_mode = gui.add_dropdown("Leg mode", LEG_MODES, initial_value="move")
+                self.add_leg = gui.add_button("Add leg")
+                self.clear_episode = gui.add_button("Remove episode")
+            self.json = gui.add_text("Couplings (JSON)", "[]", multiline=True)
+            self.apply = gui.add_button("Apply JSON")
+        self.starts: dict[str, viser.GuiDropdownHandle] = {}
+        self.leg_to: dict[str, viser.GuiDropdownHandle] = {}
+        self._per_group: list = []
+        self._wire()
+
+    def _wire(self) -> None:
+        sketch, app = self.sketch, self.app
+
+        @self.template.on_click
+        def _(_) -> None:
+            template = TEMPLATES.get(sketch.spec.env)
+            if template is not None:
+                sketch.edit(lambda: sketch._replace(template()))
+
+        @self.add_ring.on_click
+        def _(event: viser.GuiEvent) -> None:
+            ring = Ring(self._name(self.ring_group.value), self._name(self.ring_anchor.value),
+                        float(self.ring_min.value), float(self.ring_max.value))
+            if ring.group == ring.anchor:
+                app.notify(event.client, "Ring needs two groups", "pick a different group to go around")
+                return
+            sketch.edit(lambda: sketch.spec.couplings.append(ring))
+
+        @self.add_leg.on_click
+        def _(event: viser.GuiEvent) -> None:
+            start = {g: d.value for g, d in self.starts.items() if d.value != STAY}
+            to = {g: d.value for g, d in self.leg_to.items() if d.value != STAY}
+            episode = self.episode()
+            if episode is None and len(start) < len(self.starts):
+                app.notify(event.client, "Episode needs a start", "choose a start stroke for every group first")
+                return
+            leg = Leg(int(self.leg_steps.value), self.leg_mode.value, to)
+
+            def add() -> None:
+                current = self.episode()
+                if current is None:
+                    sketch.spec.couplings.append(Episode(start=start, legs=[leg]))
+                else:
+                    current.start = start or current.start
+                    current.legs.append(leg)
+            sketch.edit(add)
+
+        @self.clear_episode.on_click
+        def _(_) -> None:
+            sketch.edit(lambda: setattr(sketch.spec, "couplings",
+                                        [c for c in sketch.spec.couplings if not isinstance(c, Episode)]))
+
+        @self.apply.on_click
+        def _(event: viser.GuiEvent) -> None:
+            try:
+                data = json.loads(self.json.value)
+                parsed = SketchSpec.from_dict({**sketch.spec.to_dict(), "couplings": data}).couplings
+            except (json.JSONDecodeError, UserError) as exc:
+                app.notify(event.client, "Couplings not applied", str(exc))
+                return
+            sketch.edit(lambda: setattr(sketch.spec, "couplings", parsed))
+
+    def episode(self) -> Episode | None:
+        return next((c for c in self.sketch.spec.couplings if isinstance(c, Episode)), None)
+
+    def _name(self, label: str) -> str:
+        assert self.view is not None
+        return next((g.name for g in self.view.groups if g.label == label), self.view.groups[0].name)
+
+    def reset(self, view: EnvView) -> None:
+        """Controls for `view`'s feature groups (one start and one leg target per group)."""
+        self.view = view
+        gui = self.app.server.gui
+        labels = tuple(g.label for g in view.groups)
+        for handle in (self.ring_group, self.ring_anchor):
+            handle.options = labels
+        self.ring_group.value, self.ring_anchor.value = labels[-1], labels[0]
+        self.template.visible = view.name in TEMPLATES
+        self.folder.visible = len(view.groups) > 1
+        for handle in self._per_group:
+            handle.remove()
+        self._per_group.clear()
+        self.starts.clear()
+        self.leg_to.clear()
+        with self.episode_folder:
+            for g in view.groups:
+                self.starts[g.name] = gui.add_dropdown(f"{g.label} starts at", (STAY,))
+                self.leg_to[g.name] = gui.add_dropdown(f"{g.label} goes to", (STAY,))
+                self._per_group += [self.starts[g.name], self.leg_to[g.name]]
+
+    def sync(self) -> None:
+        """Stroke choices and the JSON follow the sketch."""
+        spec = self.sketch.spec
+        for name, start in self.starts.items():
+            ids = [s.id for s in spec.strokes
+                   if s.group == name and s.id and not (isinstance(s, Region) and s.subtract)]
+            others = [f"@{g}" for g in self.starts if g != name]
+            _options(start, (STAY, *ids))
+            _options(self.leg_to[name], (STAY, *ids, *others))
+        text = json.dumps([dataclasses.asdict(c) for c in spec.couplings])
+        if self.json.value != text:
+            self.json.value = text
+
+
+def _options(dropdown: viser.GuiDropdownHandle, options: tuple[str, ...]) -> None:
+    if tuple(dropdown.options) != options:
+        current = dropdown.value
+        dropdown.options = options
+        dropdown.value = current if current in options else options[0]

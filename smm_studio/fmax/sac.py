@@ -16,9 +16,37 @@ import torch.nn.functional as F
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
 
 
+_relu_backward = torch.ops.aten.threshold_backward  # grad where the ReLU's output > 0, else 0 (one call)
+
+
 def _adam(params, lr: float) -> torch.optim.Adam:
     # The fused CPU kernel does the whole step in one call per parameter group.
     return torch.optim.Adam(params, lr=lr, fused=True)
+
+
+def _adam_step(optim: torch.optim.Adam, grads: list[torch.Tensor]) -> None:
+    """`optim.step()` with these gradients, calling the fused kernel directly.
+
+    Same arithmetic and the same optimiser state as `step()` (so checkpoints are unchanged), without its ~0.2 ms of
+    per-call Python (hooks, grouping, checks), which is a tenth of a small-network SAC update. One parameter group,
+    fused, no weight decay/amsgrad/maximize (what `_adam` builds); the first step goes through `step()` to create
+    the state.
+    """
+    group = optim.param_groups[0]
+    params = group["params"]
+    state = optim.state
+    if len(state) < len(params):
+        for p, g in zip(params, grads):
+            p.grad = g
+        optim.step()
+        return
+    states = [state[p] for p in params]
+    steps = [s["step"] for s in states]
+    torch._foreach_add_(steps, 1)
+    beta1, beta2 = group["betas"]
+    torch._fused_adam_(params, grads, [s["exp_avg"] for s in states], [s["exp_avg_sq"] for s in states], [], steps,
+                       amsgrad=False, lr=group["lr"], beta1=beta1, beta2=beta2, weight_decay=0.0, eps=group["eps"],
+                       maximize=False, grad_scale=None, found_inf=None)
 
 
 class Policy(nn.Module):
@@ -84,7 +112,12 @@ class TwinQ(nn.Module):
 
 
 class SAC(nn.Module):
-    """Policy, twin critic, target critic and (optionally learned) temperature, with one `update` per minibatch."""
+    """Policy, twin critic, target critic and (optionally learned) temperature, with one `update` per minibatch.
+
+    `update` computes every gradient by hand (no autograd graph): at these widths an autograd SAC step is ~2k ATen
+    calls, most of them bookkeeping, while the explicit forward and backward passes below are ~150. The result is
+    the same as backpropagating the usual losses (tests/test_sac.py checks it against autograd).
+    """
 
     def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], lr: float, gamma: float, tau: float,
                  temperature: float, auto_temperature: bool, target_entropy: float):
@@ -98,45 +131,115 @@ class SAC(nn.Module):
         self.gamma, self.tau = gamma, tau
         self.auto_temperature = auto_temperature
         self.target_entropy = target_entropy
+        self.obs_dim, self.act_dim = obs_dim, act_dim
         self.policy_optim = _adam(self.policy.parameters(), lr)
         self.q_optim = _adam(self.q.parameters(), lr)
         self.alpha_optim = _adam([self.log_alpha], lr) if auto_temperature else None
         self._q_params = list(self.q.parameters())
+        self._policy_params = list(self.policy.parameters())
         self._target_params = list(self.q_target.parameters())
+        self._linears = [m for m in self.policy.trunk if isinstance(m, nn.Linear)] + [self.policy.head]
 
+    # -- explicit forward passes that keep what their backward passes need ----------------------------------------
+    def _policy_forward(self, obs: torch.Tensor) -> tuple[list[torch.Tensor], torch.Tensor]:
+        """Hidden activations (input first) and the head's output."""
+        acts = [obs]
+        x = obs
+        for lin in self._linears[:-1]:
+            x = torch.addmm(lin.bias, x, lin.weight.t()).relu_()
+            acts.append(x)
+        head = self._linears[-1]
+        return acts, torch.addmm(head.bias, x, head.weight.t())
+
+    @staticmethod
+    def _q_forward(q: TwinQ, x: torch.Tensor) -> tuple[list[torch.Tensor], torch.Tensor]:
+        """Twin-Q inputs of every layer ([num_q, batch, width]) and the Q-values [num_q, batch, 1]."""
+        acts = []
+        x = x.expand(q.num_q, -1, -1)
+        last = len(q.weights) - 1
+        for i, (w, b) in enumerate(zip(q.weights, q.biases)):
+            acts.append(x)
+            x = torch.baddbmm(b, x, w)
+            if i < last:
+                x = x.relu_()
+        return acts, x
+
+    def _policy_grads(self, acts: list[torch.Tensor], grad_out: torch.Tensor) -> dict[torch.Tensor, torch.Tensor]:
+        """Backpropagate d loss / d head output through the policy MLP: {parameter: gradient}."""
+        grads = {}
+        g = grad_out
+        for i in range(len(self._linears) - 1, -1, -1):
+            lin, x = self._linears[i], acts[i]
+            grads[lin.weight] = g.t().mm(x)
+            grads[lin.bias] = g.sum(0)
+            if i > 0:
+                g = _relu_backward(g.mm(lin.weight), x, 0)
+        return grads
+
+    # -- the update ------------------------------------------------------------------------------------------------
+    @torch.no_grad()
     def update(self, obs: torch.Tensor, action: torch.Tensor, reward: torch.Tensor, next_obs: torch.Tensor,
                ) -> dict[str, torch.Tensor]:
         """One SAC step on a minibatch; returns detached losses (no host sync)."""
+        n, a_dim = len(obs), self.act_dim
         alpha = self.log_alpha.detach().exp()
+        q, qt = self.q, self.q_target
+
+        # One policy pass for next_obs (the critic's target) and obs (the actor): the policy is unchanged until
+        # the actor step. Noise rows: next_obs first, as separate draws would be.
+        acts, out = self._policy_forward(torch.cat([next_obs, obs]))
+        mean, raw_log_std = out[:, :a_dim], out[:, a_dim:]
+        log_std = raw_log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
+        std = log_std.exp()
+        noise = torch.randn_like(mean)
+        pre_tanh = torch.addcmul(mean, std, noise)
+        squashed = torch.tanh(pre_tanh)
+        # log N(pre_tanh) - log|d tanh/dx|, with log(1 - tanh^2 x) = 2(log 2 - x - softplus(-2x)).
+        log_prob = ((pre_tanh + F.softplus(-2 * pre_tanh)).sum(-1).mul_(2)
+                    .sub_(noise.square().sum(-1), alpha=0.5).sub_(log_std.sum(-1))
+                    .sub_(a_dim * (0.5 * math.log(2 * math.pi) + 2 * math.log(2))))
+        next_action, next_log_prob = squashed[:n], log_prob[:n]
+        new_action, new_log_prob = squashed[n:], log_prob[n:]
 
         # Critic: no terminal states (time limits only, time is in the observation), so always bootstrap.
-        with torch.no_grad():
-            next_action, next_log_prob = self.policy.sample(next_obs)
-            next_q = self.q_target(next_obs, next_action).min(0).values - alpha * next_log_prob
-            q_backup = reward + self.gamma * next_q
-        q_loss = (self.q(obs, action) - q_backup).pow(2).mean(1).sum()
-        self.q_optim.zero_grad(set_to_none=True)
-        q_loss.backward()
-        self.q_optim.step()
+        _, next_q = self._q_forward(qt, torch.cat([next_obs, next_action], -1))
+        q_backup = torch.add(reward, next_q.squeeze(-1).amin(0) - alpha * next_log_prob, alpha=self.gamma)
+        q_acts, q_out = self._q_forward(q, torch.cat([obs, action], -1))
+        diff = q_out.squeeze(-1) - q_backup
+        q_loss = diff.square().sum() / n
+        g = (diff * (2.0 / n)).unsqueeze(-1)
+        grads = {}
+        for i in range(len(q.weights) - 1, -1, -1):
+            x, w = q_acts[i], q.weights[i]
+            grads[w] = torch.bmm(x.transpose(1, 2), g)
+            grads[q.biases[i]] = g.sum(1, keepdim=True)
+            if i > 0:
+                g = _relu_backward(torch.bmm(g, w.transpose(1, 2)), x, 0)
+        _adam_step(self.q_optim, [grads[p] for p in self._q_params])
 
-        # Actor: the critic is frozen so its weights get no gradient (saves a backward through it).
-        self.q.requires_grad_(False)
-        new_action, log_prob = self.policy.sample(obs)
-        policy_loss = (alpha * log_prob - self.q(obs, new_action).min(0).values).mean()
-        self.policy_optim.zero_grad(set_to_none=True)
-        policy_loss.backward()
-        self.policy_optim.step()
-        self.q.requires_grad_(True)
+        # Actor: through the updated critic to the action only (critic weights get no gradient), then the policy.
+        q_acts, q_out = self._q_forward(q, torch.cat([obs, new_action], -1))
+        q_pi = q_out.squeeze(-1)
+        min_q, argmin = q_pi.min(0)
+        policy_loss = (alpha * new_log_prob - min_q).mean()
+        g = (argmin == torch.arange(q.num_q).unsqueeze(-1)).unsqueeze(-1).to(q_pi.dtype).mul_(-1.0 / n)
+        for i in range(len(q.weights) - 1, 0, -1):
+            g = _relu_backward(torch.bmm(g, q.weights[i].transpose(1, 2)), q_acts[i], 0)
+        grad_action = torch.bmm(g, q.weights[0][:, self.obs_dim:].transpose(1, 2)).sum(0)
+        a_new, std_new, noise_new = new_action, std[n:], noise[n:]
+        grad_log_prob = alpha / n  # d loss / d log_prob, every row
+        # d log_prob / d pre_tanh = 2 tanh(pre_tanh); d tanh / d pre_tanh = 1 - tanh^2.
+        grad_pre = torch.addcmul(grad_action, grad_action, a_new.square(), value=-1.0).add_(a_new * (2 * grad_log_prob))
+        in_range = (raw_log_std[n:] >= LOG_STD_MIN) & (raw_log_std[n:] <= LOG_STD_MAX)
+        grad_log_std = (grad_pre * std_new * noise_new - grad_log_prob) * in_range
+        grads = self._policy_grads([x[n:] for x in acts], torch.cat([grad_pre, grad_log_std], -1))
+        _adam_step(self.policy_optim, [grads[p] for p in self._policy_params])
 
         if self.alpha_optim is not None:
-            alpha_loss = -(self.log_alpha * (log_prob.detach() + self.target_entropy)).mean()
-            self.alpha_optim.zero_grad(set_to_none=True)
-            alpha_loss.backward()
-            self.alpha_optim.step()
+            _adam_step(self.alpha_optim, [-(new_log_prob.mean() + self.target_entropy)])
 
-        with torch.no_grad():
-            torch._foreach_lerp_(self._target_params, self._q_params, self.tau)
-        return {"q_loss": q_loss.detach(), "policy_loss": policy_loss.detach(), "entropy": -log_prob.detach().mean()}
+        torch._foreach_lerp_(self._target_params, self._q_params, self.tau)
+        return {"q_loss": q_loss, "policy_loss": policy_loss, "entropy": -new_log_prob.mean()}
 
     def optimizers(self) -> dict[str, torch.optim.Optimizer]:
         out = {"policy": self.policy_optim, "q": self.q_optim}

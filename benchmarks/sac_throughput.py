@@ -1,0 +1,188 @@
+"""SAC gradient updates per second: this project's trainer against stable-baselines3, side by side, one thread.
+
+Two settings, identical for both: [64]*4 networks with point-mass dims (obs 3, act 2) and [256, 256] with Pusher
+Draw dims (obs 18, act 7); batch 256, Adam, twin critics, target update every step, fixed temperature.
+
+- ours: `Trainer.train_phase` with no discriminator updates, on a replay buffer filled by the trainer's own random
+  collection: one replay sample and one discriminator reward pass for the phase's `sac_updates_per_iter` minibatches
+  (from the `fast` preset), then `SAC.update` on each. That is every per-update cost our training loop pays.
+- ours_update: `SAC.update` alone on ready tensors (what the FLOP bound is about).
+- sb3: `stable_baselines3.SAC.train(gradient_steps, batch_size=256)` on a filled replay buffer (its sampling
+  included); needs the `bench` extra. Skipped, with a note, when stable-baselines3 is not installed.
+
+Measurements alternate ours / sb3 in one process; the best of `--repeats` is reported (on a shared machine the slow
+outliers are other processes). Rates are per second of this thread's CPU time (`time.thread_time`), the cost of the
+work when it has a core: on a machine shared with other jobs wall-clock only says how much of a core we were given. `flop_fraction_*`: ours_update against the FLOP bound, i.e. the multiply-adds of one
+update's necessary matmuls at the matmul rate measured here, at the setting's widths, in the same run.
+
+    python benchmarks/sac_throughput.py [--json]    # about a minute
+    python benchmarks/sac_throughput.py --smoke     # seconds, checks that it runs
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+import warnings
+
+import numpy as np
+import torch
+
+SETTINGS = {  # name: (env, target, hidden); observation and action sizes come from the env
+    "64x4": ("point-mass", "infinity", (64, 64, 64, 64)),
+    "256x2": ("pusher-draw", "pusher-sin-trace", (256, 256)),
+}
+BATCH = 256
+
+
+def make_trainer(env: str, target: str, hidden: tuple[int, ...], tmp: str, smoke: bool):
+    from smm_studio.fmax.config import preset_config
+    from smm_studio.fmax.trainer import Trainer
+    from smm_studio.runs import RunStore
+    from smm_studio.runs.launch import create_run
+    from smm_studio.targets import make_scripted
+
+    overrides = dict(hidden=hidden, sac_batch=BATCH, auto_temperature=False, target_name=target, env_steps=1)
+    if smoke:
+        overrides |= dict(sac_updates_per_iter=2, buffer_size=512, warmup_steps=512, num_envs=8, steps_per_iter=64)
+    config = preset_config("fast", env, **overrides)
+    run = create_run(RunStore(tmp), config.to_json(), make_scripted(target, n=2000))
+    trainer = Trainer(run)
+    obs = trainer.env.reset(seed=0)
+    trainer.collect(obs, config.buffer_size, random=True)
+    return trainer
+
+
+def make_sb3(obs_dim: int, act_dim: int, hidden: tuple[int, ...], config, smoke: bool):
+    import gymnasium as gym
+    from stable_baselines3 import SAC as SB3SAC
+    from stable_baselines3.common.logger import configure
+
+    class Box(gym.Env):
+        observation_space = gym.spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32)
+        action_space = gym.spaces.Box(-1.0, 1.0, (act_dim,), np.float32)
+
+        def reset(self, *, seed=None, options=None):
+            return np.zeros(obs_dim, np.float32), {}
+
+        def step(self, action):
+            return np.zeros(obs_dim, np.float32), 0.0, False, False, {}
+
+    size = 512 if smoke else config.buffer_size
+    model = SB3SAC("MlpPolicy", Box(), learning_rate=config.lr, buffer_size=size, learning_starts=0,
+                   batch_size=BATCH, tau=config.tau, gamma=config.gamma, ent_coef=config.temperature,
+                   policy_kwargs=dict(net_arch=list(hidden)), device="cpu", seed=0)
+    model.set_logger(configure(None, []))
+    rb, rng = model.replay_buffer, np.random.default_rng(0)
+    rb.observations[:size] = rng.normal(size=(size, 1, obs_dim))
+    rb.next_observations[:size] = rng.normal(size=(size, 1, obs_dim))
+    rb.actions[:size] = rng.uniform(-1, 1, (size, 1, act_dim))
+    rb.rewards[:size] = rng.normal(size=(size, 1))
+    rb.full = True
+    return model
+
+
+def matmul_flops(hidden: tuple[int, ...], obs_dim: int, act_dim: int) -> float:
+    """FLOPs of one SAC update's necessary matmuls (forward and backward, both critics, batch BATCH)."""
+    def macs(sizes):
+        return sum(a * b for a, b in zip(sizes[:-1], sizes[1:]))
+
+    pol = [obs_dim, *hidden, 2 * act_dim]
+    q = [obs_dim + act_dim, *hidden, 1]
+    q_first = q[0] * q[1]
+    critic = macs(pol) + 2 * macs(q) * 3 + 2 * (macs(q) - q_first)  # next action, target Q, Q fwd + 2 bwd
+    actor = macs(pol) + 2 * macs(q) + 2 * (macs(q) - q_first + act_dim * q[1]) + 2 * macs(pol) - pol[0] * pol[1]
+    return 2.0 * BATCH * (critic + actor)
+
+
+def matmul_rate(hidden: tuple[int, ...], seconds: float) -> float:
+    """FLOP/s of a [BATCH, h] x [h, h] matmul at the setting's width, one thread."""
+    h = max(hidden)
+    x, w = torch.randn(BATCH, h), torch.randn(h, h)
+    for _ in range(20):
+        x @ w
+    n, start = 0, time.thread_time()
+    while time.thread_time() - start < seconds:
+        for _ in range(50):
+            x @ w
+        n += 50
+    return 2.0 * BATCH * h * h * n / (time.thread_time() - start)
+
+
+def rate(fn, updates_per_call: int, seconds: float) -> float:
+    fn()  # warm-up
+    n, start = 0, time.thread_time()
+    while True:
+        fn()
+        n += updates_per_call
+        elapsed = time.thread_time() - start
+        if elapsed >= seconds:
+            return n / elapsed
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--repeats", type=int, default=5, help="alternating measurements of each; best shown")
+    parser.add_argument("--seconds", type=float, default=2.0, help="length of one measurement")
+    parser.add_argument("--json", action="store_true", help="end with one JSON line of every figure")
+    parser.add_argument("--smoke", action="store_true", help="tiny sizes: only checks that it runs")
+    args = parser.parse_args()
+    if args.smoke:
+        args.repeats, args.seconds = 1, 0.05
+    try:
+        import stable_baselines3  # noqa: F401
+        have_sb3 = True
+    except ImportError:
+        have_sb3 = False
+        print("stable-baselines3 not installed (pip install -e .[bench]): sb3 figures skipped")
+
+    out: dict[str, float] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, (env, target, hidden) in SETTINGS.items():
+            trainer = make_trainer(env, target, hidden, tmp, args.smoke)
+            obs_dim, act_dim = trainer.agent.spec.obs_dim, trainer.agent.spec.act_dim
+            torch.set_num_threads(1)  # after the trainer (which sets its own); same for every measurement
+            cfg, sac = trainer.config, trainer.agent.sac
+            batch = trainer.agent.buffer.sample(BATCH)
+            rewards = trainer.agent.rewards(batch["next_features"])
+            sb3 = None
+            if have_sb3:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    sb3 = make_sb3(obs_dim, act_dim, hidden, cfg, args.smoke)
+            steps = cfg.sac_updates_per_iter
+            best = {"ours": 0.0, "ours_update": 0.0, "sb3": 0.0}
+            for _ in range(args.repeats):
+                best["ours"] = max(best["ours"], rate(lambda: trainer.train_phase(0), steps, args.seconds))
+                if sb3 is not None:
+                    sb3_steps = 2 if args.smoke else 20
+                    best["sb3"] = max(best["sb3"], rate(
+                        lambda: sb3.train(gradient_steps=sb3_steps, batch_size=BATCH), sb3_steps, args.seconds))
+                best["ours_update"] = max(best["ours_update"], rate(
+                    lambda: sac.update(batch["obs"], batch["action"], rewards, batch["next_obs"]), 1, args.seconds))
+            flops = matmul_flops(hidden, obs_dim, act_dim)
+            mm_rate = matmul_rate(hidden, min(args.seconds, 1.0))
+            out[f"ours_{name}"] = round(best["ours"], 1)
+            out[f"ours_update_{name}"] = round(best["ours_update"], 1)
+            out[f"flop_bound_{name}"] = round(mm_rate / flops, 1)
+            out[f"flop_fraction_{name}"] = round(best["ours_update"] * flops / mm_rate, 3)
+            out[f"matmul_gflops_{name}"] = round(mm_rate / 1e9, 1)
+            if sb3 is not None:
+                out[f"sb3_{name}"] = round(best["sb3"], 1)
+                out[f"ratio_{name}"] = round(best["ours"] / best["sb3"], 2)
+            line = (f"{name:>6} ({env}, batch {BATCH}, {steps} updates per phase): ours {best['ours']:7.1f} updates/s"
+                    f" (SAC.update alone {best['ours_update']:.1f}, {out[f'flop_fraction_{name}']:.0%} of the"
+                    f" {out[f'flop_bound_{name}']:.0f}/s FLOP bound at {out[f'matmul_gflops_{name}']:.0f} GFLOP/s)")
+            if sb3 is not None:
+                line += f"; sb3 {best['sb3']:7.1f}; ours/sb3 {out[f'ratio_{name}']:.2f}x"
+            print(line, flush=True)
+            trainer.env.close()
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} thread, best of {args.repeats} x {args.seconds:g} s")
+    if args.json:
+        print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()

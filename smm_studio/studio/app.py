@@ -46,7 +46,7 @@ class StudioApp:
         usable = tuple(n for n, why in self.availability.items() if why is None)
 
         gui = server.gui
-        gui.configure_theme(show_share_button=False, control_width="large", titlebar_content=None)
+        gui.configure_theme(show_share_button=False, control_width="large")
         gui.add_markdown("**smm-studio** · draw a state distribution, train a policy to match it")
         self.env = gui.add_dropdown("Env", usable, initial_value=DEFAULT_ENV)
         missing = {n: why for n, why in self.availability.items() if why is not None}
@@ -115,7 +115,7 @@ class StudioApp:
         scale = self.view.scale
         look = centre + np.array([0.12 * scale, 0.0, 0.0])  # the control panel covers the right of the view
         with client.atomic():
-            client.camera.position = tuple(look + scale * np.array([0.0, -0.6, 0.95]))
+            client.camera.position = tuple(look + scale * np.array([0.0, -0.45, 0.75]))
             client.camera.look_at = tuple(look)
 
     def set_target(self, target: Target, spec: SketchSpec | None = None) -> None:

@@ -156,6 +156,9 @@ class MonitorPanel:
                 print(f"studio monitor: cannot show {run_id}: {exc}")
                 self.shown.discard(run_id)
                 return
+        on_scene = self.app.view is not None and overlay.view.name == self.app.view.name
+        if overlay.root is not None and overlay.root.visible != on_scene:
+            overlay.root.visible = on_scene  # a run of another env waits until its env is on the scene
         if overlay.stamp == stamp:
             return  # unchanged snapshot: send nothing
         snapshot = run.latest_marginal()

@@ -11,6 +11,7 @@ import torch
 import viser
 
 from smm_studio import UserError
+from smm_studio.envs import vector_env_class
 from smm_studio.fmax.config import PRESETS, preset_config
 from smm_studio.fmax.divergences import DIVERGENCES, get_divergence
 from smm_studio.runs import Run, RunSummary
@@ -28,6 +29,11 @@ def reward_curve(divergence: str) -> np.ndarray:
     with torch.no_grad():
         r = get_divergence(divergence).reward(torch.as_tensor(LOGITS)).numpy()
     return np.clip(r, -10.0, 10.0)
+
+
+def renders_frames(env: str) -> bool:
+    """MuJoCo envs have a camera: their runs write a frame per evaluation for the monitor."""
+    return getattr(vector_env_class(env), "camera", None) is not None
 
 
 def format_eta(seconds: float | None) -> str:
@@ -125,7 +131,8 @@ class RunsPanel:
         try:
             config = preset_config(self.preset.value, target.env, divergence=self.divergence.value,
                                    seed=int(self.seed.value), minutes=minutes, env_steps=env_steps,
-                                   target_name=target.name, horizon=target.horizon)
+                                   target_name=target.name, horizon=target.horizon,
+                                   render_frames=renders_frames(target.env))
             config.validate()
         except UserError as exc:
             app.notify(client, "Run not started", str(exc))

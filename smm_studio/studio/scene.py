@@ -101,9 +101,10 @@ class ScenePanel:
         centre = (self.view.low + self.view.high) / 2
         centre[axis] = self.offset.value
         size = self.view.high - self.view.low
-        in_plane = [size[a] for a in range(3) if a != axis]
+        # The box's local (x, y) after the rotation in _PLANE_WXYZ: x = const maps local x onto world z.
+        local_x, local_y = {2: (0, 1), 0: (2, 1), 1: (0, 2)}[axis]
         self.server.scene.add_box(
-            "/plane", color=(80, 140, 255), dimensions=(in_plane[0], in_plane[1], self.view.scale * 1e-3),
+            "/plane", color=(80, 140, 255), dimensions=(size[local_x], size[local_y], self.view.scale * 1e-3),
             opacity=0.15, position=tuple(centre), wxyz=_PLANE_WXYZ[axis], visible=self.show_plane.value,
             cast_shadow=False, receive_shadow=False,
         )

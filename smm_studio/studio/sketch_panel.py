@@ -50,6 +50,8 @@ class SketchPanel:
         self._gizmo_moved = False
         gui = self.server.gui
 
+        gui.add_markdown("Click the drawing plane to add points; click a point again to select it and drag its "
+                         "gizmo. New strokes take the settings below; a selected stroke is edited by them.")
         self.tool = gui.add_dropdown("Click adds", TOOLS, initial_value="curve",
                                      hint="What a click in the scene adds; clicking a control point selects it.")
         self.group = gui.add_dropdown("Feature group", ("position",))
@@ -266,10 +268,8 @@ class SketchPanel:
     def _stroke_labels(self) -> list[str]:
         labels = [NO_STROKE]
         for i, s in enumerate(self.spec.strokes):
-            what = {"curve": lambda: f"{len(s.points)} points", "region": lambda: ("- " if s.subtract else "+ ") + s.shape,
-                    "blob": lambda: f"std {s.std:g}"}[s.kind]()
             group = f" · {s.group}" if s.group else ""
-            labels.append(f"{i + 1}: {s.kind} {s.id} ({what}){group}")
+            labels.append(f"{i + 1}: {s.kind} {s.id} ({_brief(s)}){group}")
         return labels
 
     # --- clicks -----------------------------------------------------------------------------------------------
@@ -545,6 +545,14 @@ def _point_list(stroke: Stroke | None) -> list | None:
     if isinstance(stroke, Region) and stroke.shape == "polygon":
         return stroke.vertices
     return None
+
+
+def _brief(s: Stroke) -> str:
+    if isinstance(s, Curve):
+        return f"{len(s.points)} points"
+    if isinstance(s, Region):
+        return ("- " if s.subtract else "+ ") + s.shape
+    return f"std {s.std:g}"
 
 
 def _describe(s: Stroke) -> str:

@@ -204,6 +204,9 @@ CLI_CASES = [
     case("--set env=mars-rover", ["train", "--set", "env=mars-rover"], "env",
          marks=pytest.mark.xfail(strict=True, reason="cli.py: fields passed to preset_config by name (env, "
                                                      "divergence, horizon, seed, ...) collide: TypeError")),
+    case("--set divergence=kl-ish", ["train", "--set", "divergence=kl-ish"], "unknown divergence 'kl-ish'",
+         marks=pytest.mark.xfail(strict=True, reason="cli.py checks --divergence but not --set divergence; the "
+                                                     "trainer refuses it after the run folder is made")),
     # run folders given to train
     case("--resume without --run-dir", ["train", "--resume"], "--resume needs an existing run folder"),
     case("--resume on a missing folder", ["train", "--resume", "--run-dir", "nowhere"], "'nowhere' is not one"),

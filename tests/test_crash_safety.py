@@ -59,27 +59,33 @@ def resume(run: Run, env_steps: int) -> subprocess.CompletedProcess:
 
 def test_sigkill_during_training_then_resume_continues_the_metrics(tmp_path):
     run = Run(tmp_path / "run")
+    every_s = 1.0  # several iterations (evaluation rows) per checkpoint, so a kill does lose some work
     with open(tmp_path / "train.log", "wb") as log:
-        proc = subprocess.Popen(smm("train", "--env-steps", 1_000_000, "--run-dir", run.path, *TINY),
-                                stdout=log, stderr=log)
-        try:
-            wait_for(lambda: len(run.metrics()) >= 2 and len(hashed_checkpoints(run)) >= 2, proc)
+        proc = subprocess.Popen(smm("train", "--env-steps", 1_000_000, "--run-dir", run.path, *TINY,
+                                    "--set", f"checkpoint_every_s={every_s}"), stdout=log, stderr=log)
+        try:  # kill once two checkpoints exist and the run has moved past the newest
+            wait_for(lambda: len(hashed_checkpoints(run)) >= 2
+                     and run.metrics()[-1]["env_steps"] > steps_of(hashed_checkpoints(run)[-1]), proc)
         finally:
             proc.send_signal(signal.SIGKILL)
             proc.wait()
     assert proc.returncode == -signal.SIGKILL
     assert run.status()["state"] == "interrupted"
-    killed_at = run.metrics()[-1]["env_steps"]
-    newest, previous = hashed_checkpoints(run)[-2:][::-1]
-    interval = steps_of(newest) - steps_of(previous)
+    before = run.metrics()
+    killed_at = before[-1]["env_steps"]
+    newest = hashed_checkpoints(run)[-1]
+    wall_at = {row["env_steps"]: row["wall_s"] for row in before}
 
     result = resume(run, killed_at + 2 * STEP)
     assert f"resumed from {newest.name} at {steps_of(newest)} env steps" in result.stderr
     steps = [row["env_steps"] for row in run.metrics()]
     assert all(a < b for a, b in zip(steps, steps[1:])), steps
     assert steps[-1] >= killed_at + 2 * STEP > killed_at
-    lost = killed_at - steps_of(newest)
-    assert 0 <= lost <= interval
+    # At most one checkpoint interval lost: checkpoints are due every `every_s` of training time, checked after
+    # each iteration, so the work since the newest one is under every_s plus one iteration.
+    lost_s = wall_at[killed_at] - wall_at[steps_of(newest)]
+    iteration_s = max(b["wall_s"] - a["wall_s"] for a, b in zip(before, before[1:]))
+    assert 0 < lost_s <= every_s + iteration_s
     assert run.status()["state"] == "finished"
 
 
@@ -268,3 +274,25 @@ def test_sigkill_during_an_atomic_write_leaves_the_old_file(tmp_path):
     assert path.read_bytes() == before
     leftovers = [p for p in tmp_path.iterdir() if p != path]
     assert [p.name.startswith(".target.npz.") and p.suffix == ".tmp" for p in leftovers] == [True]
+
+
+def test_damaged_run_folders_do_not_break_the_run_list(tmp_path):
+    """What a studio restart lists: every readable run, damaged ones as far as they can be read, never an error."""
+    store = RunStore(tmp_path)
+    config = preset_config("fast", "point-mass", env_steps=STEP).to_json()
+    target = make_scripted("infinity", n=100)
+    runs = {name: create_run(store, config, target, run_id=name) for name in
+            ("good", "status-list", "status-garbage", "pid-text", "torn-metrics", "config-list", "minutes-text")}
+    (runs["status-list"].path / "status.json").write_text("[]")
+    (runs["status-garbage"].path / "status.json").write_bytes(b"\xff\xfe{")
+    runs["pid-text"].write_status("running", pid="abc")
+    runs["torn-metrics"].append_metrics({"env_steps": STEP})
+    with open(runs["torn-metrics"].metrics_path, "a") as f:
+        f.write('{"env_st')
+    runs["config-list"].config_path.write_text("[]")
+    runs["minutes-text"].write_config(config | {"minutes": "abc"})
+    (tmp_path / "not-a-run").mkdir()
+    states = {s.run_id: s.state for s in store.summaries()}
+    assert states == {"good": "created", "status-list": "created", "status-garbage": "created",
+                      "pid-text": "interrupted", "torn-metrics": "created"}
+    assert runs["torn-metrics"].summary().last_metrics == {"env_steps": STEP}

@@ -131,9 +131,12 @@ class Run:
         if not self.exists():
             raise UserError(f"{str(self.path)!r} is not a run folder (no config.json)")
         try:
-            return json.loads(self.config_path.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
+            config = json.loads(self.config_path.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
             raise UserError(f"run config {str(self.config_path)!r} is unreadable: {exc}") from None
+        if not isinstance(config, dict):
+            raise UserError(f"run config {str(self.config_path)!r} is not a JSON object")
+        return config
 
     def write_config(self, config: dict) -> None:
         atomic_write_json(self.config_path, config)
@@ -149,9 +152,13 @@ class Run:
         """The stored status; a 'running' run whose process is gone reads as 'interrupted'."""
         try:
             status = json.loads((self.path / "status.json").read_text())
-        except (OSError, json.JSONDecodeError):
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+            status = None
+        if not isinstance(status, dict) or status.get("state") not in STATES:
             status = {"state": "created"}
-        if status.get("state") == "running" and not pid_alive(status.get("pid")):
+        if not isinstance(status.get("pid"), int):
+            status.pop("pid", None)
+        if status["state"] == "running" and not pid_alive(status.get("pid")):
             status["state"] = "interrupted"
         return status
 
@@ -225,7 +232,7 @@ class Run:
             env=config.get("env", "?"),
             divergence=config.get("divergence", "?"),
             target=config.get("target_name", "?"),
-            env_steps=int(status.get("env_steps", metrics[-1]["env_steps"] if metrics else 0)),
+            env_steps=int(status.get("env_steps", metrics[-1].get("env_steps", 0) if metrics else 0)),
             total_env_steps=config.get("env_steps"),
             wall_s=float(status.get("wall_s", 0.0)),
             deadline_s=config.get("minutes") * 60.0 if config.get("minutes") else None,
@@ -261,6 +268,6 @@ class RunStore:
         for run in self.runs():
             try:
                 out.append(run.summary())
-            except UserError:
-                continue  # a half-created folder; skip it rather than break the list
+            except (UserError, TypeError, ValueError):
+                continue  # a half-created or damaged folder; skip it rather than break the list
         return out

@@ -57,7 +57,7 @@ class TrainConfig:
     tau: float = 0.01
     reward_scale: float = 1.0
     auto_temperature: bool = False
-    temperature: float = 1.0
+    temperature: float = 2.0
     """Fixed SAC temperature (with reward_scale, as the paper); the initial value when auto_temperature."""
     temperature_final: float | None = None
     """With a fixed temperature: decay it towards this value (explore broadly first, then tighten the match)."""
@@ -66,7 +66,7 @@ class TrainConfig:
     target_entropy_per_dim: float = -1.0
     # bookkeeping
     eval_every_steps: int = 9600
-    eval_episodes: int = 16
+    eval_episodes: int = 32
     eval_deterministic: bool = False
     metric_radius: float = 1.0
     knn_k: int = 5

@@ -45,6 +45,8 @@ class StudioApp:
         self.availability = env_availability()
         usable = tuple(n for n, why in self.availability.items() if why is None)
 
+        # Shadows add a depth pass per frame; a drawing tool has no use for them and software WebGL feels it.
+        server.scene.configure_default_lights(cast_shadow=False)
         gui = server.gui
         gui.configure_theme(show_share_button=False, control_width="large")
         gui.add_markdown("**smm-studio** · draw a state distribution, train a policy to match it")

@@ -34,6 +34,10 @@ PLOTS = {
 TABLE = ("precision", "recall", "chamfer", "kl_policy_target", "kl_target_policy", "mean_reward")
 
 
+def _number(value) -> float:
+    return float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) else np.nan
+
+
 def run_color(run_id: str) -> tuple[int, int, int]:
     """Stable across restarts: the colour follows the run id."""
     return PALETTE[zlib.crc32(run_id.encode()) % len(PALETTE)]
@@ -205,10 +209,13 @@ class MonitorPanel:
         if self._metrics_seen == (run.run_id, len(rows)):
             return
         self._metrics_seen = (run.run_id, len(rows))
-        x = np.array([r.get("env_steps", 0) for r in rows], float)
         for name, series in PLOTS.items():
-            ys = tuple(np.array([float(r.get(k, np.nan)) for r in rows]) for k, _ in series)
-            self.plots[name].data = (x,) + ys
+            # uPlot's shared y scale breaks on NaN or inf: plot only rows where every series has a finite value.
+            keys = ["env_steps"] + [k for k, _ in series]
+            table = np.array([[_number(r.get(k)) for k in keys] for r in rows]).reshape(-1, len(keys))
+            table = table[np.isfinite(table).all(axis=1)]
+            if len(table):
+                self.plots[name].data = tuple(table.T.copy())
 
     def _update_frame(self) -> None:
         run = self._focused()

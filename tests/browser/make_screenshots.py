@@ -25,8 +25,8 @@ ARGS = ["--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--no-sandbox"
         "--disable-component-update", "--disable-sync", "--no-first-run"]
 OUT = REPO_ROOT / "docs" / "screenshots"
 WIDTH, HEIGHT = 1280, 800
-# A closed loop through the start state at the origin: a rounded triangle the point-mass can trace.
-LOOP = [(0.0, 0.0), (12.0, 10.0), (0.0, 20.0), (-12.0, 10.0)]
+# A closed loop through the start state at the origin: a rounded pentagon the point-mass can trace.
+LOOP = [(0.0, 0.0), (14.0, 8.0), (10.0, 20.0), (-10.0, 20.0), (-14.0, 8.0)]
 
 
 def to_pixel(camera: viser.CameraHandle, point: np.ndarray) -> tuple[float, float]:

@@ -63,6 +63,12 @@ class Target:
         return path
 
 
+# Read once at import: os.umask can only be read by setting it, which would race file creation in other threads
+# (the studio's server threads write files too).
+_UMASK = os.umask(0o022)
+os.umask(_UMASK)
+
+
 def atomic_write_bytes(path: Path, data: bytes) -> None:
     """Temp file in the same folder, fsync, rename, fsync the folder: a crash at any point leaves either the old
     file or the new one (plus, at worst, a `.NAME.*.tmp` leftover)."""
@@ -70,9 +76,7 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         # mkstemp makes 0600 files; give the result ordinary permissions under the user's umask.
-        umask = os.umask(0)
-        os.umask(umask)
-        os.fchmod(fd, 0o666 & ~umask)
+        os.fchmod(fd, 0o666 & ~_UMASK)
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()

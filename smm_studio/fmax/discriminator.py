@@ -12,6 +12,9 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 
+EVAL_CHUNK = 1024  # rows per pass in logits_eval: [1024, 128] float32 is 512 KB, an L2's worth
+
+
 class ResidualBlock(nn.Module):
     def __init__(self, width: int):
         super().__init__()
@@ -39,13 +42,35 @@ class Discriminator(nn.Module):
         return self.head(self.blocks(self.embed(x))).squeeze(-1).clamp(-self.logit_clamp, self.logit_clamp)
 
     @torch.no_grad()
-    def logits_eval(self, features: torch.Tensor) -> torch.Tensor:
-        """Logits with BatchNorm in eval mode (running statistics), as used for rewards."""
-        was_training = self.training
-        self.eval()
-        logits = self(features)
-        self.train(was_training)
-        return logits
+    def logits_eval(self, features: torch.Tensor, chunk: int = EVAL_CHUNK) -> torch.Tensor:
+        """Logits with BatchNorm in eval mode (running statistics), as used for rewards.
+
+        The same function as `eval()` + `forward` with the input standardisation and each eval-mode BatchNorm folded
+        into the linear layer before it, evaluated `chunk` rows at a time so every intermediate stays in cache
+        (rewards for a whole training phase are ~15k rows: unchunked, each [rows, 128] pass streams 8 MB).
+        """
+        embed_w = self.embed.weight / self.feature_std
+        embed_b = torch.addmv(self.embed.bias, embed_w, self.feature_mean, alpha=-1)
+        layers = []
+        for block in self.blocks:
+            norm = block.norm
+            scale = torch.rsqrt(norm.running_var + norm.eps)
+            if norm.weight is not None:
+                scale = scale * norm.weight
+            bias = (block.linear.bias - norm.running_mean) * scale
+            if norm.bias is not None:
+                bias = bias + norm.bias
+            layers.append(((block.linear.weight * scale[:, None]).t(), bias))
+        head_w, head_b = self.head.weight.t(), self.head.bias
+        features = features.float()
+        out = torch.empty(len(features))
+        for start in range(0, len(features), chunk):
+            x = torch.addmm(embed_b, features[start:start + chunk], embed_w.t())
+            for w, b in layers:
+                x.add_(torch.addmm(b, x, w).tanh_())
+            torch.clamp(torch.addmm(head_b, x, head_w).squeeze(-1), -self.logit_clamp, self.logit_clamp,
+                        out=out[start:start + chunk])
+        return out
 
 
 class DiscriminatorTrainer:

@@ -1,8 +1,10 @@
 """Soft actor-critic: a tanh-Gaussian policy and a twin-Q critic evaluated as one batched module.
 
-The two critics share one set of stacked weights ([2, in, out]) so each layer is one batched matmul: at the small
-widths of these tasks the update is bound by per-operation overhead, not arithmetic, so halving the op count is what
-makes it fast. Temperature is fixed (the paper scales rewards instead) or tuned automatically.
+The two critics share one set of stacked weights ([2, in, out]) so each layer is one batched matmul, and `SAC.update`
+writes its forward and backward passes out by hand (no autograd graph) and calls the fused Adam kernel directly: at
+the small widths of these tasks an update is bound by per-operation overhead as much as by arithmetic, so the op
+count is what makes it fast (benchmarks/sac_throughput.py). Temperature is fixed (the paper scales rewards instead)
+or tuned automatically.
 """
 
 from __future__ import annotations
@@ -44,9 +46,16 @@ def _adam_step(optim: torch.optim.Adam, grads: list[torch.Tensor]) -> None:
     steps = [s["step"] for s in states]
     torch._foreach_add_(steps, 1)
     beta1, beta2 = group["betas"]
-    torch._fused_adam_(params, grads, [s["exp_avg"] for s in states], [s["exp_avg_sq"] for s in states], [], steps,
-                       amsgrad=False, lr=group["lr"], beta1=beta1, beta2=beta2, weight_decay=0.0, eps=group["eps"],
-                       maximize=False, grad_scale=None, found_inf=None)
+    # Flush denormals to zero in this kernel only: a dead unit's first moment decays by beta1 = 0.9 a step into the
+    # denormal range within ~800 steps, and denormal arithmetic is ~100x slower (seen: a 2.3 ms Adam step instead of
+    # 0.13 ms at [256, 256]). Zero instead of < 1.2e-38 changes no update. (smm-studio never enables it globally.)
+    torch.set_flush_denormal(True)
+    try:
+        torch._fused_adam_(params, grads, [s["exp_avg"] for s in states], [s["exp_avg_sq"] for s in states], [],
+                           steps, amsgrad=False, lr=group["lr"], beta1=beta1, beta2=beta2, weight_decay=0.0,
+                           eps=group["eps"], maximize=False, grad_scale=None, found_inf=None)
+    finally:
+        torch.set_flush_denormal(False)
 
 
 class Policy(nn.Module):

@@ -1,0 +1,223 @@
+"""SAC, discriminator and replay-buffer units: the hand-written SAC update against autograd, the tanh-Gaussian
+density, the twin critic, the target update, the direct Adam step, the folded reward pass, the ring buffer."""
+
+import math
+
+import pytest
+import torch
+import torch.nn.functional as F
+
+from smm_studio.fmax.buffer import ReplayBuffer
+from smm_studio.fmax.discriminator import Discriminator, DiscriminatorTrainer
+from smm_studio.fmax.sac import SAC, Policy, TwinQ, _adam_step
+
+SETTINGS = [((64, 64, 64, 64), 3, 2), ((32, 32), 18, 7)]
+
+
+@pytest.fixture
+def float64():
+    previous = torch.get_default_dtype()
+    torch.set_default_dtype(torch.float64)
+    yield
+    torch.set_default_dtype(previous)
+
+
+def autograd_update(sac: SAC, obs, action, reward, next_obs) -> dict:
+    """The textbook SAC step with autograd and optimizer.step(): what SAC.update must equal."""
+    alpha = sac.log_alpha.detach().exp()
+    with torch.no_grad():
+        next_action, next_log_prob = sac.policy.sample(next_obs)
+        next_q = sac.q_target(next_obs, next_action).min(0).values - alpha * next_log_prob
+        q_backup = reward + sac.gamma * next_q
+    q_loss = (sac.q(obs, action) - q_backup).pow(2).mean(1).sum()
+    sac.q_optim.zero_grad(set_to_none=True)
+    q_loss.backward()
+    sac.q_optim.step()
+    sac.q.requires_grad_(False)
+    new_action, log_prob = sac.policy.sample(obs)
+    policy_loss = (alpha * log_prob - sac.q(obs, new_action).min(0).values).mean()
+    sac.policy_optim.zero_grad(set_to_none=True)
+    policy_loss.backward()
+    sac.policy_optim.step()
+    sac.q.requires_grad_(True)
+    if sac.alpha_optim is not None:
+        alpha_loss = -(sac.log_alpha * (log_prob.detach() + sac.target_entropy)).mean()
+        sac.alpha_optim.zero_grad(set_to_none=True)
+        alpha_loss.backward()
+        sac.alpha_optim.step()
+    with torch.no_grad():
+        for t, p in zip(sac.q_target.parameters(), sac.q.parameters()):
+            t.lerp_(p, sac.tau)
+    return {"q_loss": q_loss.detach(), "policy_loss": policy_loss.detach(), "entropy": -log_prob.detach().mean()}
+
+
+def make_sac(hidden, obs_dim, act_dim, auto_temperature=False, seed=0) -> SAC:
+    torch.manual_seed(seed)
+    return SAC(obs_dim, act_dim, hidden, lr=1e-3, gamma=0.99, tau=0.05, temperature=0.2,
+               auto_temperature=auto_temperature, target_entropy=-float(act_dim))
+
+
+@pytest.mark.parametrize("auto_temperature", [False, True])
+@pytest.mark.parametrize("hidden,obs_dim,act_dim", SETTINGS)
+def test_update_equals_autograd_sac(float64, hidden, obs_dim, act_dim, auto_temperature):
+    ours = make_sac(hidden, obs_dim, act_dim, auto_temperature)
+    reference = make_sac(hidden, obs_dim, act_dim, auto_temperature)
+    reference.load_state_dict(ours.state_dict())
+    data = torch.Generator().manual_seed(1)
+    for step in range(6):
+        obs, next_obs = torch.randn(64, obs_dim, generator=data), torch.randn(64, obs_dim, generator=data)
+        action = torch.rand(64, act_dim, generator=data) * 2 - 1
+        reward = torch.randn(64, generator=data)
+        torch.manual_seed(100 + step)  # the same noise for both (ours draws next_obs's rows first, as they do)
+        got = ours.update(obs, action, reward, next_obs)
+        torch.manual_seed(100 + step)
+        want = autograd_update(reference, obs, action, reward, next_obs)
+        for key in want:
+            torch.testing.assert_close(got[key], want[key], rtol=1e-9, atol=1e-12)
+    for (name, a), (_, b) in zip(ours.state_dict().items(), reference.state_dict().items()):
+        torch.testing.assert_close(a, b, rtol=1e-9, atol=1e-12, msg=name)
+    # Same optimiser state too, so checkpoints written by either load into the other.
+    for name, optim in ours.optimizers().items():
+        other = reference.optimizers()[name]
+        for p, q in zip(optim.param_groups[0]["params"], other.param_groups[0]["params"]):
+            for key in ("step", "exp_avg", "exp_avg_sq"):
+                torch.testing.assert_close(optim.state[p][key], other.state[q][key], rtol=1e-9, atol=1e-12)
+
+
+def test_update_returns_finite_detached_stats_and_moves_every_parameter():
+    sac = make_sac((16, 16), 3, 2, auto_temperature=True)
+    before = {k: v.clone() for k, v in sac.state_dict().items()}
+    stats = sac.update(torch.randn(32, 3), torch.rand(32, 2) * 2 - 1, torch.randn(32), torch.randn(32, 3))
+    assert set(stats) == {"q_loss", "policy_loss", "entropy"}
+    assert all(v.dim() == 0 and torch.isfinite(v) and not v.requires_grad for v in stats.values())
+    for key, value in sac.state_dict().items():
+        assert not torch.equal(value, before[key]), key
+
+
+def test_adam_step_equals_optimizer_step_after_a_checkpoint_round_trip():
+    torch.manual_seed(0)
+    params = [torch.nn.Parameter(torch.randn(5, 3)), torch.nn.Parameter(torch.randn(3))]
+    twins = [torch.nn.Parameter(p.detach().clone()) for p in params]
+    ours = torch.optim.Adam(params, lr=1e-2, fused=True)
+    reference = torch.optim.Adam(twins, lr=1e-2, fused=True)
+    for step in range(5):
+        grads = [torch.randn_like(p) for p in params]
+        if step == 2:  # a reload replaces the state tensors: the direct step must pick the new ones up
+            ours.load_state_dict(ours.state_dict())
+        _adam_step(ours, grads)
+        for p, g in zip(twins, grads):
+            p.grad = g.clone()
+        reference.step()
+    for p, q in zip(params, twins):
+        torch.testing.assert_close(p, q, rtol=0, atol=1e-7)
+        for key in ("step", "exp_avg", "exp_avg_sq"):
+            torch.testing.assert_close(ours.state[p][key], reference.state[q][key], rtol=0, atol=1e-7)
+
+
+def test_tanh_gaussian_log_prob_matches_change_of_variables(float64):
+    torch.manual_seed(0)
+    policy = Policy(3, 2, (16,))
+    obs = torch.randn(4000, 3)
+    torch.manual_seed(1)
+    action, log_prob = policy.sample(obs)
+    torch.manual_seed(1)
+    mean, log_std = policy(obs)
+    pre_tanh = mean + log_std.exp() * torch.randn_like(mean)
+    expected = (torch.distributions.Normal(mean, log_std.exp()).log_prob(pre_tanh)
+                - torch.log1p(-torch.tanh(pre_tanh) ** 2)).sum(-1)
+    torch.testing.assert_close(action, torch.tanh(pre_tanh))
+    torch.testing.assert_close(log_prob, expected, rtol=1e-8, atol=1e-8)
+
+
+def test_tanh_gaussian_density_integrates_to_one_and_matches_sample_frequencies(float64, monkeypatch):
+    """sample()'s log-probability, evaluated on a grid over (-1, 1) by choosing its noise, is a normalised density
+    whose bin masses match the frequencies of sampled actions (Monte Carlo, 400k draws)."""
+    torch.manual_seed(0)
+    policy = Policy(1, 1, (8,))
+    mean, std = 0.3, 0.8
+    with torch.no_grad():
+        policy.head.weight.zero_()
+        policy.head.bias.copy_(torch.tensor([mean, math.log(std)]))
+    grid = torch.linspace(-1, 1, 200_001)[1:-1]
+    noise = ((torch.atanh(grid) - mean) / std)[:, None]
+    with monkeypatch.context() as m:
+        m.setattr(torch, "randn_like", lambda like: noise)
+        with torch.no_grad():
+            actions, log_prob = policy.sample(torch.zeros(len(grid), 1))
+    torch.testing.assert_close(actions[:, 0], grid)
+    density = log_prob.exp()
+    assert torch.trapezoid(density, grid).item() == pytest.approx(1.0, abs=1e-3)
+    with torch.no_grad():
+        samples, _ = policy.sample(torch.zeros(400_000, 1))
+    edges = torch.linspace(-1, 1, 11)
+    counts = torch.histc(samples[:, 0], bins=10, min=-1, max=1) / len(samples)
+    for k in range(10):
+        inside = (grid >= edges[k]) & (grid <= edges[k + 1])
+        mass = torch.trapezoid(density[inside], grid[inside]).item()
+        assert counts[k].item() == pytest.approx(mass, abs=4 * math.sqrt(mass * (1 - mass) / len(samples)) + 2e-3)
+
+
+def test_twin_q_equals_two_separate_mlps_with_the_same_weights(float64):
+    torch.manual_seed(0)
+    q = TwinQ(5, 3, (16, 16))
+    obs, action = torch.randn(50, 5), torch.randn(50, 3)
+    out = q(obs, action)
+    assert out.shape == (2, 50)
+    for k in range(2):
+        x = torch.cat([obs, action], -1)
+        for i, (w, b) in enumerate(zip(q.weights, q.biases)):
+            x = F.linear(x, w[k].t(), b[k, 0])
+            if i < len(q.weights) - 1:
+                x = torch.relu(x)
+        torch.testing.assert_close(out[k], x.squeeze(-1))
+
+
+def test_target_critic_moves_by_tau_towards_the_updated_critic(float64):
+    sac = make_sac((16, 16), 3, 2)
+    with torch.no_grad():
+        for p in sac.q_target.parameters():
+            p.add_(torch.randn_like(p))
+    old_target = [p.clone() for p in sac.q_target.parameters()]
+    sac.update(torch.randn(32, 3), torch.rand(32, 2) * 2 - 1, torch.randn(32), torch.randn(32, 3))
+    for old, new, q in zip(old_target, sac.q_target.parameters(), sac.q.parameters()):
+        torch.testing.assert_close(new, (1 - sac.tau) * old + sac.tau * q)
+
+
+def test_reward_logits_equal_eval_mode_forward():
+    torch.manual_seed(0)
+    disc = Discriminator(torch.tensor([1.0, -2.0]), torch.tensor([3.0, 0.5]), hidden=32, blocks=3)
+    trainer = DiscriminatorTrainer(disc, lr=1e-3, grad_pen_weight=1.0)
+    for _ in range(20):  # non-trivial running statistics and affine parameters
+        trainer.update(torch.randn(128, 2) * 3 + 1, torch.randn(128, 2))
+    features = torch.randn(2500, 2) * 4  # not a multiple of the chunk size; some logits clamped
+    disc.eval()
+    with torch.no_grad():
+        expected = disc(features)
+    disc.train()
+    got = disc.logits_eval(features, chunk=1024)
+    torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-5)
+    assert disc.training
+    torch.testing.assert_close(disc.logits_eval(features, chunk=7), got, rtol=1e-6, atol=1e-6)
+
+
+def test_buffer_ring_wraps_and_recent_samples_only_the_newest():
+    buf = ReplayBuffer(capacity=10, obs_dim=1, act_dim=1, feature_dim=1)
+
+    def add(values):
+        col = torch.tensor(values, dtype=torch.float32)[:, None]
+        buf.add(obs=col, action=col, next_obs=col, next_features=col)
+
+    add(range(6))
+    assert (buf.pos, buf.size) == (6, 6)
+    add(range(6, 13))  # wraps: 10, 11, 12 overwrite 0, 1, 2
+    assert (buf.pos, buf.size) == (3, 10)
+    assert buf.data["obs"][:, 0].tolist() == [10, 11, 12, 3, 4, 5, 6, 7, 8, 9]
+    sample = buf.sample(2000)
+    assert set(sample["obs"][:, 0].tolist()) == set(range(3, 13))
+    assert all(torch.equal(sample["obs"], sample[k]) for k in ReplayBuffer.FIELDS)
+    recent = buf.sample_recent(2000, recent=4)
+    assert set(recent["next_features"][:, 0].tolist()) == {9, 10, 11, 12}
+    assert set(buf.sample_recent(500, recent=100)["obs"][:, 0].tolist()) == set(range(3, 13))  # capped at size
+    restored = ReplayBuffer(capacity=10, obs_dim=1, act_dim=1, feature_dim=1)
+    restored.load_state_dict(buf.state_dict())
+    assert (restored.pos, restored.size) == (3, 10) and torch.equal(restored.data["obs"], buf.data["obs"])

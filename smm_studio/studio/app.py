@@ -145,6 +145,7 @@ class StudioApp:
 
     def close(self) -> None:
         self.monitor.close()
+        self.scene.close()
         self.runs.close()
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import asyncio
+import concurrent.futures
 from typing import TYPE_CHECKING, Callable
 
 import numpy as np
@@ -46,9 +48,15 @@ class ScenePanel:
         def _(_) -> None:
             self._draw_plane()
 
+        # Clicks must land in the order they were made (curve points), and off the event loop: an async callback
+        # (viser keeps those in order) hands each to one worker thread.
+        self._clicks = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="studio-clicks")
+
         @self.server.scene.on_click()
-        def _(event: viser.ScenePointerEvent) -> None:
-            self.handle_ray(event.client, np.asarray(event.ray_origin, float), np.asarray(event.ray_direction, float))
+        async def _(event: viser.ScenePointerEvent) -> None:
+            origin, direction = np.asarray(event.ray_origin, float), np.asarray(event.ray_direction, float)
+            await asyncio.get_running_loop().run_in_executor(
+                self._clicks, self.handle_ray, event.client, origin, direction)
 
     # --- env --------------------------------------------------------------------------------------------------
 
@@ -72,6 +80,9 @@ class ScenePanel:
         self.orientation.value = "horizontal (z)"
         self._fit_offset_slider()
         self._draw_plane()
+
+    def close(self) -> None:
+        self._clicks.shutdown(wait=True)
 
     def plane(self) -> tuple[np.ndarray, float]:
         normal = np.zeros(3)

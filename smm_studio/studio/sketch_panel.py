@@ -276,6 +276,10 @@ class SketchPanel:
 
     def on_scene_point(self, client: viser.ClientHandle | None, point: np.ndarray, origin: np.ndarray,
                        direction: np.ndarray) -> None:
+        with self.app.lock:  # click callbacks run on a thread pool; two quick clicks must not interleave
+            self._on_scene_point(point, origin, direction)
+
+    def _on_scene_point(self, point: np.ndarray, origin: np.ndarray, direction: np.ndarray) -> None:
         tool = self.tool.value
         if tool == "off" or self.view is None:
             return

@@ -37,21 +37,25 @@ SETTINGS = {  # name: (env, target, hidden); observation and action sizes come f
 BATCH = 256
 
 
-def make_trainer(env: str, target: str, hidden: tuple[int, ...], tmp: str, smoke: bool):
+def make_trainer(env: str, target: str, hidden: tuple[int, ...] | None, tmp: str, smoke: bool, fill: bool = True):
+    """A real Trainer on a scripted target (fast preset; hidden None keeps the preset's), its buffer filled by its own
+    random-action collection."""
     from smm_studio.fmax.config import preset_config
     from smm_studio.fmax.trainer import Trainer
     from smm_studio.runs import RunStore
     from smm_studio.runs.launch import create_run
     from smm_studio.targets import make_scripted
 
-    overrides = dict(hidden=hidden, sac_batch=BATCH, auto_temperature=False, target_name=target, env_steps=1)
+    overrides = dict(sac_batch=BATCH, auto_temperature=False, target_name=target, env_steps=1)
+    if hidden is not None:
+        overrides["hidden"] = hidden
     if smoke:
         overrides |= dict(sac_updates_per_iter=2, buffer_size=512, warmup_steps=512, num_envs=8, steps_per_iter=64)
     config = preset_config("fast", env, **overrides)
     run = create_run(RunStore(tmp), config.to_json(), make_scripted(target, n=2000))
     trainer = Trainer(run)
-    obs = trainer.env.reset(seed=0)
-    trainer.collect(obs, config.buffer_size, random=True)
+    if fill:
+        trainer.collect(trainer.env.reset(seed=0), config.buffer_size, random=True)
     return trainer
 
 

@@ -22,9 +22,13 @@ class ReplayBuffer:
     def add(self, **batch: torch.Tensor) -> None:
         """Add a batch of transitions, each field [n, dim]."""
         n = len(batch["obs"])
-        idx = (self.pos + torch.arange(n)) % self.capacity
-        for key in self.FIELDS:
-            self.data[key][idx] = batch[key]
+        if self.pos + n <= self.capacity:  # the usual case: one contiguous slice copy per field, no index tensor
+            for key in self.FIELDS:
+                self.data[key][self.pos:self.pos + n] = batch[key]
+        else:
+            idx = (self.pos + torch.arange(n)) % self.capacity
+            for key in self.FIELDS:
+                self.data[key][idx] = batch[key]
         self.pos = (self.pos + n) % self.capacity
         self.size = min(self.size + n, self.capacity)
 

@@ -70,6 +70,7 @@ class Policy(nn.Module):
         self.trunk = nn.Sequential(*layers)
         self.head = nn.Linear(width, 2 * act_dim)
         self.act_dim = act_dim
+        self._trunk_linears = [m for m in self.trunk if isinstance(m, nn.Linear)]  # a plain list: not submodules
 
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         mean, log_std = self.head(self.trunk(obs)).split(self.act_dim, dim=-1)
@@ -89,7 +90,15 @@ class Policy(nn.Module):
 
     @torch.inference_mode()
     def act(self, obs: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
-        mean, log_std = self(obs)
+        """Actions for a batch of observations (all of a vector env's envs at once), without autograd."""
+        if obs.dim() == 2:  # direct addmm calls: a 16-env step is ~40 us instead of ~100 us through the modules
+            x = obs
+            for lin in self._trunk_linears:
+                x = torch.addmm(lin.bias, x, lin.weight.t()).relu_()
+            out = torch.addmm(self.head.bias, x, self.head.weight.t())
+            mean, log_std = out[:, :self.act_dim], out[:, self.act_dim:].clamp(LOG_STD_MIN, LOG_STD_MAX)
+        else:
+            mean, log_std = self(obs)
         if deterministic:
             return torch.tanh(mean)
         return torch.tanh(mean + log_std.exp() * torch.randn_like(mean))
@@ -147,7 +156,7 @@ class SAC(nn.Module):
         self._q_params = list(self.q.parameters())
         self._policy_params = list(self.policy.parameters())
         self._target_params = list(self.q_target.parameters())
-        self._linears = [m for m in self.policy.trunk if isinstance(m, nn.Linear)] + [self.policy.head]
+        self._linears = self.policy._trunk_linears + [self.policy.head]
 
     # -- explicit forward passes that keep what their backward passes need ----------------------------------------
     def _policy_forward(self, obs: torch.Tensor) -> tuple[list[torch.Tensor], torch.Tensor]:

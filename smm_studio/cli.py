@@ -43,12 +43,17 @@ def _override(text: str) -> tuple[str, object]:
     return key.replace("-", "_"), value
 
 
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line naming the problem, like every other input error (no usage block)
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from smm_studio.envs import ENV_NAMES
     from smm_studio.fmax.config import PRESETS
     from smm_studio.fmax.divergences import DIVERGENCES
 
-    parser = argparse.ArgumentParser(prog="smm-studio", description=__doc__)
+    parser = _Parser(prog="smm-studio", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
 
     train = sub.add_parser("train", help="train a policy to match a target's state marginal")
@@ -112,6 +117,9 @@ def cmd_train(args) -> int:
         run = Run(args.run_dir)
         if checkpoint_paths(run.checkpoints_dir) and not args.resume:
             raise UserError(f"run {str(run.path)!r} already has checkpoints; pass --resume to continue it")
+        if args.overrides or args.target or args.env:
+            raise UserError(f"--set, --target and --env cannot change the existing run {str(run.path)!r}; "
+                            f"only --minutes or --env-steps extend it")
         config = TrainConfig.from_json(run.config())
         if args.minutes or args.env_steps:  # extend (or set) the budget of an existing run
             config = dataclasses.replace(config, minutes=args.minutes, env_steps=args.env_steps)
@@ -127,6 +135,8 @@ def cmd_train(args) -> int:
         for key in overrides:
             if key not in fields:
                 raise UserError(f"--set: unknown config field {key!r}")
+            if key in ("env", "preset"):
+                raise UserError(f"--set {key}=...: use --{key}")
         fields_from_args = dict(target_name=target_name, divergence=args.divergence, horizon=target.horizon,
                                 seed=args.seed, minutes=args.minutes, env_steps=args.env_steps)
         config = preset_config(args.preset, target.env, **(fields_from_args | overrides))
@@ -137,14 +147,16 @@ def cmd_train(args) -> int:
         except TypeError as exc:
             raise UserError(f"bad --set value: {exc}") from None
         config.validate()
+        get_divergence(config.divergence)  # --set divergence=... too
         store = RunStore(args.runs_dir)
         if args.run_dir is not None:
             store = RunStore(args.run_dir.parent)
             run = create_run(store, config.to_json(), target, run_id=args.run_dir.name)
         else:
             run = create_run(store, config.to_json(), target)
+    trainer = Trainer(run, resume=args.resume)  # may still refuse the run: nothing printed before it
+    trainer.on_progress = None if args.no_progress else _progress_bar(config)
     print(f"run folder: {run.path}", file=sys.stderr)
-    trainer = Trainer(run, resume=args.resume, on_progress=None if args.no_progress else _progress_bar(config))
     if trainer.resumed_from is not None:
         print(f"resumed from {trainer.resumed_from.name} at {trainer.agent.counters['env_steps']} env steps",
               file=sys.stderr)

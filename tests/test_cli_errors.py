@@ -144,10 +144,6 @@ def oversized(path: Path) -> None:
         f.truncate(MAX_FILE_BYTES + 1)
 
 
-# argparse prints its multi-line usage block before the one error line (the fix belongs in smm_studio/cli.py).
-USAGE = pytest.mark.xfail(strict=True, reason="cli.py: argparse prints a usage block, not one line")
-
-
 def case(name, args, message, files=None, marks=()):
     return pytest.param(args, message, files or {}, id=name, marks=marks)
 
@@ -170,21 +166,20 @@ CLI_CASES = [
     case("target name: for another env", ["train", "--env", "pusher-draw", "--target", "infinity"],
          "is for env 'point-mass'"),
     # what to train
-    case("unknown env", ["train", "--env", "mars-rover"], "'mars-rover'", marks=USAGE),
+    case("unknown env", ["train", "--env", "mars-rover"], "'mars-rover'"),
     case("unknown divergence", ["train", "--divergence", "kl-ish"], "unknown divergence 'kl-ish'"),
-    case("unknown preset", ["train", "--preset", "turbo"], "'turbo'", marks=USAGE),
-    case("non-numeric seed", ["train", "--seed", "abc"], "'abc'", marks=USAGE),
+    case("unknown preset", ["train", "--preset", "turbo"], "'turbo'"),
+    case("non-numeric seed", ["train", "--seed", "abc"], "'abc'"),
     # budgets
-    case("--minutes 0", ["train", "--minutes", "0"], "got 0", marks=USAGE),
-    case("--minutes -1", ["train", "--minutes", "-1"], "got -1", marks=USAGE),
-    case("--minutes abc", ["train", "--minutes", "abc"], "'abc'", marks=USAGE),
-    case("--minutes inf", ["train", "--minutes", "inf"], "got inf", marks=USAGE),
-    case("--minutes nan", ["train", "--minutes", "nan"], "got nan", marks=USAGE),
-    case("--env-steps 0", ["train", "--env-steps", "0"], "got 0", marks=USAGE),
-    case("--env-steps -5", ["train", "--env-steps", "-5"], "got -5", marks=USAGE),
-    case("--env-steps 1.5", ["train", "--env-steps", "1.5"], "'1.5'", marks=USAGE),
-    case("--minutes with --env-steps", ["train", "--minutes", "1", "--env-steps", "960"], "not allowed with",
-         marks=USAGE),
+    case("--minutes 0", ["train", "--minutes", "0"], "got 0"),
+    case("--minutes -1", ["train", "--minutes", "-1"], "got -1"),
+    case("--minutes abc", ["train", "--minutes", "abc"], "'abc'"),
+    case("--minutes inf", ["train", "--minutes", "inf"], "got inf"),
+    case("--minutes nan", ["train", "--minutes", "nan"], "got nan"),
+    case("--env-steps 0", ["train", "--env-steps", "0"], "got 0"),
+    case("--env-steps -5", ["train", "--env-steps", "-5"], "got -5"),
+    case("--env-steps 1.5", ["train", "--env-steps", "1.5"], "'1.5'"),
+    case("--minutes with --env-steps", ["train", "--minutes", "1", "--env-steps", "960"], "not allowed with"),
     # --set overrides
     case("--set num_envs=0", ["train", "--set", "num_envs=0"], "num-envs must be >= 1, got 0"),
     case("--set lr=-1", ["train", "--set", "lr=-1"], "lr must be > 0, got -1"),
@@ -193,34 +188,22 @@ CLI_CASES = [
     case("--set checkpoint_every_s=0", ["train", "--set", "checkpoint_every_s=0"], "checkpoint-every-s must be > 0"),
     case("--set num_envs beyond steps_per_iter", ["train", "--set", "num_envs=5000"], "num-envs cannot exceed"),
     case("--set nosuch=1", ["train", "--set", "nosuch=1"], "unknown config field 'nosuch'"),
-    case("--set without =", ["train", "--set", "lr"], "--set expects key=value", marks=USAGE),
-    case("--set hidden=abc", ["train", "--set", "hidden=abc"], "hidden",
-         marks=pytest.mark.xfail(strict=True, reason="config.py: --set values are not type-checked; a tuple of "
-                                                     "'a', 'b', 'c' reaches torch and a half-made run is left")),
-    case("--set lr=abc", ["train", "--set", "lr=abc"], "lr",
-         marks=pytest.mark.xfail(strict=True, reason="config.py: validate compares 'abc' > 0: TypeError")),
-    case("--set num_envs=1.5", ["train", "--set", "num_envs=1.5"], "num-envs",
-         marks=pytest.mark.xfail(strict=True, reason="config.py: a float passes num_envs >= 1, crashes later")),
-    case("--set env=mars-rover", ["train", "--set", "env=mars-rover"], "env",
-         marks=pytest.mark.xfail(strict=True, reason="cli.py: fields passed to preset_config by name (env, "
-                                                     "divergence, horizon, seed, ...) collide: TypeError")),
-    case("--set divergence=kl-ish", ["train", "--set", "divergence=kl-ish"], "unknown divergence 'kl-ish'",
-         marks=pytest.mark.xfail(strict=True, reason="cli.py checks --divergence but not --set divergence; the "
-                                                     "trainer refuses it after the run folder is made")),
+    case("--set without =", ["train", "--set", "lr"], "--set expects key=value"),
+    case("--set hidden=abc", ["train", "--set", "hidden=abc"], "hidden"),
+    case("--set lr=abc", ["train", "--set", "lr=abc"], "lr"),
+    case("--set num_envs=1.5", ["train", "--set", "num_envs=1.5"], "num-envs"),
+    case("--set env=mars-rover", ["train", "--set", "env=mars-rover"], "env"),
+    case("--set divergence=kl-ish", ["train", "--set", "divergence=kl-ish"], "unknown divergence 'kl-ish'"),
     # run folders given to train
     case("--resume without --run-dir", ["train", "--resume"], "--resume needs an existing run folder"),
     case("--resume on a missing folder", ["train", "--resume", "--run-dir", "nowhere"], "'nowhere' is not one"),
     case("--run-dir with checkpoints, no --resume", ["train", "--run-dir", "runs/damaged"], "pass --resume"),
     case("--resume, every checkpoint damaged", ["train", "--resume", "--run-dir", "runs/damaged"],
-         "every checkpoint", marks=pytest.mark.xfail(strict=True, reason="cli.py prints 'run folder: ...' and "
-                                                                         "starts a progress bar before Trainer() "
-                                                                         "can refuse the run")),
+         "every checkpoint"),
     case("--resume, unreadable config", ["train", "--resume", "--run-dir", "runs/badconfig"], "unreadable"),
     case("--resume, config with an unknown field", ["train", "--resume", "--run-dir", "runs/oldconfig"],
          "retired_field"),
-    case("--resume with --set", ["train", "--resume", "--run-dir", "runs/fresh", "--set", "nosuch=1"], "--set",
-         marks=pytest.mark.xfail(strict=True, reason="cli.py: --set (and --target, --env, ...) are silently "
-                                                     "ignored for an existing run, which then trains")),
+    case("--resume with --set", ["train", "--resume", "--run-dir", "runs/fresh", "--set", "nosuch=1"], "--set"),
     case("--run-dir a non-empty non-run folder", ["train", "--run-dir", "notarun"], "not empty"),
     case("--run-dir a plain file's child", ["train", "--run-dir", "afile/run"], "cannot create run folder"),
     case("--run-dir ..", ["train", "--run-dir", "runs/.."], "invalid run name '..'"),
@@ -233,13 +216,12 @@ CLI_CASES = [
     case("eval: every checkpoint damaged", ["eval", "runs/damaged"], "every checkpoint"),
     case("eval: unreadable config", ["eval", "runs/badconfig"], "unreadable"),
     case("eval: damaged target.npz", ["eval", "runs/badtarget"], "not a valid .npz"),
-    case("eval --episodes 0", ["eval", "runs/fresh", "--episodes", "0"], "got 0", marks=USAGE),
-    case("eval --radius -1", ["eval", "runs/fresh", "--radius", "-1"], "got -1", marks=USAGE),
+    case("eval --episodes 0", ["eval", "runs/fresh", "--episodes", "0"], "got 0"),
+    case("eval --radius -1", ["eval", "runs/fresh", "--radius", "-1"], "got -1"),
     case("render: --out not a video", ["render", "runs/fresh", "--out", "video.txt"], "'video.txt'"),
     case("render: not a run", ["render", "notarun", "--out", "v.mp4"], "not a run folder"),
     case("render: no checkpoint yet", ["render", "runs/fresh", "--out", "v.mp4"], "no usable checkpoint"),
-    case("render --episodes -1", ["render", "runs/fresh", "--out", "v.mp4", "--episodes", "-1"], "got -1",
-         marks=USAGE),
+    case("render --episodes -1", ["render", "runs/fresh", "--out", "v.mp4", "--episodes", "-1"], "got -1"),
     # targets make
     case("targets make: unknown name", ["targets", "make", "nosuch", "--out", "out.npz"], "unknown target 'nosuch'"),
     case("targets make: --out not .npz", ["targets", "make", "infinity", "--out", "t.txt"], "'t.txt'"),
@@ -249,11 +231,9 @@ CLI_CASES = [
     case("targets make: --n 5", ["targets", "make", "infinity", "--out", "out.npz", "--n", "5"], "got 5"),
     case("targets make: --n beyond the limit", ["targets", "make", "infinity", "--out", "out.npz", "--n", "200001"],
          "got 200001"),
-    case("targets make: --n 0", ["targets", "make", "infinity", "--out", "out.npz", "--n", "0"], "got 0",
-         marks=USAGE),
-    case("targets make: --n abc", ["targets", "make", "infinity", "--out", "out.npz", "--n", "abc"], "'abc'",
-         marks=USAGE),
-    case("unknown command", ["frobnicate"], "'frobnicate'", marks=USAGE),
+    case("targets make: --n 0", ["targets", "make", "infinity", "--out", "out.npz", "--n", "0"], "got 0"),
+    case("targets make: --n abc", ["targets", "make", "infinity", "--out", "out.npz", "--n", "abc"], "'abc'"),
+    case("unknown command", ["frobnicate"], "'frobnicate'"),
 ]
 
 

@@ -239,8 +239,6 @@ def dead_pid() -> int:
     return child.pid
 
 
-@pytest.mark.xfail(strict=True, reason="trainer.py: a resume that finds no checkpoint starts over at 0 env steps "
-                                       "but keeps the old metrics rows")
 def test_resume_of_a_run_killed_before_its_first_checkpoint_keeps_metrics_monotone(tmp_path):
     config = preset_config("fast", "point-mass", env_steps=STEP, warmup_steps=STEP, steps_per_iter=STEP,
                            eval_every_steps=STEP, num_envs=8, initial_disc_updates=5, sac_updates_per_iter=10,

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
+import typing
+from dataclasses import dataclass
 
 from smm_studio import UserError
 
@@ -77,7 +78,30 @@ class TrainConfig:
     threads: int = 1
     """torch intra-op threads: one keeps a core free for the studio and survives a busy machine."""
 
+    def _check_types(self) -> None:
+        """Every field holds its annotated type (values from --set or config.json are untyped JSON)."""
+        hints = typing.get_type_hints(TrainConfig)
+        for f in dataclasses.fields(self):
+            value, hint = getattr(self, f.name), hints[f.name]
+            args = typing.get_args(hint)
+            if value is None and type(None) in args:
+                continue
+            base = next((a for a in args if a is not type(None)), hint) if type(None) in args else hint
+            if typing.get_origin(base) is tuple:
+                ok = isinstance(value, (tuple, list)) and len(value) > 0 and all(
+                    isinstance(v, int) and not isinstance(v, bool) and v >= 1 for v in value)
+                label = "a list of positive integers"
+            elif base is float:
+                ok, label = isinstance(value, (int, float)) and not isinstance(value, bool), "a number"
+            elif base is int:
+                ok, label = isinstance(value, int) and not isinstance(value, bool), "an integer"
+            else:
+                ok, label = isinstance(value, base), base.__name__
+            if not ok:
+                raise UserError(f"{f.name.replace('_', '-')} must be {label}, got {value!r}")
+
     def validate(self) -> None:
+        self._check_types()
         for name in ("horizon", "num_envs", "steps_per_iter", "buffer_size", "disc_batch", "sac_batch",
                      "disc_hidden", "eval_every_steps", "eval_episodes", "threads"):
             if getattr(self, name) < 1:

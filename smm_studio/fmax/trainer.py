@@ -141,7 +141,7 @@ class Trainer:
                 self.resumed_from, state = found
                 self.agent.load_state_dict(state)
                 self.rng.bit_generator.state = state["np_rng"]
-                run.truncate_metrics(self.agent.counters["env_steps"])
+            run.truncate_metrics(self.agent.counters["env_steps"])  # 0 when no checkpoint: starting over
 
     def _request_stop(self, *_) -> None:
         self.stop_requested = True

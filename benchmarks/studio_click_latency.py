@@ -13,15 +13,20 @@ from __future__ import annotations
 
 import argparse
 import statistics
+import time
 
 from studio_common import browser_page, percentile, studio_with_training
 
 WATCH = """() => {
-  window.__t0 = 0; window.__expect = null; window.__latency = [];
-  document.addEventListener('pointerdown', () => { window.__t0 = performance.now(); }, true);
+  window.__t0 = 0; window.__expect = null; window.__latency = []; window.__shown = [];
+  window.__down = [];
+  document.addEventListener('pointerdown', () => {
+    window.__t0 = performance.now(); window.__down.push(Date.now());
+  }, true);
   new MutationObserver(() => {
     if (window.__expect !== null && document.body.textContent.includes(window.__expect)) {
       window.__latency.push(performance.now() - window.__t0);
+      window.__shown.push(Date.now());
       window.__expect = null;
     }
   }).observe(document.body, {subtree: true, childList: true, characterData: true});
@@ -35,6 +40,17 @@ def main() -> None:
     # A grid over the drawing plane as the default camera frames it, spaced wider than the handle pick radius.
     grid = [(300 + 100 * i, 300 + 80 * j) for j in range(5) for i in range(6)]
     with studio_with_training(minutes=3.0) as app:
+        # Wall-clock stamps on both sides (one machine, one clock) split the latency into its legs.
+        arrived: list[float] = []
+        handled: list[float] = []
+        handle_ray = app.scene.handle_ray
+
+        def timed_handle_ray(*args) -> None:
+            arrived.append(time.time())
+            handle_ray(*args)
+            handled.append(time.time())
+
+        app.scene.handle_ray = timed_handle_ray
         with browser_page(f"http://127.0.0.1:{app.server.get_port()}") as page:
             page.evaluate(WATCH)
             for k, (x, y) in enumerate(grid[: args.clicks]):
@@ -43,10 +59,18 @@ def main() -> None:
                 page.wait_for_function("() => window.__expect === null", timeout=20_000)
                 page.wait_for_timeout(150)  # let the scene settle between clicks, as a person would
             latency = page.evaluate("() => window.__latency")
+            down, shown = page.evaluate("() => window.__down"), page.evaluate("() => window.__shown")
         state = app.store.runs()[0].status().get("state")
+    legs = {
+        "browser -> server": [1000 * a - d for d, a in zip(down, arrived)],
+        "server handling": [1000 * (h - a) for a, h in zip(arrived, handled)],
+        "server -> page shows it": [s - 1000 * h for h, s in zip(handled, shown)],
+    }
     p95 = percentile(latency, 95)
     print(f"click-to-feedback latency over {len(latency)} clicks while a run trains ({state}):")
     print(f"  median {statistics.median(latency):.0f} ms, p95 {p95:.0f} ms, max {max(latency):.0f} ms")
+    for name, values in legs.items():
+        print(f"    {name}: median {statistics.median(values):.0f} ms, p95 {percentile(values, 95):.0f} ms")
     print(f"  goal p95 < 100 ms: {'met' if p95 < 100 else 'NOT met'}")
 
 

@@ -24,8 +24,9 @@ POLL_S = 0.1  # snapshot checks are one stat() per shown run: cheap enough for 1
 LIST_EVERY = 10  # the run list and curves (whole metrics files) at 1 Hz
 MAX_ROLLOUTS = 8
 NONE = "(none)"
-PALETTE = ((31, 119, 180), (44, 160, 44), (148, 103, 189), (23, 190, 207), (188, 189, 34), (227, 119, 194),
-           (140, 86, 75), (127, 127, 127))
+# Distinct from the target (red) and the sketch preview (orange), and dark enough for light geometry.
+PALETTE = ((31, 119, 180), (44, 160, 44), (148, 103, 189), (23, 190, 207), (227, 119, 194), (140, 86, 75),
+           (0, 90, 90), (40, 40, 160))
 PLOTS = {
     "match": (("precision", "#1c7ed6"), ("recall", "#37b24d")),
     "distance": (("chamfer", "#f59f00"), ("kl_policy_target", "#ae3ec9"), ("kl_target_policy", "#e8590c")),

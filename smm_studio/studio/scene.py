@@ -7,6 +7,7 @@ import concurrent.futures
 from typing import TYPE_CHECKING, Callable
 
 import numpy as np
+import trimesh
 import viser
 
 from smm_studio.studio.envview import EnvView
@@ -17,8 +18,7 @@ if TYPE_CHECKING:
 
 PLANES = {"horizontal (z)": 2, "x = const": 0, "y = const": 1}
 LANDS_ON = ("plane", "surfaces", "nearest")
-# Rotations taking the box's thin z extent onto each plane normal.
-_PLANE_WXYZ = {2: (1.0, 0.0, 0.0, 0.0), 0: (0.7071068, 0.0, 0.7071068, 0.0), 1: (0.7071068, 0.7071068, 0.0, 0.0)}
+PLANE_LINES = 11  # grid lines each way
 
 
 class ScenePanel:
@@ -68,7 +68,10 @@ class ScenePanel:
                 self._env_root.remove()  # cascades to the old env's geometry and bounds
             self._env_root = scene.add_frame("/env", show_axes=False)
             for i, mesh in enumerate(view.meshes):
-                scene.add_mesh_trimesh(f"/env/geometry/{i}", mesh)
+                # Toon shading, one colour per mesh: physically based materials cost software WebGL several
+                # times more per pixel, and every click's feedback waits for a frame.
+                scene.add_mesh_simple(f"/env/geometry/{i}", mesh.vertices, mesh.faces, color=_mesh_color(mesh),
+                                      material="toon3", flat_shading=True, cast_shadow=False, receive_shadow=False)
             low, high = view.spec.bounds()
             for g in view.groups:
                 lo, hi = group_bounds(g, low, high, view.heights.get(g.name, 0.0))
@@ -106,19 +109,24 @@ class ScenePanel:
         self.offset.value = float(np.clip(default, lo, hi))
 
     def _draw_plane(self) -> None:
+        """The drawing plane as a grid of lines: a translucent surface costs software WebGL a full-screen blended
+        fill on every frame, which made each click's feedback several times slower (benchmarks/)."""
         if self.view is None:
             return
         axis = PLANES[self.orientation.value]
-        centre = (self.view.low + self.view.high) / 2
-        centre[axis] = self.offset.value
-        size = self.view.high - self.view.low
-        # The box's local (x, y) after the rotation in _PLANE_WXYZ: x = const maps local x onto world z.
-        local_x, local_y = {2: (0, 1), 0: (2, 1), 1: (0, 2)}[axis]
-        self.server.scene.add_box(
-            "/plane", color=(80, 140, 255), dimensions=(size[local_x], size[local_y], self.view.scale * 1e-3),
-            opacity=0.15, position=tuple(centre), wxyz=_PLANE_WXYZ[axis], visible=self.show_plane.value,
-            cast_shadow=False, receive_shadow=False,
-        )
+        u, v = [a for a in range(3) if a != axis]
+        lo, hi = self.view.low, self.view.high
+        lines = []
+        for t in np.linspace(0.0, 1.0, PLANE_LINES):
+            for along, across in ((u, v), (v, u)):
+                a, b = np.empty(3), np.empty(3)
+                a[axis] = b[axis] = self.offset.value
+                a[along] = b[along] = lo[along] + t * (hi[along] - lo[along])
+                a[across], b[across] = lo[across], hi[across]
+                lines.append((a, b))
+        self.server.scene.add_line_segments(
+            "/plane", np.array(lines, np.float32), (80, 140, 255), thickness=self.view.scale * 1e-3,
+            visible=self.show_plane.value)
 
     # --- clicks -----------------------------------------------------------------------------------------------
 
@@ -144,3 +152,10 @@ class ScenePanel:
         if not hits:
             return None
         return min(hits, key=lambda h: float(np.linalg.norm(h - origin)))
+
+
+def _mesh_color(mesh: trimesh.Trimesh) -> tuple[int, int, int]:
+    """The mesh's mean colour, lightened: toon shading darkens, and clouds must stand out against geometry."""
+    colors = getattr(mesh.visual, "face_colors", None)
+    mean = np.asarray(colors)[:, :3].mean(axis=0) if colors is not None and len(colors) else np.full(3, 200.0)
+    return tuple(int(c) for c in 0.4 * mean + 0.6 * 235.0)

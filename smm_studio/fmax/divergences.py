@@ -9,6 +9,7 @@ constant -1), FAIRL (-l e^l, since the forward-KL f-MAX reward u carries no sign
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Callable
 
@@ -47,6 +48,19 @@ def _xlogx(u: torch.Tensor) -> torch.Tensor:
     return torch.special.xlogy(u, u)
 
 
+# Jensen-Shannon at the f-GAN scale (2 x JSD); shared by both GAIL reward forms.
+def _js_f(u: torch.Tensor) -> torch.Tensor:
+    return _xlogx(u) - (u + 1.0) * torch.log((u + 1.0) / 2.0)
+
+
+def _js_f_prime_of_logit(logit: torch.Tensor) -> torch.Tensor:
+    return math.log(2.0) - F.softplus(-logit)
+
+
+def _js_conjugate(t: torch.Tensor) -> torch.Tensor:
+    return -torch.log(2.0 - torch.exp(t))
+
+
 DIVERGENCES: dict[str, Divergence] = {
     d.name: d
     for d in [
@@ -69,17 +83,17 @@ DIVERGENCES: dict[str, Divergence] = {
         Divergence(
             "js",
             "Jensen-Shannon, GAIL reward r = log D = -softplus(-l)",
-            f=lambda u: _xlogx(u) - (u + 1.0) * torch.log((u + 1.0) / 2.0),
-            f_prime_of_logit=lambda l: torch.log(torch.tensor(2.0)) - F.softplus(-l),
-            conjugate=lambda t: -torch.log(2.0 - torch.exp(t)),
+            f=_js_f,
+            f_prime_of_logit=_js_f_prime_of_logit,
+            conjugate=_js_conjugate,
             reward_of_logit=lambda l: -F.softplus(-l),
         ),
         Divergence(
             "js-neglog",
             "Jensen-Shannon, GAIL reward r = -log(1 - D) = softplus(l) (the f-MAX reward up to a constant)",
-            f=lambda u: _xlogx(u) - (u + 1.0) * torch.log((u + 1.0) / 2.0),
-            f_prime_of_logit=lambda l: torch.log(torch.tensor(2.0)) - F.softplus(-l),
-            conjugate=lambda t: -torch.log(2.0 - torch.exp(t)),
+            f=_js_f,
+            f_prime_of_logit=_js_f_prime_of_logit,
+            conjugate=_js_conjugate,
             reward_of_logit=F.softplus,
         ),
         Divergence(

@@ -13,11 +13,10 @@ from dataclasses import dataclass
 # MUJOCO_GL is read once, when mujoco is first imported: default to EGL so headless rendering works on servers.
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import gymnasium as gym  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from smm_studio.envs.base import VectorEnv  # noqa: E402
+from smm_studio.envs.base import GymEnv, VectorEnv  # noqa: E402
 
 
 @dataclass(frozen=True)
@@ -216,31 +215,7 @@ def scene_meshes(model: mujoco.MjModel, data: mujoco.MjData) -> list:
     return meshes
 
 
-class MujocoGymEnv(gym.Env):
-    """Single-env gymnasium view of a MuJoCo vector env; reward 0 (the trainer supplies the f-MAX reward).
+class MujocoGymEnv(GymEnv):
+    """Single-env gymnasium view of a MuJoCo vector env; subclasses set `vector_class`."""
 
-    Subclasses set `vector_class`. info["features"] holds the matched features of the current state.
-    """
-
-    metadata = {"render_modes": []}
     vector_class: type[MujocoVectorEnv]
-
-    def __init__(self, horizon: int | None = None):
-        spec = self.vector_class.spec
-        self._vec = self.vector_class(num_envs=1, horizon=horizon or spec.default_horizon)
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(spec.obs_dim,), dtype=np.float32)
-        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(spec.act_dim,), dtype=np.float32)
-
-    @property
-    def vector_env(self) -> MujocoVectorEnv:
-        """The one-env vector env underneath (its model and data, e.g. for rendering)."""
-        return self._vec
-
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super().reset(seed=seed)
-        obs = self._vec.reset(seed=int(self.np_random.integers(2**31)))
-        return obs[0], {"features": self._vec.features()[0]}
-
-    def step(self, action):
-        obs, truncated = self._vec.step(np.asarray(action, np.float64)[None])
-        return obs[0], 0.0, False, truncated, {"features": self._vec.features()[0]}

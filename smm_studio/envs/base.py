@@ -9,6 +9,7 @@ from __future__ import annotations
 import abc
 from dataclasses import dataclass
 
+import gymnasium as gym
 import numpy as np
 
 
@@ -70,3 +71,33 @@ class VectorEnv(abc.ABC):
 
     def time_feature(self) -> float:
         return self.t / self.horizon
+
+
+class GymEnv(gym.Env):
+    """Single-env gymnasium view of a vector env; reward 0 (the trainer supplies the f-MAX reward).
+
+    Subclasses set `vector_class`. info["features"] holds the matched features of the current state.
+    """
+
+    metadata = {"render_modes": []}
+    vector_class: type[VectorEnv]
+
+    def __init__(self, horizon: int | None = None):
+        spec = self.vector_class.spec
+        self._vec = self.vector_class(num_envs=1, horizon=horizon or spec.default_horizon)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(spec.obs_dim,), dtype=np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(spec.act_dim,), dtype=np.float32)
+
+    @property
+    def vector_env(self) -> VectorEnv:
+        """The one-env vector env underneath (its model and data, e.g. for rendering)."""
+        return self._vec
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        obs = self._vec.reset(seed=int(self.np_random.integers(2**31)))
+        return obs[0], {"features": self._vec.features()[0]}
+
+    def step(self, action):
+        obs, truncated = self._vec.step(np.asarray(action, np.float64)[None])
+        return obs[0], 0.0, False, truncated, {"features": self._vec.features()[0]}

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import gymnasium as gym
 import numpy as np
 
-from smm_studio.envs.base import EnvSpec, VectorEnv
+from smm_studio.envs.base import EnvSpec, GymEnv, VectorEnv
 
 RESET_NOISE = 0.1
 BOUND = 40.0  # reachable in a 480-step episode is far more; this frames targets and the drawing space
@@ -63,21 +62,7 @@ class PointMassVectorEnv(VectorEnv):
         return [floor]
 
 
-class PointMassEnv(gym.Env):
-    """Single-env gymnasium view of the point-mass; reward 0 (the trainer supplies the f-MAX reward)."""
+class PointMassEnv(GymEnv):
+    """Single-env gymnasium view of the point-mass."""
 
-    metadata = {"render_modes": []}
-
-    def __init__(self, horizon: int = SPEC.default_horizon):
-        self._vec = PointMassVectorEnv(1, horizon)
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(3,), dtype=np.float32)
-        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
-
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super().reset(seed=seed)
-        obs = self._vec.reset(seed=int(self.np_random.integers(2**31)))
-        return obs[0], {"features": self._vec.features()[0]}
-
-    def step(self, action):
-        obs, truncated = self._vec.step(np.asarray(action, np.float64)[None])
-        return obs[0], 0.0, False, truncated, {"features": self._vec.features()[0]}
+    vector_class = PointMassVectorEnv

@@ -1,0 +1,58 @@
+"""Each performance benchmark runs with --smoke (tiny sizes, seconds) and prints its figures. The figures themselves
+are measured on an idle machine and go in the README; CI only checks that the scripts work."""
+
+import importlib.util
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+BENCHMARKS = Path(__file__).resolve().parent.parent / "benchmarks"
+HAVE_SB3 = importlib.util.find_spec("stable_baselines3") is not None
+
+
+def run_smoke(script: str, *extra: str) -> tuple[str, dict]:
+    proc = subprocess.run([sys.executable, str(BENCHMARKS / script), "--smoke", "--json", *extra],
+                          capture_output=True, text=True, timeout=240, cwd=BENCHMARKS.parent)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    lines = proc.stdout.strip().splitlines()
+    return proc.stdout, json.loads(lines[-1])
+
+
+def test_sac_throughput_smoke():
+    out, figures = run_smoke("sac_throughput.py")
+    for setting in ("64x4", "256x2"):
+        assert figures[f"ours_{setting}"] > 0 and figures[f"ours_update_{setting}"] > 0
+        assert 0 < figures[f"flop_fraction_{setting}"]
+        if HAVE_SB3:
+            assert figures[f"sb3_{setting}"] > 0
+            assert figures[f"ratio_{setting}"] == pytest.approx(
+                figures[f"ours_{setting}"] / figures[f"sb3_{setting}"], rel=0.02)
+        else:
+            assert f"sb3_{setting}" not in figures and "stable-baselines3 not installed" in out
+    assert "updates/s" in out
+
+
+def test_rollout_throughput_smoke():
+    out, figures = run_smoke("rollout_throughput.py", "--envs", "point-mass", "pusher-draw")
+    for env in ("point-mass", "pusher-draw"):
+        assert figures[f"raw_{env}"] > 0 and figures[f"collect_{env}"] > 0
+        assert figures[f"fraction_{env}"] == pytest.approx(figures[f"collect_{env}"] / figures[f"raw_{env}"],
+                                                           rel=0.01)
+    assert "collect/raw" in out
+
+
+def test_disc_update_smoke():
+    out, figures = run_smoke("disc_update.py")
+    assert figures["updates_per_s_point-mass_paper"] > 0 and figures["reward_rows_per_s_pusher-draw"] > 0
+    assert "updates/s" in out and "rows/s" in out
+
+
+def test_time_to_match_smoke():
+    out, figures = run_smoke("time_to_match.py", "--targets", "infinity")
+    (run,) = figures["runs"]
+    assert run["target"] == "infinity" and run["env_steps"] >= 1200 and run["wall_s"] > 0
+    assert 0 <= run["precision"] <= 1 and 0 <= run["recall"] <= 1
+    assert "median time to precision and recall" in out

@@ -42,6 +42,7 @@ class StudioApp:
         self.notifications: list[tuple[str, str]] = []  # (title, body) of every notification, newest last
         self.target: Target | None = None
         self.view: EnvView | None = None
+        self._target_root: viser.FrameHandle | None = None
         self.availability = env_availability()
         usable = tuple(n for n, why in self.availability.items() if why is None)
 
@@ -137,6 +138,9 @@ class StudioApp:
             return
         visible = self.targets.show.value
         with self.server.atomic():
+            if self._target_root is not None:
+                self._target_root.remove()  # the last target's clouds, possibly of another env's groups
+            self._target_root = self.server.scene.add_frame("/target", show_axes=False)
             for g in self.view.groups:
                 points = to_scene(self.target.samples, g, self.view.heights.get(g.name, 0.0))
                 self.server.scene.add_point_cloud(

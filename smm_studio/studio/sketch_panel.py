@@ -48,6 +48,7 @@ class SketchPanel:
         self._previews: dict[str, viser.PointCloudHandle] = {}
         self._gizmo: viser.TransformControlsHandle | None = None
         self._gizmo_moved = False
+        self._dragging = False  # the gizmo shows once a handle is picked (clicked on), not for each new point
         gui = self.server.gui
 
         gui.add_markdown("Click the drawing plane to add points; click a point again to select it and drag its "
@@ -285,8 +286,10 @@ class SketchPanel:
             return
         picked = self._pick(origin, direction)
         if picked is not None:
+            self._dragging = True
             self.select(*picked)
             return
+        self._dragging = False  # a new point gets no gizmo: it would cost every frame while one keeps clicking
         group = self._current_group()
         p = tuple(float(x) for x in point)
         stroke = self.current()
@@ -474,7 +477,7 @@ class SketchPanel:
     def _place_gizmo(self) -> None:
         assert self.view is not None
         position = next((q for i, j, q in self.handles() if i == self.selected and j == self.selected_point), None)
-        if position is None:
+        if position is None or not self._dragging:
             if self._gizmo is not None:
                 self._gizmo.remove()
                 self._gizmo = None

@@ -296,7 +296,8 @@ def test_serve_stops_cleanly_on_ctrl_c(tmp_path):
 
     code = ("from pathlib import Path; from smm_studio.studio import serve; "
             f"serve(port=0, runs_dir=Path({str(tmp_path / 'runs')!r}), targets_dir=Path({str(tmp_path / 't')!r}))")
-    process = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    process = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                               text=True)
     try:
         deadline = time.monotonic() + 60
         for line in process.stdout:

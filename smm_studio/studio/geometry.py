@@ -55,7 +55,8 @@ def to_scene(values: np.ndarray, group: FeatureGroup, height: float) -> np.ndarr
     return out
 
 
-def group_bounds(group: FeatureGroup, low: np.ndarray, high: np.ndarray, height: float) -> tuple[np.ndarray, np.ndarray]:
+def group_bounds(group: FeatureGroup, low: np.ndarray, high: np.ndarray,
+                 height: float) -> tuple[np.ndarray, np.ndarray]:
     """The group's reachable box in the scene (a planar group's box is flat at its height)."""
     lo, hi = np.full(3, height), np.full(3, height)
     lo[group.axis_index] = low[list(group.columns)]

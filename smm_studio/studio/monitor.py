@@ -4,7 +4,6 @@ and last rollouts on the scene; the focused run's curves and rendered frame; a t
 from __future__ import annotations
 
 import threading
-import time
 import zlib
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING

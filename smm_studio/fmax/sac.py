@@ -41,6 +41,8 @@ def _adam_step(optim: torch.optim.Adam, grads: list[torch.Tensor]) -> None:
         for p, g in zip(params, grads):
             p.grad = g
         optim.step()
+        for p in params:  # later steps never set .grad: leave none behind rather than a stale one
+            p.grad = None
         return
     states = [state[p] for p in params]
     steps = [s["step"] for s in states]

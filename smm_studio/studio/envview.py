@@ -47,7 +47,7 @@ def env_availability() -> dict[str, str | None]:
         try:
             get_spec(name)
             out[name] = None
-        except ImportError as exc:
+        except (ImportError, OSError) as exc:  # no MuJoCo, or its native libraries fail to load
             out[name] = f"{exc.__class__.__name__}: {exc}"
     return out
 

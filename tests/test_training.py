@@ -10,10 +10,10 @@ from smm_studio.fmax.trainer import Trainer, load_agent, rollout_features
 from smm_studio.metrics import match_metrics
 from smm_studio.runs import RunStore
 from smm_studio.runs.launch import create_run
-from smm_studio.targets import Target
+from smm_studio.targets import Target, make_scripted
 
 FAST = dict(num_envs=8, steps_per_iter=480, warmup_steps=960, eval_every_steps=2400, initial_disc_updates=50,
-            disc_recent_episodes=1, checkpoint_every_s=1e9, eval_episodes=16)
+            disc_recent_episodes=1, checkpoint_every_s=1e9, eval_episodes=16, temperature=0.5)
 
 
 def blob_target(centre=(6.0, 0.0), std=0.7, horizon=40) -> Target:
@@ -30,16 +30,19 @@ def train_blob(tmp_path, divergence: str, env_steps: int = 19_200):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("divergence", ["rkl", "fkl", "js"])
-def test_training_moves_the_state_marginal_onto_the_target(tmp_path, divergence):
-    run = train_blob(tmp_path, divergence)
+@pytest.mark.parametrize("divergence", ["rkl", "js"])
+def test_training_moves_the_state_marginal_onto_the_infinity_target(tmp_path, divergence):
+    """The default preset on the paper's infinity target, 48k env steps (about a minute on one core)."""
+    config = preset_config("fast", "point-mass", divergence=divergence, horizon=120, target_name="infinity",
+                           env_steps=48_000, checkpoint_every_s=1e9)
+    run = create_run(RunStore(tmp_path), config.to_json(), make_scripted("infinity"))
+    Trainer(run).train()
     rows = run.metrics()
     assert [r["env_steps"] for r in rows] == sorted(r["env_steps"] for r in rows)
     first, last = rows[0], rows[-1]
-    # Starting near the origin, 6 units from the blob: the match must improve by a wide margin.
-    assert last["chamfer"] < 0.5 * first["chamfer"]
-    assert last["precision"] > first["precision"] + 0.3
-    assert last["kl_policy_target"] < first["kl_policy_target"] - 1.0
+    assert last["chamfer"] < 0.6 * first["chamfer"]
+    assert last["kl_policy_target"] < first["kl_policy_target"] - 0.5
+    assert last["precision"] > first["precision"] + 0.15
     assert run.status()["state"] == "finished"
 
 

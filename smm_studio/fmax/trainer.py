@@ -7,6 +7,7 @@ writes status, metrics, marginal snapshots and checkpoints there.
 
 from __future__ import annotations
 
+import os
 import signal
 import time
 from pathlib import Path
@@ -155,8 +156,6 @@ class Trainer:
         return True
 
     def _status(self, state: str, **extra) -> None:
-        import os
-
         c = self.agent.counters
         self.run.write_status(state, pid=os.getpid(), env_steps=c["env_steps"], wall_s=c["wall_s"],
                               total_env_steps=self.config.env_steps,

@@ -62,7 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--divergence", default="rkl",
                        help="; ".join(f"{k}: {d.label}" for k, d in DIVERGENCES.items()))
     train.add_argument("--preset", default="fast", choices=PRESETS, help="hyperparameter preset (default: fast)")
-    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--seed", type=int, default=0, help="seeds torch, the envs and the scripted target")
     budget = train.add_mutually_exclusive_group()
     budget.add_argument("--minutes", type=_positive_float, help="wall-clock budget")
     budget.add_argument("--env-steps", type=_positive_int, help="env-step budget")
@@ -74,33 +74,34 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--no-progress", action="store_true", help="no progress bar (for logs)")
 
     ev = sub.add_parser("eval", help="roll out a trained policy and measure its match to the target")
-    ev.add_argument("run_dir", type=Path)
+    ev.add_argument("run_dir", type=Path, help="a run folder")
     ev.add_argument("--episodes", type=_positive_int, default=50)
     ev.add_argument("--deterministic", action="store_true", help="mean actions (default: stochastic rollouts)")
-    ev.add_argument("--seed", type=int, default=12345)
+    ev.add_argument("--seed", type=int, default=12345, help="seed of the evaluation episodes")
     ev.add_argument("--radius", type=_positive_float, default=None, help="precision/recall radius (default: run's)")
     ev.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
 
     render = sub.add_parser("render", help="render a trained MuJoCo policy's rollouts to a video")
-    render.add_argument("run_dir", type=Path)
+    render.add_argument("run_dir", type=Path, help="a run folder of a MuJoCo env")
     render.add_argument("--out", type=Path, required=True, help="output .mp4 or .gif")
     render.add_argument("--episodes", type=_positive_int, default=1)
-    render.add_argument("--seed", type=int, default=0)
+    render.add_argument("--seed", type=int, default=0, help="episode e starts from reset(seed + e)")
 
     targets = sub.add_parser("targets", help="list or generate scripted targets")
     tsub = targets.add_subparsers(dest="targets_command", required=True)
     tsub.add_parser("list", help="list the scripted targets")
     make = tsub.add_parser("make", help="write a scripted target to a .npz file")
-    make.add_argument("name")
+    make.add_argument("name", help="a scripted target (see `targets list`)")
     make.add_argument("--out", type=Path, required=True)
     make.add_argument("--n", type=_positive_int, default=None, help="sample count (default: the paper's)")
-    make.add_argument("--seed", type=int, default=0)
+    make.add_argument("--seed", type=int, default=0, help="seed of the generator")
 
     serve = sub.add_parser("serve", help="start the browser studio")
     serve.add_argument("--host", default="127.0.0.1", help="interface to bind (default: loopback only)")
-    serve.add_argument("--port", type=int, default=8080)
-    serve.add_argument("--runs-dir", type=Path, default=Path("runs"))
-    serve.add_argument("--targets-dir", type=Path, default=Path("user_targets"))
+    serve.add_argument("--port", type=int, default=8080, help="(default: 8080; a busy port moves to the next free one)")
+    serve.add_argument("--runs-dir", type=Path, default=Path("runs"), help="the run store (default: runs/)")
+    serve.add_argument("--targets-dir", type=Path, default=Path("user_targets"),
+                       help="where saved targets and their sketch specs go (default: user_targets/)")
     return parser
 
 

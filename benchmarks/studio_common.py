@@ -32,10 +32,7 @@ def studio_with_training(minutes: float) -> Iterator[StudioApp]:
         try:
             yield app
         finally:
-            for process in app.runs.processes.values():
-                if process.poll() is None:
-                    process.terminate()
-                    process.wait(timeout=30)
+            app.runs.terminate_all()
             app.close()
             server.stop()
 

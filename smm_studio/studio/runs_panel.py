@@ -161,6 +161,14 @@ class RunsPanel:
         self.processes[run_id] = start_training(run, resume=True)
         self.app.monitor.set_shown(run_id, True)
 
+    def terminate_all(self, timeout: float = 30.0) -> None:
+        """Stop every trainer this studio started and wait for each (tests and benchmarks: in normal use runs
+        outlive the studio, so `close` leaves them running)."""
+        for process in self.processes.values():
+            if process.poll() is None:
+                process.terminate()
+                process.wait(timeout=timeout)
+
     def close(self) -> None:
         """Reap the trainer processes we started (they keep running: runs outlive the studio)."""
         for process in self.processes.values():

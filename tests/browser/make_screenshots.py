@@ -91,10 +91,7 @@ def main() -> None:
                 print("last metrics:", run.metrics()[-1] if run.metrics() else None)
                 browser.close()
         finally:
-            for process in app.runs.processes.values():
-                if process.poll() is None:
-                    process.terminate()
-                    process.wait(timeout=30)
+            app.runs.terminate_all()
             app.close()
             server.stop()
     print(f"wrote {', '.join(p.name for p in sorted(OUT.glob('*.png')))} to {OUT}")

@@ -51,10 +51,7 @@ def studio(tmp_path):
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     app = build_app(server, tmp_path / "runs", tmp_path / "targets")
     yield app
-    for process in app.runs.processes.values():  # never leave a trainer behind
-        if process.poll() is None:
-            process.terminate()
-            process.wait(timeout=30)
+    app.runs.terminate_all()  # never leave a trainer behind
     app.close()
     server.stop()
 

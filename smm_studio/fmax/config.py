@@ -60,10 +60,6 @@ class TrainConfig:
     auto_temperature: bool = False
     temperature: float = 2.0
     """Fixed SAC temperature (with reward_scale, as the paper); the initial value when auto_temperature."""
-    temperature_final: float | None = None
-    """With a fixed temperature: decay it towards this value (explore broadly first, then tighten the match)."""
-    temperature_halflife_steps: int = 50_000
-    """Env steps over which the gap to temperature_final halves."""
     target_entropy_per_dim: float = -1.0
     # bookkeeping
     eval_every_steps: int = 9600
@@ -121,10 +117,8 @@ class TrainConfig:
             raise UserError("gamma must be in (0, 1) and tau in (0, 1]")
         if self.disc_recent_episodes is not None and self.disc_recent_episodes < 1:
             raise UserError(f"disc-recent-episodes must be >= 1, got {self.disc_recent_episodes}")
-        if self.temperature <= 0 or (self.temperature_final is not None and self.temperature_final <= 0):
-            raise UserError("temperature and temperature-final must be > 0")
-        if self.temperature_halflife_steps < 1:
-            raise UserError(f"temperature-halflife-steps must be >= 1, got {self.temperature_halflife_steps}")
+        if self.temperature <= 0:
+            raise UserError(f"temperature must be > 0, got {self.temperature}")
         if self.grad_pen_weight < 0:
             raise UserError(f"grad-pen-weight must be >= 0, got {self.grad_pen_weight}")
         if self.num_envs > self.steps_per_iter:
@@ -167,17 +161,19 @@ PAPER_COMMON = dict(disc_recent_episodes=None, temperature=1.0, auto_temperature
 # Tuned on this project's 2-core CPU target (see README "Presets").
 FAST_SCHEDULES: dict[str, dict] = {
     "point-mass": dict(),
-    "pusher-draw": dict(hidden=(128, 128, 128), buffer_size=50_000, metric_radius=0.05, num_envs=10,
+    "pusher-draw": dict(hidden=(128, 128, 128), buffer_size=50_000, num_envs=10,
                         steps_per_iter=1000, warmup_steps=5000, sac_updates_per_iter=50, eval_every_steps=10_000,
                         reward_scale=2.0),
-    "pusher-push": dict(hidden=(128, 128, 128), buffer_size=50_000, metric_radius=0.05, num_envs=10,
+    "pusher-push": dict(hidden=(128, 128, 128), buffer_size=50_000, num_envs=10,
                         steps_per_iter=1000, warmup_steps=5000, sac_updates_per_iter=50, eval_every_steps=10_000,
                         reward_scale=1.0),
-    "fetch-push": dict(hidden=(256, 256), buffer_size=50_000, metric_radius=0.02, num_envs=10,
+    "fetch-push": dict(hidden=(256, 256), buffer_size=50_000, num_envs=10,
                        steps_per_iter=1000, warmup_steps=5000, sac_updates_per_iter=50, eval_every_steps=10_000,
                        reward_scale=1.0, eval_episodes=10),
 }
 PRESETS = ("fast", "paper")
+# Precision/recall radius: a property of the env's feature scale, the same under every preset.
+METRIC_RADIUS = {"point-mass": 1.0, "pusher-draw": 0.05, "pusher-push": 0.05, "fetch-push": 0.02}
 
 
 def preset_config(preset: str, env: str, **overrides) -> TrainConfig:
@@ -188,6 +184,5 @@ def preset_config(preset: str, env: str, **overrides) -> TrainConfig:
         base = {**PAPER_COMMON, **PAPER_SCHEDULES.get(env, {})}
     else:
         raise UserError(f"unknown preset {preset!r}; choose one of: {', '.join(PRESETS)}")
-    if env in ("pusher-draw", "pusher-push", "fetch-push"):
-        base = {**base, "metric_radius": FAST_SCHEDULES[env]["metric_radius"]}
+    base = {"metric_radius": METRIC_RADIUS.get(env, 1.0), **base}
     return TrainConfig(env=env, preset=preset, **{**base, **overrides})

@@ -181,15 +181,8 @@ class Trainer:
             obs = env.reset() if truncated else next_obs
         return obs
 
-    def scheduled_temperature(self) -> float:
-        cfg = self.config
-        decay = 0.5 ** (self.agent.counters["env_steps"] / cfg.temperature_halflife_steps)
-        return cfg.temperature_final + (cfg.temperature - cfg.temperature_final) * decay
-
     def train_phase(self, disc_updates: int) -> dict[str, torch.Tensor]:
         agent, cfg = self.agent, self.config
-        if cfg.temperature_final is not None and not cfg.auto_temperature:
-            agent.sac.log_alpha.data.fill_(np.log(self.scheduled_temperature()))
         stats: dict[str, torch.Tensor] = {}
         targets = agent.target_samples
         recent = None if cfg.disc_recent_episodes is None else cfg.disc_recent_episodes * cfg.num_envs * cfg.horizon
@@ -226,7 +219,8 @@ class Trainer:
         row["temperature"] = float(agent.sac.log_alpha.exp())
         c["evals"] += 1
         self.run.append_metrics(row)
-        self.run.save_marginal(c["env_steps"], features, rollouts, keep_snapshot=c["evals"] % cfg.snapshot_every_evals == 0)
+        self.run.save_marginal(c["env_steps"], features, rollouts,
+                               keep_snapshot=c["evals"] % cfg.snapshot_every_evals == 0)
         return row
 
     def train(self) -> dict | None:

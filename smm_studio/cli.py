@@ -128,7 +128,6 @@ def cmd_train(args) -> int:
     else:
         if args.resume:
             raise UserError(f"--resume needs an existing run folder; {str(args.run_dir)!r} is not one")
-        get_divergence(args.divergence)
         target_name = args.target or "infinity"
         target = load_target(target_name, env=args.env, seed=args.seed)
         fields = {f.name for f in dataclasses.fields(TrainConfig)}
@@ -143,18 +142,12 @@ def cmd_train(args) -> int:
         config = preset_config(args.preset, target.env, **(fields_from_args | overrides))
         if config.minutes is None and config.env_steps is None:
             config.minutes = 5.0
-        try:
-            config = TrainConfig.from_json(config.to_json())
-        except TypeError as exc:
-            raise UserError(f"bad --set value: {exc}") from None
         config.validate()
-        get_divergence(config.divergence)  # --set divergence=... too
-        store = RunStore(args.runs_dir)
+        get_divergence(config.divergence)  # whether it came from --divergence or --set
         if args.run_dir is not None:
-            store = RunStore(args.run_dir.parent)
-            run = create_run(store, config.to_json(), target, run_id=args.run_dir.name)
+            run = create_run(RunStore(args.run_dir.parent), config.to_json(), target, run_id=args.run_dir.name)
         else:
-            run = create_run(store, config.to_json(), target)
+            run = create_run(RunStore(args.runs_dir), config.to_json(), target)
     trainer = Trainer(run, resume=args.resume)  # may still refuse the run: nothing printed before it
     trainer.on_progress = None if args.no_progress else _progress_bar(config)
     print(f"run folder: {run.path}", file=sys.stderr)
@@ -186,6 +179,8 @@ def _progress_bar(config):
 
 
 def cmd_eval(args) -> int:
+    import io
+
     import numpy as np
 
     from smm_studio.fmax.trainer import load_agent, rollout_features
@@ -206,8 +201,6 @@ def cmd_eval(args) -> int:
                "deterministic": args.deterministic} | match_metrics(target.samples, features, radius,
                                                                     agent.config.knn_k)
     metrics |= task_metrics(agent.config.env, rollouts)
-    import io
-
     buffer = io.BytesIO()
     np.savez(buffer, features=features, feature_names=np.array(target.feature_names))
     atomic_write_bytes(run.eval_dir / "states.npz", buffer.getvalue())

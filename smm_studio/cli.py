@@ -179,8 +179,6 @@ def _progress_bar(config):
 
 
 def cmd_eval(args) -> int:
-    import io
-
     import numpy as np
 
     from smm_studio.fmax.trainer import load_agent, rollout_features
@@ -188,7 +186,7 @@ def cmd_eval(args) -> int:
     from smm_studio.plots import save_marginal_png
     from smm_studio.task_metrics import task_metrics
     from smm_studio.runs import Run
-    from smm_studio.targets import atomic_write_bytes
+    from smm_studio.targets import atomic_write_bytes, npz_bytes
 
     run = Run(args.run_dir)
     run.config()  # a clear error when this is not a run folder
@@ -201,9 +199,8 @@ def cmd_eval(args) -> int:
                "deterministic": args.deterministic} | match_metrics(target.samples, features, radius,
                                                                     agent.config.knn_k)
     metrics |= task_metrics(agent.config.env, rollouts)
-    buffer = io.BytesIO()
-    np.savez(buffer, features=features, feature_names=np.array(target.feature_names))
-    atomic_write_bytes(run.eval_dir / "states.npz", buffer.getvalue())
+    atomic_write_bytes(run.eval_dir / "states.npz",
+                       npz_bytes(features=features, feature_names=np.array(target.feature_names)))
     atomic_write_bytes(run.eval_dir / "metrics.json", json.dumps(metrics, indent=1).encode())
     png = save_marginal_png(run.eval_dir / "marginal.png", target.samples, features, target.feature_names,
                             title=f"{run.run_id}: precision {metrics['precision']:.2f}, recall {metrics['recall']:.2f}")

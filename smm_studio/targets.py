@@ -40,17 +40,9 @@ class Target:
         validate(self)
 
     def to_bytes(self) -> bytes:
-        buffer = io.BytesIO()
         extra = {} if self.sketch is None else {"sketch": np.array(self.sketch)}
-        np.savez(
-            buffer,
-            samples=self.samples,
-            feature_names=np.array(self.feature_names),
-            env=np.array(self.env),
-            horizon=np.array(self.horizon),
-            **extra,
-        )
-        return buffer.getvalue()
+        return npz_bytes(samples=self.samples, feature_names=np.array(self.feature_names), env=np.array(self.env),
+                         horizon=np.array(self.horizon), **extra)
 
     def save(self, path: str | os.PathLike) -> Path:
         """Write atomically (temp file, then rename): a crash never leaves a half-written target behind."""
@@ -67,6 +59,13 @@ class Target:
 # (the studio's server threads write files too).
 _UMASK = os.umask(0o022)
 os.umask(_UMASK)
+
+
+def npz_bytes(**arrays: np.ndarray) -> bytes:
+    """An uncompressed .npz archive in memory (written to disk with atomic_write_bytes)."""
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    return buffer.getvalue()
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:

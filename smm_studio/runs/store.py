@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from smm_studio import UserError
-from smm_studio.targets import Target, atomic_write_bytes, load_target_file
+from smm_studio.targets import Target, atomic_write_bytes, load_target_file, npz_bytes
 
 STATES = ("created", "running", "finished", "stopped", "failed", "interrupted")
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$")
@@ -197,13 +197,9 @@ class Run:
 
     # state-marginal snapshots
     def save_marginal(self, env_steps: int, features: np.ndarray, rollouts: np.ndarray, keep_snapshot: bool) -> None:
-        """features [N, d]: recent policy states; rollouts [E, T, d]: the latest full episodes."""
-        import io
-
-        buffer = io.BytesIO()
-        np.savez(buffer, features=features.astype(np.float32), rollouts=rollouts.astype(np.float32),
-                 env_steps=np.array(env_steps))
-        data = buffer.getvalue()
+        """features [N, d]: the states of this evaluation's episodes; rollouts [E, T, d]: the same, by episode."""
+        data = npz_bytes(features=features.astype(np.float32), rollouts=rollouts.astype(np.float32),
+                         env_steps=np.array(env_steps))
         atomic_write_bytes(self.marginals_dir / "latest.npz", data)
         if keep_snapshot:
             atomic_write_bytes(self.marginals_dir / f"step_{env_steps:012d}.npz", data)

@@ -35,8 +35,12 @@ def test_train_then_eval_writes_states_metrics_and_plot(tmp_path):
         assert states["features"].shape == (7 * 120, 2)
     assert (run_dir / "eval" / "marginal.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
-    deterministic = json.loads(smm("eval", run_dir, "--episodes", "3", "--deterministic", "--json").stdout)
+    deterministic = json.loads(smm("eval", run_dir, "--episodes", "3", "--deterministic", "--radius", "2.5",
+                                   "--json").stdout)
     assert deterministic["deterministic"] is True and deterministic["episodes"] == 3
+    assert deterministic["radius"] == 2.5 and metrics["radius"] == 1.0
+    again = json.loads(smm("eval", run_dir, "--episodes", "3", "--deterministic", "--radius", "2.5", "--json").stdout)
+    assert again == deterministic  # same default seed, same rollouts
 
 
 def test_resume_extends_a_finished_run(tmp_path):

@@ -32,15 +32,16 @@ def create_run(store: RunStore, config: dict, target: Target, run_id: str | None
     return run
 
 
-def start_training(run: Run, resume: bool = False, log_name: str = "train.log") -> subprocess.Popen:
+def start_training(run: Run, resume: bool = False) -> subprocess.Popen:
     """Run the trainer for `run` in its own process (output to RUN/train.log); returns at once."""
     cmd = [sys.executable, "-m", "smm_studio", "train", "--run-dir", str(run.path), "--no-progress"]
     if resume:
         cmd.append("--resume")
-    log = open(Path(run.path) / log_name, "ab")
-    # A new session: Ctrl-C in the studio's terminal does not kill runs; they are stopped explicitly.
-    return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
-                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    # The child keeps its own copy of the log's descriptor, so ours is closed at once.
+    with open(Path(run.path) / "train.log", "ab") as log:
+        # A new session: Ctrl-C in the studio's terminal does not kill runs; they are stopped explicitly.
+        return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
+                                env={**os.environ, "PYTHONUNBUFFERED": "1"})
 
 
 def stop_training(run: Run) -> bool:

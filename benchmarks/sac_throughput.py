@@ -7,13 +7,16 @@ Draw dims (obs 18, act 7); batch 256, Adam, twin critics, target update every st
   collection: one replay sample and one discriminator reward pass for the phase's `sac_updates_per_iter` minibatches
   (from the `fast` preset), then `SAC.update` on each. That is every per-update cost our training loop pays.
 - ours_update: `SAC.update` alone on ready tensors (what the FLOP bound is about).
+- ours_float32: as ours with `matmul_precision=float32`, shown where the default ("auto") runs wide layers in
+  bfloat16 (CPUs with AMX tiles), so the gain of mixed precision is visible in the same run.
 - sb3: `stable_baselines3.SAC.train(gradient_steps, batch_size=256)` on a filled replay buffer (its sampling
   included); needs the `bench` extra. Skipped, with a note, when stable-baselines3 is not installed.
 
 Measurements alternate ours / sb3 in one process; the best of `--repeats` is reported (on a shared machine the slow
 outliers are other processes). Rates are per second of this thread's CPU time (`time.thread_time`), the cost of the
 work when it has a core: on a machine shared with other jobs wall-clock only says how much of a core we were given. `flop_fraction_*`: ours_update against the FLOP bound, i.e. the multiply-adds of one
-update's necessary matmuls at the matmul rate measured here, at the setting's widths, in the same run.
+update's necessary matmuls at the float32 matmul rate measured here, at the setting's widths, in the same run
+(bfloat16 layers can take ours_update past it; `matmul_bf16_gflops_*` is their rate).
 
     python benchmarks/sac_throughput.py [--json]    # about a minute
     python benchmarks/sac_throughput.py --smoke     # seconds, checks that it runs
@@ -37,16 +40,17 @@ SETTINGS = {  # name: (env, target, hidden); observation and action sizes come f
 BATCH = 256
 
 
-def make_trainer(env: str, target: str, hidden: tuple[int, ...] | None, tmp: str, smoke: bool, fill: bool = True):
-    """A real Trainer on a scripted target (fast preset; hidden None keeps the preset's), its buffer filled by its own
-    random-action collection."""
+def make_trainer(env: str, target: str, hidden: tuple[int, ...] | None, tmp: str, smoke: bool, fill: bool = True,
+                 **extra):
+    """A real Trainer on a scripted target (fast preset; hidden None keeps the preset's; `extra` config overrides),
+    its buffer filled by its own random-action collection."""
     from smm_studio.fmax.config import preset_config
     from smm_studio.fmax.trainer import Trainer
     from smm_studio.runs import RunStore
     from smm_studio.runs.launch import create_run
     from smm_studio.targets import make_scripted
 
-    overrides = dict(sac_batch=BATCH, auto_temperature=False, target_name=target, env_steps=1)
+    overrides = dict(sac_batch=BATCH, auto_temperature=False, target_name=target, env_steps=1, **extra)
     if hidden is not None:
         overrides["hidden"] = hidden
     if smoke:
@@ -101,10 +105,10 @@ def matmul_flops(hidden: tuple[int, ...], obs_dim: int, act_dim: int) -> float:
     return 2.0 * BATCH * (critic + actor)
 
 
-def matmul_rate(hidden: tuple[int, ...], seconds: float) -> float:
+def matmul_rate(hidden: tuple[int, ...], seconds: float, dtype: torch.dtype = torch.float32) -> float:
     """FLOP/s of a [BATCH, h] x [h, h] matmul at the setting's width, one thread."""
     h = max(hidden)
-    x, w = torch.randn(BATCH, h), torch.randn(h, h)
+    x, w = torch.randn(BATCH, h, dtype=dtype), torch.randn(h, h, dtype=dtype)
     for _ in range(20):
         x @ w
     n, start = 0, time.thread_time()
@@ -146,6 +150,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for name, (env, target, hidden) in SETTINGS.items():
             trainer = make_trainer(env, target, hidden, tmp, args.smoke)
+            mixed = torch.bfloat16 in trainer.agent.sac._layer_dtypes
+            reference = make_trainer(env, target, hidden, tmp, args.smoke, matmul_precision="float32") if mixed else None
             obs_dim, act_dim = trainer.agent.spec.obs_dim, trainer.agent.spec.act_dim
             torch.set_num_threads(1)  # after the trainer (which sets its own); same for every measurement
             cfg, sac = trainer.config, trainer.agent.sac
@@ -157,9 +163,12 @@ def main() -> None:
                     warnings.simplefilter("ignore")
                     sb3 = make_sb3(obs_dim, act_dim, hidden, cfg, args.smoke)
             steps = cfg.sac_updates_per_iter
-            best = {"ours": 0.0, "ours_update": 0.0, "sb3": 0.0}
+            best = {"ours": 0.0, "ours_update": 0.0, "ours_float32": 0.0, "sb3": 0.0}
             for _ in range(args.repeats):
                 best["ours"] = max(best["ours"], rate(lambda: trainer.train_phase(0), steps, args.seconds))
+                if reference is not None:
+                    best["ours_float32"] = max(best["ours_float32"],
+                                               rate(lambda: reference.train_phase(0), steps, args.seconds))
                 if sb3 is not None:
                     sb3_steps = 2 if args.smoke else 20
                     best["sb3"] = max(best["sb3"], rate(
@@ -173,16 +182,25 @@ def main() -> None:
             out[f"flop_bound_{name}"] = round(mm_rate / flops, 1)
             out[f"flop_fraction_{name}"] = round(best["ours_update"] * flops / mm_rate, 3)
             out[f"matmul_gflops_{name}"] = round(mm_rate / 1e9, 1)
+            if reference is not None:
+                out[f"ours_float32_{name}"] = round(best["ours_float32"], 1)
+                out[f"matmul_bf16_gflops_{name}"] = round(
+                    matmul_rate(hidden, min(args.seconds, 1.0), torch.bfloat16) / 1e9, 1)
             if sb3 is not None:
                 out[f"sb3_{name}"] = round(best["sb3"], 1)
                 out[f"ratio_{name}"] = round(best["ours"] / best["sb3"], 2)
             line = (f"{name:>6} ({env}, batch {BATCH}, {steps} updates per phase): ours {best['ours']:7.1f} updates/s"
                     f" (SAC.update alone {best['ours_update']:.1f}, {out[f'flop_fraction_{name}']:.0%} of the"
-                    f" {out[f'flop_bound_{name}']:.0f}/s FLOP bound at {out[f'matmul_gflops_{name}']:.0f} GFLOP/s)")
+                    f" {out[f'flop_bound_{name}']:.0f}/s float32 FLOP bound at {out[f'matmul_gflops_{name}']:.0f} GFLOP/s)")
+            if reference is not None:
+                line += (f"; all-float32 {best['ours_float32']:.1f} (wide layers in bfloat16 at"
+                         f" {out[f'matmul_bf16_gflops_{name}']:.0f} GFLOP/s)")
             if sb3 is not None:
                 line += f"; sb3 {best['sb3']:7.1f}; ours/sb3 {out[f'ratio_{name}']:.2f}x"
             print(line, flush=True)
             trainer.env.close()
+            if reference is not None:
+                reference.env.close()
     print(f"torch {torch.__version__}, {torch.get_num_threads()} thread, best of {args.repeats} x {args.seconds:g} s")
     if args.json:
         print(json.dumps(out))

@@ -221,3 +221,58 @@ def test_buffer_ring_wraps_and_recent_samples_only_the_newest():
     restored = ReplayBuffer(capacity=10, obs_dim=1, act_dim=1, feature_dim=1)
     restored.load_state_dict(buf.state_dict())
     assert (restored.pos, restored.size) == (3, 10) and torch.equal(restored.data["obs"], buf.data["obs"])
+
+
+@pytest.mark.parametrize("hidden,wide_layers", [((64, 64), []), ((256, 256), [1]), ((128, 256, 64), [1]),
+                                                ((128, 128, 128), [1, 2])])
+def test_bfloat16_runs_only_wide_hidden_to_hidden_layers(hidden, wide_layers):
+    sac = SAC(18, 7, hidden, 1e-3, 0.9, 0.01, 1.0, False, -7.0, wide_dtype=torch.bfloat16)
+    assert [i for i, d in enumerate(sac._layer_dtypes) if d is torch.bfloat16] == wide_layers
+    assert sac._layer_dtypes.count(None) == len(hidden) + 1 - len(wide_layers)
+
+
+def relative_error(got: torch.Tensor, want: torch.Tensor) -> float:
+    return ((got - want).norm() / want.norm()).item()
+
+
+def test_bfloat16_wide_layers_give_float32_gradients_close_to_float32_ones():
+    """Mixed precision changes rounding only: every gradient is float32 and close to the all-float32 one (a hand-
+    written backward with a wrong or missing term would be off by ~100%). Not bit-close: rounding flips the ReLU of
+    rows whose pre-activation is near zero, which moves single entries by a row's gradient; far below minibatch
+    noise."""
+    full = make_sac((128, 128), 18, 7)
+    mixed = SAC(18, 7, (128, 128), lr=1e-3, gamma=0.99, tau=0.05, temperature=0.2, auto_temperature=False,
+                target_entropy=-7.0, wide_dtype=torch.bfloat16)
+    mixed.load_state_dict(full.state_dict())
+    data = torch.Generator().manual_seed(1)
+    obs, next_obs = torch.randn(256, 18, generator=data), torch.randn(256, 18, generator=data)
+    action = torch.rand(256, 7, generator=data) * 2 - 1
+    critic_in = torch.cat([obs, action], -1)
+    grad_q = torch.randn(2, 256, 1, generator=data)
+    grad_head = torch.randn(256, 14, generator=data)
+    grads = {}
+    for name, sac in (("full", full), ("mixed", mixed)):
+        q_layers = sac._compute_weights(sac.q.weights, sac.q.biases)
+        acts, q_out = sac._q_forward(critic_in, q_layers)
+        policy_layers = sac._compute_weights([lin.weight for lin in sac._linears], [lin.bias for lin in sac._linears])
+        policy_acts, head = sac._policy_forward(obs, policy_layers)
+        grads[name] = (q_out, head, sac._q_grads(acts, grad_q, q_layers),
+                       sac._policy_grads(policy_acts, grad_head, policy_layers))
+    (q_full, head_full, q_grads_full, pol_grads_full) = grads["full"]
+    (q_mixed, head_mixed, q_grads_mixed, pol_grads_mixed) = grads["mixed"]
+    assert q_mixed.dtype == head_mixed.dtype == torch.float32
+    assert relative_error(q_mixed, q_full) < 0.02 and relative_error(head_mixed, head_full) < 0.02
+    for got, want in zip(q_grads_mixed + pol_grads_mixed, q_grads_full + pol_grads_full):
+        assert got.dtype == torch.float32 and got.shape == want.shape
+        assert relative_error(got, want) < 0.15
+    flat = [torch.cat([g.flatten() for g in gs]) for gs in (q_grads_mixed + pol_grads_mixed,
+                                                                 q_grads_full + pol_grads_full)]
+    assert relative_error(*flat) < 0.05
+    torch.manual_seed(5)
+    stats_full = full.update(obs, action, torch.randn(256), next_obs)
+    torch.manual_seed(5)
+    stats_mixed = mixed.update(obs, action, torch.randn(256), next_obs)
+    for key in stats_full:
+        torch.testing.assert_close(stats_mixed[key], stats_full[key], rtol=0.02, atol=0.02)
+    for p in mixed.parameters():
+        assert p.dtype == torch.float32

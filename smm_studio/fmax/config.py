@@ -8,6 +8,8 @@ from dataclasses import dataclass
 
 from smm_studio import UserError
 
+MATMUL_PRECISIONS = ("auto", "float32", "bfloat16")
+
 
 @dataclass
 class TrainConfig:
@@ -52,6 +54,9 @@ class TrainConfig:
     sac_updates_per_iter: int = 60
     sac_batch: int = 256
     hidden: tuple[int, ...] = (64, 64, 64, 64)
+    matmul_precision: str = "auto"
+    """SAC matmuls between hidden layers >= 128 wide: "bfloat16" (float32 weights, optimiser and everything else),
+    "float32", or "auto": bfloat16 on CPUs with AMX tiles (1.2-1.7x faster updates at widths 128-256)."""
     lr: float = 1e-3
     gamma: float = 0.9
     """Short horizon: the matching reward is dense, and value propagates faster (0.9 beat 0.95 and 0.99)."""
@@ -121,6 +126,9 @@ class TrainConfig:
             raise UserError(f"temperature must be > 0, got {self.temperature}")
         if self.grad_pen_weight < 0:
             raise UserError(f"grad-pen-weight must be >= 0, got {self.grad_pen_weight}")
+        if self.matmul_precision not in MATMUL_PRECISIONS:
+            raise UserError(f"matmul-precision must be one of {', '.join(MATMUL_PRECISIONS)}, "
+                            f"got {self.matmul_precision!r}")
         if self.num_envs > self.steps_per_iter:
             raise UserError("num-envs cannot exceed steps-per-iter")
 

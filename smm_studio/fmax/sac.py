@@ -5,6 +5,11 @@ writes its forward and backward passes out by hand (no autograd graph) and calls
 the small widths of these tasks an update is bound by per-operation overhead as much as by arithmetic, so the op
 count is what makes it fast (benchmarks/sac_throughput.py). Temperature is fixed (the paper scales rewards instead)
 or tuned automatically.
+
+Mixed precision: with `wide_dtype=torch.bfloat16` the hidden-to-hidden matmuls of layers at least `WIDE` units wide
+run in bfloat16 (on CPUs with AMX tiles these are ~2x faster at width 128 and ~5x at 256); weights, gradients,
+optimiser state, first and last layers and all elementwise arithmetic stay float32, so Q-values and log-probs keep
+full precision.
 """
 
 from __future__ import annotations
@@ -16,6 +21,18 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
+WIDE = 128  # narrower bfloat16 matmuls are no faster than float32 here (benchmarks/sac_throughput.py)
+
+
+def wide_dtype(matmul_precision: str) -> torch.dtype | None:
+    """The dtype of wide hidden matmuls for a `TrainConfig.matmul_precision`; None: the parameters' own dtype.
+
+    "auto" is bfloat16 only where the CPU multiplies it in AMX tiles: elsewhere bfloat16 matmuls are emulated and
+    slower than float32.
+    """
+    if matmul_precision == "bfloat16" or (matmul_precision == "auto" and torch.cpu._is_amx_tile_supported()):
+        return torch.bfloat16
+    return None
 
 
 _relu_backward = torch.ops.aten.threshold_backward  # grad where the ReLU's output > 0, else 0 (one call)
@@ -140,7 +157,8 @@ class SAC(nn.Module):
     """
 
     def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], lr: float, gamma: float, tau: float,
-                 temperature: float, auto_temperature: bool, target_entropy: float):
+                 temperature: float, auto_temperature: bool, target_entropy: float,
+                 wide_dtype: torch.dtype | None = None):
         super().__init__()
         self.policy = Policy(obs_dim, act_dim, hidden)
         self.q = TwinQ(obs_dim, act_dim, hidden)
@@ -156,45 +174,74 @@ class SAC(nn.Module):
         self.q_optim = _adam(self.q.parameters(), lr)
         self.alpha_optim = _adam([self.log_alpha], lr) if auto_temperature else None
         self._q_params = list(self.q.parameters())
-        self._policy_params = list(self.policy.parameters())
         self._target_params = list(self.q_target.parameters())
         self._linears = self.policy._trunk_linears + [self.policy.head]
+        # Per layer: the dtype its matmuls run in (hidden-to-hidden layers at least WIDE wide, when asked).
+        sizes = [obs_dim, *hidden]
+        self._layer_dtypes = [
+            wide_dtype if wide_dtype is not None and 0 < i < len(hidden) and min(sizes[i], sizes[i + 1]) >= WIDE
+            else None for i in range(len(hidden) + 1)]
 
     # -- explicit forward passes that keep what their backward passes need ----------------------------------------
-    def _policy_forward(self, obs: torch.Tensor) -> tuple[list[torch.Tensor], torch.Tensor]:
-        """Hidden activations (input first) and the head's output."""
-        acts = [obs]
-        x = obs
-        for lin in self._linears[:-1]:
-            x = torch.addmm(lin.bias, x, lin.weight.t()).relu_()
-            acts.append(x)
-        head = self._linears[-1]
-        return acts, torch.addmm(head.bias, x, head.weight.t())
+    def _compute_weights(self, weights, biases) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """Each layer's (weight, bias) in the dtype its matmul runs in."""
+        return [(w, b) if d is None else (w.to(d), b.to(d))
+                for w, b, d in zip(weights, biases, self._layer_dtypes)]
 
-    @staticmethod
-    def _q_forward(q: TwinQ, x: torch.Tensor) -> tuple[list[torch.Tensor], torch.Tensor]:
-        """Twin-Q inputs of every layer ([num_q, batch, width]) and the Q-values [num_q, batch, 1]."""
+    def _policy_forward(self, obs: torch.Tensor, layers) -> tuple[list[torch.Tensor], torch.Tensor]:
+        """Every layer's input in its compute dtype (obs first) and the head's output."""
         acts = []
-        x = x.expand(q.num_q, -1, -1)
-        last = len(q.weights) - 1
-        for i, (w, b) in enumerate(zip(q.weights, q.biases)):
+        x = obs
+        for i, (w, b) in enumerate(layers):
+            if x.dtype != w.dtype:
+                x = x.to(w.dtype)
             acts.append(x)
-            x = torch.baddbmm(b, x, w)
-            if i < last:
+            x = torch.addmm(b, x, w.t())
+            if i < len(layers) - 1:
                 x = x.relu_()
         return acts, x
 
-    def _policy_grads(self, acts: list[torch.Tensor], grad_out: torch.Tensor) -> dict[torch.Tensor, torch.Tensor]:
-        """Backpropagate d loss / d head output through the policy MLP: {parameter: gradient}."""
-        grads = {}
-        g = grad_out
-        for i in range(len(self._linears) - 1, -1, -1):
-            lin, x = self._linears[i], acts[i]
-            grads[lin.weight] = g.t().mm(x)
-            grads[lin.bias] = g.sum(0)
+    @staticmethod
+    def _q_forward(x: torch.Tensor, layers) -> tuple[list[torch.Tensor], torch.Tensor]:
+        """Twin-Q inputs of every layer ([num_q, batch, width], compute dtype) and the Q-values [num_q, batch, 1]."""
+        acts = []
+        x = x.expand(layers[0][0].shape[0], -1, -1)
+        for i, (w, b) in enumerate(layers):
+            if x.dtype != w.dtype:
+                x = x.to(w.dtype)
+            acts.append(x)
+            x = torch.baddbmm(b, x, w)
+            if i < len(layers) - 1:
+                x = x.relu_()
+        return acts, x
+
+    def _policy_grads(self, acts: list[torch.Tensor], grad_out: torch.Tensor, layers) -> list[torch.Tensor]:
+        """Backpropagate d loss / d head output through the policy MLP: gradients in parameter order."""
+        grads = []
+        g, dtype = grad_out, grad_out.dtype  # the parameters' dtype
+        for i in range(len(layers) - 1, -1, -1):
+            w, x = layers[i][0], acts[i]
+            if g.dtype != w.dtype:
+                g = g.to(w.dtype)
+            grads += [g.sum(0, dtype=dtype), g.t().mm(x).to(dtype)]
             if i > 0:
-                g = _relu_backward(g.mm(lin.weight), x, 0)
-        return grads
+                g = _relu_backward(g.mm(w), x, 0)
+        return grads[::-1]
+
+    @staticmethod
+    def _q_grads(acts: list[torch.Tensor], grad_out: torch.Tensor, layers) -> list[torch.Tensor]:
+        """Backpropagate d loss / d Q-values through both critics: gradients of weights, then biases, per layer."""
+        weight_grads, bias_grads = [], []
+        g, dtype = grad_out, grad_out.dtype  # the parameters' dtype
+        for i in range(len(layers) - 1, -1, -1):
+            w, x = layers[i][0], acts[i]
+            if g.dtype != w.dtype:
+                g = g.to(w.dtype)
+            weight_grads.append(torch.bmm(x.transpose(1, 2), g).to(dtype))
+            bias_grads.append(g.sum(1, keepdim=True, dtype=dtype))
+            if i > 0:
+                g = _relu_backward(torch.bmm(g, w.transpose(1, 2)), x, 0)
+        return weight_grads[::-1] + bias_grads[::-1]
 
     # -- the update ------------------------------------------------------------------------------------------------
     @torch.no_grad()
@@ -207,7 +254,8 @@ class SAC(nn.Module):
 
         # One policy pass for next_obs (the critic's target) and obs (the actor): the policy is unchanged until
         # the actor step. Noise rows: next_obs first, as separate draws would be.
-        acts, out = self._policy_forward(torch.cat([next_obs, obs]))
+        policy_layers = self._compute_weights([lin.weight for lin in self._linears], [lin.bias for lin in self._linears])
+        acts, out = self._policy_forward(torch.cat([next_obs, obs]), policy_layers)
         mean, raw_log_std = out[:, :a_dim], out[:, a_dim:]
         log_std = raw_log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
         std = log_std.exp()
@@ -222,38 +270,33 @@ class SAC(nn.Module):
         new_action, new_log_prob = squashed[n:], log_prob[n:]
 
         # Critic: no terminal states (time limits only, time is in the observation), so always bootstrap.
-        _, next_q = self._q_forward(qt, torch.cat([next_obs, next_action], -1))
+        _, next_q = self._q_forward(torch.cat([next_obs, next_action], -1), self._compute_weights(qt.weights, qt.biases))
         q_backup = torch.add(reward, next_q.squeeze(-1).amin(0) - alpha * next_log_prob, alpha=self.gamma)
-        q_acts, q_out = self._q_forward(q, torch.cat([obs, action], -1))
+        q_layers = self._compute_weights(q.weights, q.biases)
+        q_acts, q_out = self._q_forward(torch.cat([obs, action], -1), q_layers)
         diff = q_out.squeeze(-1) - q_backup
         q_loss = diff.square().sum() / n
-        g = (diff * (2.0 / n)).unsqueeze(-1)
-        grads = {}
-        for i in range(len(q.weights) - 1, -1, -1):
-            x, w = q_acts[i], q.weights[i]
-            grads[w] = torch.bmm(x.transpose(1, 2), g)
-            grads[q.biases[i]] = g.sum(1, keepdim=True)
-            if i > 0:
-                g = _relu_backward(torch.bmm(g, w.transpose(1, 2)), x, 0)
-        _adam_step(self.q_optim, [grads[p] for p in self._q_params])
+        _adam_step(self.q_optim, self._q_grads(q_acts, (diff * (2.0 / n)).unsqueeze(-1), q_layers))
 
         # Actor: through the updated critic to the action only (critic weights get no gradient), then the policy.
-        q_acts, q_out = self._q_forward(q, torch.cat([obs, new_action], -1))
+        q_layers = self._compute_weights(q.weights, q.biases)
+        q_acts, q_out = self._q_forward(torch.cat([obs, new_action], -1), q_layers)
         q_pi = q_out.squeeze(-1)
         min_q, argmin = q_pi.min(0)
         policy_loss = (alpha * new_log_prob - min_q).mean()
         g = (argmin == torch.arange(q.num_q).unsqueeze(-1)).unsqueeze(-1).to(q_pi.dtype).mul_(-1.0 / n)
-        for i in range(len(q.weights) - 1, 0, -1):
-            g = _relu_backward(torch.bmm(g, q.weights[i].transpose(1, 2)), q_acts[i], 0)
-        grad_action = torch.bmm(g, q.weights[0][:, self.obs_dim:].transpose(1, 2)).sum(0)
+        for i in range(len(q_layers) - 1, 0, -1):
+            w = q_layers[i][0]
+            g = _relu_backward(torch.bmm(g.to(w.dtype), w.transpose(1, 2)), q_acts[i], 0)
+        grad_action = torch.bmm(g.to(obs.dtype), q.weights[0][:, self.obs_dim:].transpose(1, 2)).sum(0)
         a_new, std_new, noise_new = new_action, std[n:], noise[n:]
         grad_log_prob = alpha / n  # d loss / d log_prob, every row
         # d log_prob / d pre_tanh = 2 tanh(pre_tanh); d tanh / d pre_tanh = 1 - tanh^2.
         grad_pre = torch.addcmul(grad_action, grad_action, a_new.square(), value=-1.0).add_(a_new * (2 * grad_log_prob))
         in_range = (raw_log_std[n:] >= LOG_STD_MIN) & (raw_log_std[n:] <= LOG_STD_MAX)
         grad_log_std = (grad_pre * std_new * noise_new - grad_log_prob) * in_range
-        grads = self._policy_grads([x[n:] for x in acts], torch.cat([grad_pre, grad_log_std], -1))
-        _adam_step(self.policy_optim, [grads[p] for p in self._policy_params])
+        _adam_step(self.policy_optim,
+                   self._policy_grads([x[n:] for x in acts], torch.cat([grad_pre, grad_log_std], -1), policy_layers))
 
         if self.alpha_optim is not None:
             _adam_step(self.alpha_optim, [-(new_log_prob.mean() + self.target_entropy)])

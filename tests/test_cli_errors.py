@@ -194,6 +194,8 @@ CLI_CASES = [
     case("--set num_envs=1.5", ["train", "--set", "num_envs=1.5"], "num-envs"),
     case("--set env=mars-rover", ["train", "--set", "env=mars-rover"], "env"),
     case("--set divergence=kl-ish", ["train", "--set", "divergence=kl-ish"], "unknown divergence 'kl-ish'"),
+    case("--set matmul_precision=float16", ["train", "--set", "matmul_precision=float16"],
+         "matmul-precision must be one of auto, float32, bfloat16, got 'float16'"),
     # run folders given to train
     case("--resume without --run-dir", ["train", "--resume"], "--resume needs an existing run folder"),
     case("--resume on a missing folder", ["train", "--resume", "--run-dir", "nowhere"], "'nowhere' is not one"),

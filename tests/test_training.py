@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pytest
+import torch
 
 from smm_studio.fmax.config import preset_config
 from smm_studio.fmax.trainer import Trainer, load_agent, rollout_features
@@ -44,6 +45,22 @@ def test_training_moves_the_state_marginal_onto_the_infinity_target(tmp_path, di
     assert last["kl_policy_target"] < first["kl_policy_target"] - 0.5
     assert last["precision"] > first["precision"] + 0.15
     assert run.status()["state"] == "finished"
+
+
+def test_bfloat16_wide_layers_still_match_a_blob(tmp_path):
+    """Mixed precision (forced, so it runs on CPUs without AMX too) on 128-wide nets reaches the target: within the
+    second half of 19.2k env steps the policy's samples lie on the blob (float32 and bfloat16 both measured
+    min chamfer 0.4 from 1.6, best precision 0.73-0.77)."""
+    config = preset_config("fast", "point-mass", divergence="rkl", horizon=40, target_name="blob", env_steps=19_200,
+                           hidden=(128, 128), matmul_precision="bfloat16", **FAST)
+    run = create_run(RunStore(tmp_path), config.to_json(), blob_target())
+    trainer = Trainer(run)
+    assert torch.bfloat16 in trainer.agent.sac._layer_dtypes
+    trainer.train()
+    rows = run.metrics()
+    second_half = rows[len(rows) // 2:]
+    assert min(r["chamfer"] for r in second_half) < 0.5 * rows[0]["chamfer"]
+    assert max(r["precision"] for r in second_half) > 0.6
 
 
 def test_run_folder_has_everything_and_reloads(tmp_path):

@@ -80,12 +80,16 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--seed", type=int, default=12345, help="seed of the evaluation episodes")
     ev.add_argument("--radius", type=_positive_float, default=None, help="precision/recall radius (default: run's)")
     ev.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
+    ev.add_argument("--policy", choices=("latest", "best"), default="latest",
+                    help="the newest checkpoint's policy, or the best-matching evaluation's (default: latest)")
 
     render = sub.add_parser("render", help="render a trained MuJoCo policy's rollouts to a video")
     render.add_argument("run_dir", type=Path, help="a run folder of a MuJoCo env")
     render.add_argument("--out", type=Path, required=True, help="output .mp4 or .gif")
     render.add_argument("--episodes", type=_positive_int, default=1)
     render.add_argument("--seed", type=int, default=0, help="episode e starts from reset(seed + e)")
+    render.add_argument("--policy", choices=("latest", "best"), default="latest",
+                        help="the newest checkpoint's policy, or the best-matching evaluation's (default: latest)")
 
     targets = sub.add_parser("targets", help="list or generate scripted targets")
     tsub = targets.add_subparsers(dest="targets_command", required=True)
@@ -190,12 +194,12 @@ def cmd_eval(args) -> int:
 
     run = Run(args.run_dir)
     run.config()  # a clear error when this is not a run folder
-    agent = load_agent(run.path)
+    agent = load_agent(run.path, args.policy)
     rollouts = rollout_features(agent, args.episodes, args.deterministic, seed=args.seed)
     features = rollouts.reshape(-1, rollouts.shape[-1])
     target = run.target()
     radius = args.radius or agent.config.metric_radius
-    metrics = {"env_steps": agent.counters["env_steps"], "episodes": args.episodes,
+    metrics = {"policy": args.policy, "env_steps": agent.counters["env_steps"], "episodes": args.episodes,
                "deterministic": args.deterministic} | match_metrics(target.samples, features, radius,
                                                                     agent.config.knn_k)
     metrics |= task_metrics(agent.config.env, rollouts)
@@ -222,7 +226,7 @@ def cmd_render(args) -> int:
         raise UserError(f"--out must end in .mp4 or .gif, got {args.out.name!r}")
     run = Run(args.run_dir)
     config = run.config()
-    agent = load_agent(run.path)
+    agent = load_agent(run.path, args.policy)
     out = render_rollouts(config["env"], config["horizon"], agent.act, run.target().samples, args.out,
                           episodes=args.episodes, seed=args.seed)
     print(out)

@@ -42,6 +42,11 @@ def test_train_then_eval_writes_states_metrics_and_plot(tmp_path):
     again = json.loads(smm("eval", run_dir, "--episodes", "3", "--deterministic", "--radius", "2.5", "--json").stdout)
     assert again == deterministic  # same default seed, same rollouts
 
+    best = json.loads(smm("eval", run_dir, "--episodes", "3", "--policy", "best", "--json").stdout)
+    scores = {r["env_steps"]: min(r["precision"], r["recall"]) for r in rows}
+    assert best["policy"] == "best" and metrics["policy"] == "latest"
+    assert scores[best["env_steps"]] == max(scores.values())
+
 
 def test_resume_extends_a_finished_run(tmp_path):
     run_dir = tmp_path / "run"

@@ -105,6 +105,8 @@ def template(tmp_path_factory) -> Path:
     damaged.checkpoints_dir.mkdir()
     (damaged.checkpoints_dir / "ckpt_000000000960.pt").write_bytes(b"\0" * 100)
     (damaged.checkpoints_dir / "ckpt_000000000960.sha256").write_text("0" * 64)
+    (damaged.checkpoints_dir / "best_policy.pt").write_bytes(b"\0" * 100)
+    (damaged.checkpoints_dir / "best_policy.sha256").write_text("0" * 64)
     create_run(store, config, target, run_id="badconfig").config_path.write_text("{not json")
     create_run(store, config, target, run_id="oldconfig").write_config(config | {"retired_field": 1})
     (create_run(store, config, target, run_id="badtarget").path / "target.npz").write_bytes(os.urandom(500))
@@ -216,6 +218,10 @@ CLI_CASES = [
     case("eval: missing folder", ["eval", "nowhere"], "not a run folder"),
     case("eval: no checkpoint yet", ["eval", "runs/fresh"], "no usable checkpoint"),
     case("eval: every checkpoint damaged", ["eval", "runs/damaged"], "every checkpoint"),
+    case("eval: no best policy yet", ["eval", "runs/fresh", "--policy", "best"], "no evaluated policy yet"),
+    case("eval: damaged best policy", ["eval", "runs/damaged", "--policy", "best"],
+         "best_policy.pt' is incomplete or corrupted"),
+    case("eval: unknown --policy", ["eval", "runs/fresh", "--policy", "newest"], "invalid choice: 'newest'"),
     case("eval: unreadable config", ["eval", "runs/badconfig"], "unreadable"),
     case("eval: damaged target.npz", ["eval", "runs/badtarget"], "not a valid .npz"),
     case("eval --episodes 0", ["eval", "runs/fresh", "--episodes", "0"], "got 0"),
@@ -223,6 +229,8 @@ CLI_CASES = [
     case("render: --out not a video", ["render", "runs/fresh", "--out", "video.txt"], "'video.txt'"),
     case("render: not a run", ["render", "notarun", "--out", "v.mp4"], "not a run folder"),
     case("render: no checkpoint yet", ["render", "runs/fresh", "--out", "v.mp4"], "no usable checkpoint"),
+    case("render: damaged best policy", ["render", "runs/damaged", "--out", "v.mp4", "--policy", "best"],
+         "best_policy.pt' is incomplete or corrupted"),
     case("render --episodes -1", ["render", "runs/fresh", "--out", "v.mp4", "--episodes", "-1"], "got -1"),
     # targets make
     case("targets make: unknown name", ["targets", "make", "nosuch", "--out", "out.npz"], "unknown target 'nosuch'"),

@@ -19,7 +19,7 @@ from smm_studio import UserError
 from smm_studio.fmax.config import preset_config
 from smm_studio.fmax.trainer import Trainer
 from smm_studio.runs import Run, RunStore
-from smm_studio.runs.checkpoint import checkpoint_paths, load_latest_checkpoint, save_checkpoint
+from smm_studio.runs.checkpoint import checkpoint_paths, load_best_policy, load_latest_checkpoint, save_checkpoint
 from smm_studio.runs.launch import create_run
 from smm_studio.targets import make_scripted
 
@@ -113,7 +113,8 @@ def test_sigkill_during_a_checkpoint_write_falls_back_to_the_previous_one(tmp_pa
     killed = subprocess.run([sys.executable, "-c", KILL_IN_CHECKPOINT, where, "train", "--env-steps", "1000000",
                              "--run-dir", str(run.path), *TINY], capture_output=True, text=True, timeout=300)
     assert killed.returncode == -signal.SIGKILL, killed.stderr
-    temp, *files = sorted(p.name for p in run.checkpoints_dir.iterdir())
+    temp, *files = sorted(p.name for p in run.checkpoints_dir.iterdir() if not p.name.startswith("best_policy."))
+    assert load_best_policy(run.checkpoints_dir)["env_steps"] <= 3 * STEP  # the evaluations' best, complete
     assert temp.startswith(f".ckpt_{3 * STEP:012d}.{where}.") and temp.endswith(".tmp")  # the write the kill cut short
     good = [f"ckpt_{STEP * i:012d}.{ext}" for i in (1, 2) for ext in ("pt", "sha256")]
     # Killed at the hash, the third .pt is already in place, without its hash.

@@ -10,6 +10,7 @@ from smm_studio.fmax.config import preset_config
 from smm_studio.fmax.trainer import Trainer, load_agent, rollout_features
 from smm_studio.metrics import match_metrics
 from smm_studio.runs import RunStore
+from smm_studio.runs.checkpoint import load_best_policy
 from smm_studio.runs.launch import create_run
 from smm_studio.targets import Target, make_scripted
 
@@ -78,6 +79,22 @@ def test_run_folder_has_everything_and_reloads(tmp_path):
     b = rollout_features(load_agent(run.path), 4, deterministic=True, seed=1)
     np.testing.assert_array_equal(a, b)
     json.loads((run.path / "status.json").read_text())
+
+
+def test_the_best_matching_evaluation_keeps_its_policy(tmp_path):
+    run = train_blob(tmp_path, "rkl", env_steps=9600)
+    rows = run.metrics()
+    scores = [min(r["precision"], r["recall"]) for r in rows]
+    best = load_best_policy(run.checkpoints_dir)
+    assert best["env_steps"] == rows[scores.index(max(scores))]["env_steps"]
+    assert min(best["precision"], best["recall"]) == max(scores)
+    agent = load_agent(run.path, "best")
+    assert agent.counters["env_steps"] == best["env_steps"]
+    for name, value in agent.sac.policy.state_dict().items():
+        assert torch.equal(value, best["policy"][name]), name
+    # A resumed run keeps the best so far: a worse evaluation later does not replace it.
+    trainer = Trainer(run, resume=True)
+    assert trainer.best_score == max(scores)
 
 
 def test_rewards_are_recomputed_from_the_current_discriminator(tmp_path):

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import signal
+import sys
 import time
 from pathlib import Path
 from typing import Callable
@@ -24,7 +25,7 @@ from smm_studio.fmax.discriminator import Discriminator, DiscriminatorTrainer
 from smm_studio.fmax.divergences import get_divergence
 from smm_studio.fmax.sac import SAC, wide_dtype
 from smm_studio.metrics import match_metrics
-from smm_studio.runs.checkpoint import load_latest_checkpoint, save_checkpoint
+from smm_studio.runs.checkpoint import load_best_policy, load_latest_checkpoint, save_best_policy, save_checkpoint
 from smm_studio.runs.store import Run
 from smm_studio.targets import Target
 
@@ -82,10 +83,23 @@ class FMaxAgent:
         torch.set_rng_state(state["torch_rng"])
 
 
-def load_agent(run_dir: str | Path) -> FMaxAgent:
-    """The agent of a run at its newest good checkpoint."""
+def match_score(row: dict) -> float:
+    """How well an evaluation matched: the lower of precision and recall (both must be high)."""
+    return min(row["precision"], row["recall"])
+
+
+def load_agent(run_dir: str | Path, policy: str = "latest") -> FMaxAgent:
+    """The agent of a run at its newest good checkpoint, or (policy="best") with the policy of its best-matching
+    evaluation (`counters["env_steps"]` then says when that was)."""
     run = Run(run_dir)
     agent = FMaxAgent(TrainConfig.from_json(run.config()), run.target())
+    if policy == "best":
+        best = load_best_policy(run.checkpoints_dir)
+        if best is None:
+            raise UserError(f"run {str(run.path)!r} has no evaluated policy yet")
+        agent.sac.policy.load_state_dict(best["policy"])
+        agent.counters["env_steps"] = best["env_steps"]
+        return agent
     found = load_latest_checkpoint(run.checkpoints_dir)
     if found is None:
         raise UserError(f"run {str(run.path)!r} has no usable checkpoint yet")
@@ -137,6 +151,7 @@ class Trainer:
         self.on_progress = on_progress
         self.stop_requested = False
         self.resumed_from = None
+        self.best_score = -1.0  # match_score of the best evaluation so far (scores are in [0, 1])
         if resume:
             found = load_latest_checkpoint(run.checkpoints_dir)
             if found is not None:
@@ -144,6 +159,13 @@ class Trainer:
                 self.agent.load_state_dict(state)
                 self.rng.bit_generator.state = state["np_rng"]
             run.truncate_metrics(self.agent.counters["env_steps"])  # 0 when no checkpoint: starting over
+            try:
+                best = load_best_policy(run.checkpoints_dir)
+            except UserError as exc:  # the next evaluation writes a new one
+                print(f"warning: {exc}", file=sys.stderr)
+                best = None
+            if best is not None:
+                self.best_score = match_score(best)
 
     def _request_stop(self, *_) -> None:
         self.stop_requested = True
@@ -220,6 +242,11 @@ class Trainer:
         row["temperature"] = float(agent.sac.log_alpha.exp())
         c["evals"] += 1
         self.run.append_metrics(row)
+        if match_score(row) > self.best_score:
+            self.best_score = match_score(row)
+            save_best_policy(self.run.checkpoints_dir, {
+                "policy": agent.sac.policy.state_dict(), "env_steps": c["env_steps"],
+                "precision": row["precision"], "recall": row["recall"]})
         self.run.save_marginal(c["env_steps"], features, rollouts,
                                keep_snapshot=c["evals"] % cfg.snapshot_every_evals == 0)
         return row

@@ -2,7 +2,8 @@
 
 checkpoints/ckpt_<env_steps>.pt holds one torch-saved dict (tensors and plain Python only, so it loads with
 weights_only=True); ckpt_<env_steps>.sha256 is written after it, so a checkpoint without a matching hash (a crash
-mid-write, a truncated or corrupted file) is skipped in favour of the previous one.
+mid-write, a truncated or corrupted file) is skipped in favour of the previous one. best_policy.pt (+ .sha256) holds
+the policy of the evaluation that matched the target best so far, written the same way.
 """
 
 from __future__ import annotations
@@ -18,24 +19,50 @@ from smm_studio import UserError
 from smm_studio.targets import atomic_write_bytes
 
 KEEP = 2
+BEST_POLICY = "best_policy.pt"
 
 
 def _hash_path(path: Path) -> Path:
     return path.with_suffix(".sha256")
 
 
-def save_checkpoint(directory: Path, env_steps: int, state: dict) -> Path:
+def _write_hashed(path: Path, state: dict) -> None:
+    """The torch-saved state, then its hash: each file replaced atomically, the hash last."""
     buffer = io.BytesIO()
     torch.save(state, buffer)
     data = buffer.getvalue()
-    directory.mkdir(parents=True, exist_ok=True)
-    for leftover in directory.glob(".ckpt_*.tmp"):  # temp files of writes that a crash interrupted
-        leftover.unlink(missing_ok=True)
-    path = directory / f"ckpt_{env_steps:012d}.pt"
     atomic_write_bytes(path, data)
     atomic_write_bytes(_hash_path(path), hashlib.sha256(data).hexdigest().encode())
+
+
+def save_checkpoint(directory: Path, env_steps: int, state: dict) -> Path:
+    directory.mkdir(parents=True, exist_ok=True)
+    for leftover in directory.glob(".*.tmp"):  # temp files of writes that a crash interrupted
+        leftover.unlink(missing_ok=True)
+    path = directory / f"ckpt_{env_steps:012d}.pt"
+    _write_hashed(path, state)
     _prune(directory, path)
     return path
+
+
+def save_best_policy(directory: Path, state: dict) -> Path:
+    """Replace the run's best policy (until the new hash is in place the old file fails verification: a crash
+    there leaves no best policy rather than a wrong one)."""
+    directory.mkdir(parents=True, exist_ok=True)
+    path = directory / BEST_POLICY
+    _write_hashed(path, state)
+    return path
+
+
+def load_best_policy(directory: Path) -> dict | None:
+    """The best policy's state, or None when the run has none yet; raises when the file is damaged."""
+    path = directory / BEST_POLICY
+    if not path.exists():
+        return None
+    state = _verified(path)
+    if state is None:
+        raise UserError(f"{str(path)!r} is incomplete or corrupted; use the latest checkpoint (--policy latest)")
+    return state
 
 
 def _prune(directory: Path, newest: Path) -> None:

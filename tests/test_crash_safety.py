@@ -234,6 +234,21 @@ def test_a_torn_last_metrics_line_is_skipped_and_the_next_row_kept(tmp_path):
     assert run.metrics() == [{"env_steps": 960}]
 
 
+def test_last_metrics_reads_the_newest_whole_row_from_the_tail(tmp_path):
+    run = Run(tmp_path)
+    assert run.last_metrics() is None
+    rows = [{"env_steps": 480 * i, "pad": "x" * 700} for i in range(1, 60)]  # 42 KB: several tail chunks
+    for row in rows:
+        run.append_metrics(row)
+    assert run.last_metrics() == rows[-1] == run.metrics()[-1]
+    with open(run.metrics_path, "a") as f:
+        f.write('{"env_steps": 19')  # torn
+    assert run.last_metrics() == rows[-1]
+    with open(run.metrics_path, "a") as f:
+        f.write("x" * 20_000)  # a long torn tail: the reader widens its window
+    assert run.last_metrics() == rows[-1]
+
+
 def dead_pid() -> int:
     child = subprocess.Popen(["true"])
     child.wait()

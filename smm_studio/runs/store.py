@@ -190,6 +190,32 @@ class Run:
                 rows.append(row)
         return rows
 
+    def last_metrics(self) -> dict | None:
+        """`metrics()[-1]` from the file's tail: what a run list needs, without parsing every row (it refreshes
+        every run each second)."""
+        try:
+            with open(self.metrics_path, "rb") as f:
+                size = f.seek(0, os.SEEK_END)
+                chunk = 8192
+                while True:
+                    start = max(0, size - chunk)
+                    f.seek(start)
+                    lines = f.read(size - start).splitlines()
+                    if start > 0:
+                        lines = lines[1:]  # may begin mid-row
+                    for line in reversed(lines):
+                        try:
+                            row = json.loads(line.decode(errors="replace"))
+                        except json.JSONDecodeError:
+                            continue
+                        if isinstance(row, dict):
+                            return row
+                    if start == 0:
+                        return None
+                    chunk *= 4
+        except OSError:
+            return None
+
     def truncate_metrics(self, env_steps: int) -> None:
         """Drop rows past `env_steps` (after resuming from an older checkpoint) so curves stay monotone."""
         rows = [r for r in self.metrics() if r.get("env_steps", 0) <= env_steps]
@@ -220,7 +246,7 @@ class Run:
     def summary(self) -> RunSummary:
         config = self.config()
         status = self.status()
-        metrics = self.metrics()
+        last = self.last_metrics()
         return RunSummary(
             run_id=self.run_id,
             path=self.path,
@@ -228,11 +254,11 @@ class Run:
             env=config.get("env", "?"),
             divergence=config.get("divergence", "?"),
             target=config.get("target_name", "?"),
-            env_steps=int(status.get("env_steps", metrics[-1].get("env_steps", 0) if metrics else 0)),
+            env_steps=int(status.get("env_steps", last.get("env_steps", 0) if last else 0)),
             total_env_steps=config.get("env_steps"),
             wall_s=float(status.get("wall_s", 0.0)),
             deadline_s=config.get("minutes") * 60.0 if config.get("minutes") else None,
-            last_metrics=metrics[-1] if metrics else None,
+            last_metrics=last,
         )
 
 

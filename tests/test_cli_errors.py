@@ -196,6 +196,7 @@ CLI_CASES = [
     case("--set num_envs=1.5", ["train", "--set", "num_envs=1.5"], "num-envs"),
     case("--set env=mars-rover", ["train", "--set", "env=mars-rover"], "env"),
     case("--set divergence=kl-ish", ["train", "--set", "divergence=kl-ish"], "unknown divergence 'kl-ish'"),
+    case("--set grad_pen_batch=0", ["train", "--set", "grad_pen_batch=0"], "grad-pen-batch must be >= 1, got 0"),
     case("--set matmul_precision=float16", ["train", "--set", "matmul_precision=float16"],
          "matmul-precision must be one of auto, float32, bfloat16, got 'float16'"),
     # run folders given to train

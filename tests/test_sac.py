@@ -200,6 +200,24 @@ def test_reward_logits_equal_eval_mode_forward():
     torch.testing.assert_close(disc.logits_eval(features, chunk=7), got, rtol=1e-6, atol=1e-6)
 
 
+def test_gradient_penalty_on_a_subset_is_the_penalty_of_those_rows():
+    """grad_pen_batch m: the penalty is WGAN-GP's on interpolates of the batches' first m rows, nothing else."""
+    torch.manual_seed(0)
+    disc = Discriminator(torch.zeros(2), torch.ones(2), hidden=16, blocks=2)
+    target, policy = torch.randn(64, 2) + 2, torch.randn(64, 2)
+    for m, rows in ((None, 64), (16, 16), (1000, 64)):
+        trainer = DiscriminatorTrainer(disc, lr=1e-3, grad_pen_weight=1.0, grad_pen_batch=m)
+        state = {k: v.clone() for k, v in disc.state_dict().items()}
+        torch.manual_seed(3)
+        got = trainer.update(target, policy)["grad_pen"]
+        disc.load_state_dict(state)  # undo the step for the reference (train-mode BatchNorm: batch statistics)
+        torch.manual_seed(3)
+        eps = torch.rand(rows, 1)
+        mixed = (eps * target[:rows] + (1 - eps) * policy[:rows]).requires_grad_(True)
+        (grad,) = torch.autograd.grad(disc(mixed).sum(), mixed)
+        torch.testing.assert_close(got, (grad.norm(dim=1) - 1).pow(2).mean())
+
+
 def test_buffer_ring_wraps_and_recent_samples_only_the_newest():
     buf = ReplayBuffer(capacity=10, obs_dim=1, act_dim=1, feature_dim=1)
 

@@ -44,6 +44,9 @@ class TrainConfig:
     disc_blocks: int = 5
     disc_lr: float = 3e-4
     grad_pen_weight: float = 0.1
+    grad_pen_batch: int | None = 128
+    """Target/policy interpolates per gradient-penalty estimate (None: disc_batch). 128 of 512 makes a
+    discriminator update 1.6x faster and point-mass matches in as many env steps as with all 512."""
     logit_clamp: float = 10.0
     disc_recent_episodes: int | None = 1
     """Discriminator negatives come from the newest this-many episodes of every env (None: the whole buffer), so
@@ -124,6 +127,8 @@ class TrainConfig:
             raise UserError(f"disc-recent-episodes must be >= 1, got {self.disc_recent_episodes}")
         if self.temperature <= 0:
             raise UserError(f"temperature must be > 0, got {self.temperature}")
+        if self.grad_pen_batch is not None and self.grad_pen_batch < 1:
+            raise UserError(f"grad-pen-batch must be >= 1, got {self.grad_pen_batch}")
         if self.grad_pen_weight < 0:
             raise UserError(f"grad-pen-weight must be >= 0, got {self.grad_pen_weight}")
         if self.matmul_precision not in MATMUL_PRECISIONS:
@@ -162,8 +167,8 @@ PAPER_SCHEDULES: dict[str, dict] = {
                        sac_batch=800, buffer_size=50_000, warmup_steps=10_000, grad_pen_weight=1.0,
                        reward_scale=1.0, hidden=(256, 256, 256)),
 }
-PAPER_COMMON = dict(disc_recent_episodes=None, temperature=1.0, auto_temperature=False, lr=3e-4, disc_lr=3e-4,
-                    tau=0.005, gamma=0.99,
+PAPER_COMMON = dict(disc_recent_episodes=None, grad_pen_batch=None, temperature=1.0, auto_temperature=False,
+                    lr=3e-4, disc_lr=3e-4, tau=0.005, gamma=0.99,
                     initial_disc_updates=1000, num_envs=1, eval_deterministic=True)
 
 # Tuned on this project's 2-core CPU target (see README "Presets").

@@ -76,9 +76,10 @@ class Discriminator(nn.Module):
 class DiscriminatorTrainer:
     """Owns the discriminator's optimiser and its loss (BCE + gradient penalty)."""
 
-    def __init__(self, disc: Discriminator, lr: float, grad_pen_weight: float):
+    def __init__(self, disc: Discriminator, lr: float, grad_pen_weight: float, grad_pen_batch: int | None = None):
         self.disc = disc
         self.grad_pen_weight = grad_pen_weight
+        self.grad_pen_batch = grad_pen_batch  # interpolates per penalty estimate (None: the whole batch)
         self.optim = torch.optim.Adam(disc.parameters(), lr=lr, betas=(0.0, 0.999), fused=True)
 
     def update(self, target: torch.Tensor, policy: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -90,8 +91,11 @@ class DiscriminatorTrainer:
         loss = bce
         grad_pen = torch.zeros(())
         if self.grad_pen_weight > 0:
-            eps = torch.rand(n, 1)
-            mixed = (eps * target + (1 - eps) * policy).requires_grad_(True)
+            # The batches are random draws, so their first rows are a random subset: an unbiased, cheaper estimate
+            # of the same penalty (its double backward is most of an update's cost).
+            m = n if self.grad_pen_batch is None else min(n, self.grad_pen_batch)
+            eps = torch.rand(m, 1)
+            mixed = (eps * target[:m] + (1 - eps) * policy[:m]).requires_grad_(True)
             (grad,) = torch.autograd.grad(self.disc(mixed).sum(), mixed, create_graph=True)
             grad_pen = (grad.norm(dim=1) - 1).pow(2).mean()
             loss = loss + self.grad_pen_weight * grad_pen

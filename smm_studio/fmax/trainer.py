@@ -46,7 +46,8 @@ class FMaxAgent:
         std = self.target_samples.std(0).clamp_min(1e-3)
         self.disc = Discriminator(self.target_samples.mean(0), std, config.disc_hidden, config.disc_blocks,
                                   config.logit_clamp)
-        self.disc_trainer = DiscriminatorTrainer(self.disc, config.disc_lr, config.grad_pen_weight)
+        self.disc_trainer = DiscriminatorTrainer(self.disc, config.disc_lr, config.grad_pen_weight,
+                                                 config.grad_pen_batch)
         self.buffer = ReplayBuffer(config.buffer_size, spec.obs_dim, spec.act_dim, spec.feature_dim)
         self.counters = {"env_steps": 0, "sac_updates": 0, "disc_updates": 0, "wall_s": 0.0, "evals": 0}
 

@@ -4,7 +4,7 @@ import numpy as np
 import trimesh
 
 from smm_studio.sketch import feature_groups
-from smm_studio.studio.geometry import SurfaceHits, box_edges, ray_plane, to_scene
+from smm_studio.studio.geometry import SurfaceHits, box_edges, ray_plane, segment_prisms, to_scene
 
 
 def test_ray_plane_hits_in_front_only():
@@ -36,3 +36,20 @@ def test_box_edges_are_the_twelve_edges():
     edges = box_edges(np.zeros(3), np.array([1.0, 2.0, 3.0]))
     lengths = sorted(np.linalg.norm(edges[:, 1] - edges[:, 0], axis=1).round(6))
     assert lengths == [1.0] * 4 + [2.0] * 4 + [3.0] * 4
+
+
+def test_segment_prisms_cover_the_segments_and_drop_zero_length_ones():
+    segments = np.array([[[0.0, 0.0, 0.0], [2.0, 0.0, 0.0]], [[1.0, 1.0, 0.0], [1.0, 1.0, 3.0]],
+                         [[5.0, 5.0, 5.0], [5.0, 5.0, 5.0]]])
+    vertices, faces = segment_prisms(segments, 0.1)
+    assert vertices.shape == (12, 3) and faces.shape == (12, 3) and faces.max() == 11
+    mesh = trimesh.Trimesh(vertices, faces, process=False)
+    # Each prism's vertices lie within half the width of its segment's axis, and its faces point outwards.
+    for k, (a, b) in enumerate(segments[:2]):
+        rel = vertices[6 * k: 6 * k + 6] - a
+        axis = (b - a) / np.linalg.norm(b - a)
+        np.testing.assert_allclose(np.linalg.norm(rel - np.outer(rel @ axis, axis), axis=1), 0.05, rtol=1e-5)
+        centre = (a + b) / 2
+        tri = mesh.triangles_center[6 * k: 6 * k + 6]
+        assert (np.einsum("ij,ij->i", mesh.face_normals[6 * k: 6 * k + 6], tri - centre) > 0).all()
+    assert segment_prisms(np.zeros((0, 2, 3)), 0.1)[1].shape == (0, 3)

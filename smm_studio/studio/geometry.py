@@ -69,3 +69,29 @@ def box_edges(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     corners = np.array([[hi[i] if (k >> i) & 1 else lo[i] for i in range(3)] for k in range(8)], np.float32)
     pairs = [(a, a | 1 << i) for a in range(8) for i in range(3) if not (a >> i) & 1]
     return np.stack([corners[[a for a, _ in pairs]], corners[[b for _, b in pairs]]], axis=1)
+
+
+def segment_prisms(segments: np.ndarray, width: float) -> tuple[np.ndarray, np.ndarray]:
+    """Line segments [S, 2, 3] as one triangle mesh: a thin triangular prism (three sides) per segment.
+
+    Vertices [6 S', 3] float32 and faces [6 S', 3] uint32, S' the segments longer than zero. One mesh is one
+    draw: line segments are drawn one instance each, twice (core and anti-aliasing fringe), and software WebGL
+    pays per instance, so a few hundred rollout segments cost more per frame than the whole rest of the scene."""
+    segments = np.asarray(segments, np.float64).reshape(-1, 2, 3)
+    a, b = segments[:, 0], segments[:, 1]
+    length = np.linalg.norm(b - a, axis=1)
+    keep = length > 1e-9 * max(1.0, float(np.abs(segments).max(initial=0.0)))
+    a, b, length = a[keep], b[keep], length[keep]
+    d = (b - a) / length[:, None] if len(a) else np.zeros((0, 3))
+    # A side vector u across each segment (from z, or x for segments along z) and v across both.
+    helper = np.where(np.abs(d[:, 2:3]) < 0.9, [[0.0, 0.0, 1.0]], [[1.0, 0.0, 0.0]])
+    u = np.cross(d, helper)
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    v = np.cross(d, u)
+    r = width / 2
+    ring = np.stack([r * u, r * (-0.5 * u + 0.8660254 * v), r * (-0.5 * u - 0.8660254 * v)], axis=1)  # [S', 3, 3]
+    vertices = np.concatenate([a[:, None] + ring, b[:, None] + ring], axis=1)  # [S', 6, 3]: ring at a, ring at b
+    sides = np.array([(k, (k + 1) % 3, 3 + k) for k in range(3)] + [((k + 1) % 3, 3 + (k + 1) % 3, 3 + k)
+                                                                       for k in range(3)])
+    faces = sides[None] + 6 * np.arange(len(a))[:, None, None]
+    return vertices.reshape(-1, 3).astype(np.float32), faces.reshape(-1, 3).astype(np.uint32)

@@ -15,6 +15,7 @@ from smm_studio import UserError
 from smm_studio.runs import Run, RunSummary
 from smm_studio.studio.envview import EnvView, env_view
 from smm_studio.studio.geometry import to_scene
+from smm_studio.studio.scene import add_segments
 
 if TYPE_CHECKING:
     from smm_studio.studio.app import StudioApp
@@ -49,6 +50,7 @@ class _Overlay:
     stamp: int = -1  # mtime_ns of the snapshot on the scene
     root: viser.FrameHandle | None = None
     clouds: dict[str, viser.PointCloudHandle] = field(default_factory=dict)
+    rollouts: viser.MeshHandle | None = None
 
 
 class MonitorPanel:
@@ -189,12 +191,13 @@ class MonitorPanel:
                 for episode in rollouts if len(episode) > 1
                 for line in [to_scene(episode, view.groups[0], view.heights.get(view.groups[0].name, 0.0))]
             ]
+            if overlay.rollouts is not None:
+                overlay.rollouts.remove()
+                overlay.rollouts = None
             if segments and self.show_rollouts.value:
-                scene.add_line_segments(f"/runs/{run_id}/rollouts", np.concatenate(segments), color,
-                                        thickness=view.point_size * 0.5)
-            else:
-                scene.add_line_segments(f"/runs/{run_id}/rollouts", np.zeros((1, 2, 3), np.float32), color,
-                                        visible=False)
+                # One mesh, not line segments: software WebGL pays per line segment on every frame.
+                overlay.rollouts = add_segments(scene, f"/runs/{run_id}/rollouts", np.concatenate(segments),
+                                                tuple(int(c) for c in color), view.point_size * 0.5)
         self.overlay_updates += 1
 
     def _focused(self) -> Run | None:

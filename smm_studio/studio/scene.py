@@ -11,7 +11,7 @@ import trimesh
 import viser
 
 from smm_studio.studio.envview import EnvView
-from smm_studio.studio.geometry import box_edges, group_bounds, ray_plane
+from smm_studio.studio.geometry import box_edges, group_bounds, ray_plane, segment_prisms
 
 if TYPE_CHECKING:
     from smm_studio.studio.app import StudioApp
@@ -152,6 +152,16 @@ class ScenePanel:
         if not hits:
             return None
         return min(hits, key=lambda h: float(np.linalg.norm(h - origin)))
+
+
+def add_segments(scene: viser.SceneApi, name: str, segments: np.ndarray, color: tuple[int, int, int], width: float,
+                 visible: bool = True) -> viser.MeshHandle | None:
+    """Line segments [S, 2, 3] drawn as one thin mesh (see `segment_prisms`); None, and nothing sent, when empty."""
+    vertices, faces = segment_prisms(segments, width)
+    if not len(faces):
+        return None
+    return scene.add_mesh_simple(name, vertices, faces, color=color, material="toon3", flat_shading=True,
+                                 cast_shadow=False, receive_shadow=False, visible=visible)
 
 
 def _mesh_color(mesh: trimesh.Trimesh) -> tuple[int, int, int]:

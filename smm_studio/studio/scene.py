@@ -75,8 +75,7 @@ class ScenePanel:
             low, high = view.spec.bounds()
             for g in view.groups:
                 lo, hi = group_bounds(g, low, high, view.heights.get(g.name, 0.0))
-                scene.add_line_segments(f"/env/bounds/{g.label}", box_edges(lo, hi), (120, 120, 120),
-                                        thickness=view.scale * 1.5e-3)
+                add_segments(scene, f"/env/bounds/{g.label}", box_edges(lo, hi), (120, 120, 120), view.scale * 1.5e-3)
                 ranges = ", ".join(f"{a} [{low[c]:g}, {high[c]:g}]" for a, c in zip(g.axes, g.columns))
                 scene.add_label(f"/env/bounds/{g.label}/label", f"{g.label}: {ranges}", position=tuple(hi))
             scene.add_frame("/env/axes", axes_length=view.scale * 0.08, axes_radius=view.scale * 0.002)
@@ -109,8 +108,9 @@ class ScenePanel:
         self.offset.value = float(np.clip(default, lo, hi))
 
     def _draw_plane(self) -> None:
-        """The drawing plane as a grid of lines: a translucent surface costs software WebGL a full-screen blended
-        fill on every frame, which made each click's feedback several times slower (benchmarks/)."""
+        """The drawing plane as a grid of thin bars (one mesh): a translucent surface costs software WebGL a
+        full-screen blended fill on every frame, which made each click's feedback several times slower
+        (benchmarks/); line segments cost it per segment and pass."""
         if self.view is None:
             return
         axis = PLANES[self.orientation.value]
@@ -124,9 +124,8 @@ class ScenePanel:
                 a[along] = b[along] = lo[along] + t * (hi[along] - lo[along])
                 a[across], b[across] = lo[across], hi[across]
                 lines.append((a, b))
-        self.server.scene.add_line_segments(
-            "/plane", np.array(lines, np.float32), (80, 140, 255), thickness=self.view.scale * 1e-3,
-            visible=self.show_plane.value)
+        add_segments(self.server.scene, "/plane", np.array(lines, np.float32), (80, 140, 255), self.view.scale * 1e-3,
+                     visible=self.show_plane.value)
 
     # --- clicks -----------------------------------------------------------------------------------------------
 

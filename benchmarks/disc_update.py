@@ -2,7 +2,8 @@
 the reward pass (eval-mode logits for a training phase's SAC minibatches) against a plain eval-mode forward.
 
 - update: `DiscriminatorTrainer.update` on `disc_batch` target and `disc_batch` policy samples: one forward of the
-  2 * disc_batch batch, one of the disc_batch interpolates with `create_graph` for the penalty, one backward, Adam.
+  2 * disc_batch batch, one of the interpolates (the preset's grad_pen_batch of them) with `create_graph` for the
+  penalty, one backward, Adam.
 - reward pass: `Discriminator.logits_eval` (input standardisation and eval-mode BatchNorm folded into the linear
   layers, cache-sized chunks) on `sac_updates_per_iter * sac_batch` rows, against `eval()` + `forward` of the same
   rows, alternating; rows per second.
@@ -47,7 +48,7 @@ def make(env: str, preset: str, smoke: bool):
     mean, std = torch.randn(dim, generator=gen), torch.rand(dim, generator=gen) + 0.5
     hidden, blocks = (16, 1) if smoke else (config.disc_hidden, config.disc_blocks)
     disc = Discriminator(mean, std, hidden, blocks, config.logit_clamp)
-    trainer = DiscriminatorTrainer(disc, config.disc_lr, config.grad_pen_weight)
+    trainer = DiscriminatorTrainer(disc, config.disc_lr, config.grad_pen_weight, config.grad_pen_batch)
     batch = 16 if smoke else config.disc_batch
     target, policy = torch.randn(batch, dim, generator=gen) * std + mean, torch.randn(batch, dim, generator=gen)
     return config, disc, trainer, target, policy
@@ -72,7 +73,8 @@ def main() -> None:
                 best = max(best, rate(lambda: trainer.update(target, policy), 1, args.seconds))
             key = f"{env}_{preset}"
             out[f"updates_per_s_{key}"] = round(best, 1)
-            print(f"{env:<12} {preset:<5} batch {len(target)}+{len(policy)}, grad_pen_weight {config.grad_pen_weight:g},"
+            print(f"{env:<12} {preset:<5} batch {len(target)}+{len(policy)}, grad_pen_weight {config.grad_pen_weight:g}"
+                  f" on {min(config.grad_pen_batch or len(target), len(target))} interpolates,"
                   f" {disc.embed.out_features}x{len(disc.blocks)} blocks: {best:6.1f} updates/s", flush=True)
         # The reward pass of one fast-preset training phase.
         config, disc, trainer, target, policy = make(env, "fast", args.smoke)

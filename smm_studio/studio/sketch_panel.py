@@ -393,6 +393,7 @@ class SketchPanel:
             self._draw_strokes()
             if resample:
                 self._draw_preview()
+        self.server.flush()  # the edit's feedback goes out now, not at the next message window (up to 1/60 s)
 
     def _sync_controls(self) -> None:
         self._syncing = True

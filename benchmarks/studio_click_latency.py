@@ -5,6 +5,11 @@ sends the new point, the redrawn curve, the re-sampled preview cloud and the str
 Measured in the page: from the pointerdown to the DOM showing the new point count (the same message batch that
 carries the 3-D feedback). A real point-mass run trains in its own process meanwhile.
 
+Also reported: the page's animation frames over the clicks and the CPU time of Chromium's GPU process per frame
+(SwiftShader rasterises the WebGL scene and composites the page there). Viser applies a batch that touches the scene
+at the next frame, so a click's feedback waits for the frame in flight. Viser's adaptive resolution steps the canvas
+down under load; each step reallocates the canvas (main-thread stalls of 150-350 ms were traced): steps are counted.
+
     python benchmarks/studio_click_latency.py              # about 60 s
     python benchmarks/studio_click_latency.py --clicks 10  # shorter
 """
@@ -12,8 +17,10 @@ carries the 3-D feedback). A real point-mass run trains in its own process meanw
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
+from pathlib import Path
 
 from studio_common import browser_page, percentile, studio_with_training
 
@@ -31,6 +38,41 @@ WATCH = """() => {
     }
   }).observe(document.body, {subtree: true, childList: true, characterData: true});
 }"""
+
+
+# Counts the page's animation frames (three.js renders in them) and viser's adaptive-resolution steps.
+FRAMES = """(() => {
+  window.__frames = []; window.__dpr_steps = 0;
+  const raf = window.requestAnimationFrame.bind(window);
+  window.requestAnimationFrame = (cb) => raf((ts) => { window.__frames.push(performance.now()); cb(ts); });
+  const log = console.log.bind(console);
+  console.log = (...a) => { if (String(a[0]).startsWith('[Performance] Setting DPR')) window.__dpr_steps++; log(...a); };
+})();"""
+
+
+def _gpu_process_cpu_ms() -> float | None:
+    """CPU time so far of this process's Chromium GPU process (a descendant of ours), or None when not found."""
+    children: dict[int, list[int]] = {}
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            parent = int((proc / "stat").read_text().rsplit(")", 1)[1].split()[1])
+        except (OSError, ValueError, IndexError):
+            continue
+        children.setdefault(parent, []).append(int(proc.name))
+    todo, total, found = [os.getpid()], 0.0, False
+    while todo:
+        pid = todo.pop()
+        todo += children.get(pid, [])
+        try:
+            if b"--type=gpu-process" in Path(f"/proc/{pid}/cmdline").read_bytes():
+                fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+                total += 1000 * (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+                found = True
+        except OSError:
+            continue
+    return total if found else None
 
 
 def main() -> None:
@@ -51,13 +93,19 @@ def main() -> None:
             handled.append(time.time())
 
         app.scene.handle_ray = timed_handle_ray
-        with browser_page(f"http://127.0.0.1:{app.server.get_port()}") as page:
+        with browser_page(f"http://127.0.0.1:{app.server.get_port()}",
+                          before_goto=lambda p: p.add_init_script(FRAMES)) as page:
             page.evaluate(WATCH)
+            page.evaluate("() => { window.__frames = []; window.__dpr_steps = 0; }")
+            gpu_start, t_start = _gpu_process_cpu_ms(), time.monotonic()
             for k, (x, y) in enumerate(grid[: args.clicks]):
                 page.evaluate(f"() => {{ window.__expect = '{k + 1} points, open'; }}")
                 page.mouse.click(x, y)
                 page.wait_for_function("() => window.__expect === null", timeout=20_000)
                 page.wait_for_timeout(150)  # let the scene settle between clicks, as a person would
+            seconds = time.monotonic() - t_start
+            gpu_end = _gpu_process_cpu_ms()
+            frames, dpr_steps = page.evaluate("() => window.__frames"), page.evaluate("() => window.__dpr_steps")
             latency = page.evaluate("() => window.__latency")
             down, shown = page.evaluate("() => window.__down"), page.evaluate("() => window.__shown")
         state = app.store.runs()[0].status().get("state")
@@ -71,6 +119,13 @@ def main() -> None:
     print(f"  median {statistics.median(latency):.0f} ms, p95 {p95:.0f} ms, max {max(latency):.0f} ms")
     for name, values in legs.items():
         print(f"    {name}: median {statistics.median(values):.0f} ms, p95 {percentile(values, 95):.0f} ms")
+    gaps = [b - a for a, b in zip(frames, frames[1:])]
+    line = f"  page frames: {len(frames) / seconds:.1f}/s"
+    if gaps:
+        line += f", interval median {statistics.median(gaps):.0f} ms, p95 {percentile(gaps, 95):.0f} ms"
+    if gpu_start is not None and gpu_end is not None and frames:
+        line += f"; GPU-process CPU {(gpu_end - gpu_start) / len(frames):.0f} ms per frame"
+    print(line + f"; adaptive-resolution steps: {dpr_steps}")
     print(f"  goal p95 < 100 ms: {'met' if p95 < 100 else 'NOT met'}")
 
 

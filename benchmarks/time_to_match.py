@@ -72,8 +72,8 @@ def main() -> None:
     preset = preset_config("fast", "point-mass")
     print(f"fast preset (point-mass): hidden {list(preset.hidden)}, num_envs {preset.num_envs}, steps_per_iter "
           f"{preset.steps_per_iter}, sac_updates_per_iter {preset.sac_updates_per_iter}, disc_updates_per_iter "
-          f"{preset.disc_updates_per_iter}, disc_batch {preset.disc_batch}, eval_every_steps {preset.eval_every_steps}"
-          f", threads {preset.threads}", flush=True)
+          f"{preset.disc_updates_per_iter}, disc_batch {preset.disc_batch}, grad_pen_batch {preset.grad_pen_batch}, "
+          f"eval_every_steps {preset.eval_every_steps}, threads {preset.threads}", flush=True)
     out: dict = {"runs": []}
     with tempfile.TemporaryDirectory() as tmp:
         for target_name in args.targets:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from smm_studio.fmax.config import preset_config
+from smm_studio.fmax.config import TrainConfig, preset_config
 from smm_studio.fmax.trainer import Trainer, load_agent, rollout_features
 from smm_studio.metrics import match_metrics
 from smm_studio.runs import RunStore
@@ -113,3 +113,14 @@ def test_eval_metrics_of_the_target_itself_are_perfect():
     samples = blob_target().samples
     m = match_metrics(samples, samples + 0.01, radius=0.5)
     assert m["precision"] == 1.0 and m["recall"] == 1.0
+
+
+def test_configs_from_before_a_field_keep_their_behaviour():
+    """A run folder written before grad_pen_batch existed penalised every interpolate, and resumes that way;
+    a new config round-trips its value."""
+    old = preset_config("fast", "point-mass").to_json()
+    del old["grad_pen_batch"]
+    assert TrainConfig.from_json(old).grad_pen_batch is None
+    new = preset_config("fast", "point-mass")
+    assert new.grad_pen_batch == 128 and TrainConfig.from_json(new.to_json()) == new
+    assert preset_config("paper", "point-mass").grad_pen_batch is None

@@ -147,6 +147,7 @@ class TrainConfig:
         if unknown:
             raise UserError(f"unknown config fields: {sorted(unknown)}")
         data = dict(data)
+        data.setdefault("grad_pen_batch", None)  # configs written before the field penalised every interpolate
         if "hidden" in data:
             data["hidden"] = tuple(data["hidden"])
         return cls(**data)

@@ -220,6 +220,10 @@ def test_run_list_monitor_overlay_and_compare_table(app):
     assert set(app.runs.rows) == {run.run_id, other.run_id}  # runs from before the studio started
     row = app.runs.rows[run.run_id]
     assert "stopped" in row.line.content and row.progress.value == 40.0 and not row.resume.disabled
+    assert "best" not in row.line.content  # no best-policy record: nothing claimed
+    run.write_status("stopped", env_steps=4000, wall_s=10.0, best={"env_steps": 2000, "precision": 0.9, "recall": 0.8})
+    app.monitor.poll()
+    assert "best 0.90 / 0.80 at 2,000 steps" in row.line.content
     row.show.value = True
     app.runs.rows[other.run_id].show.value = True
     app.monitor.poll()

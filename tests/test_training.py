@@ -94,7 +94,8 @@ def test_the_best_matching_evaluation_keeps_its_policy(tmp_path):
         assert torch.equal(value, best["policy"][name]), name
     # A resumed run keeps the best so far: a worse evaluation later does not replace it.
     trainer = Trainer(run, resume=True)
-    assert trainer.best_score == max(scores)
+    assert trainer.best == {k: best[k] for k in ("env_steps", "precision", "recall")}
+    assert run.summary().best == trainer.best  # the run list shows it (status.json)
 
 
 def test_rewards_are_recomputed_from_the_current_discriminator(tmp_path):

@@ -152,7 +152,7 @@ class Trainer:
         self.on_progress = on_progress
         self.stop_requested = False
         self.resumed_from = None
-        self.best_score = -1.0  # match_score of the best evaluation so far (scores are in [0, 1])
+        self.best: dict | None = None  # env_steps, precision and recall of the best evaluation so far
         if resume:
             found = load_latest_checkpoint(run.checkpoints_dir)
             if found is not None:
@@ -166,7 +166,7 @@ class Trainer:
                 print(f"warning: {exc}", file=sys.stderr)
                 best = None
             if best is not None:
-                self.best_score = match_score(best)
+                self.best = {k: best[k] for k in ("env_steps", "precision", "recall")}
 
     def _request_stop(self, *_) -> None:
         self.stop_requested = True
@@ -181,7 +181,7 @@ class Trainer:
 
     def _status(self, state: str, **extra) -> None:
         c = self.agent.counters
-        self.run.write_status(state, pid=os.getpid(), env_steps=c["env_steps"], wall_s=c["wall_s"],
+        self.run.write_status(state, pid=os.getpid(), env_steps=c["env_steps"], wall_s=c["wall_s"], best=self.best,
                               total_env_steps=self.config.env_steps,
                               deadline_s=self.config.minutes * 60 if self.config.minutes else None, **extra)
 
@@ -243,11 +243,9 @@ class Trainer:
         row["temperature"] = float(agent.sac.log_alpha.exp())
         c["evals"] += 1
         self.run.append_metrics(row)
-        if match_score(row) > self.best_score:
-            self.best_score = match_score(row)
-            save_best_policy(self.run.checkpoints_dir, {
-                "policy": agent.sac.policy.state_dict(), "env_steps": c["env_steps"],
-                "precision": row["precision"], "recall": row["recall"]})
+        if self.best is None or match_score(row) > match_score(self.best):
+            self.best = {"env_steps": c["env_steps"], "precision": row["precision"], "recall": row["recall"]}
+            save_best_policy(self.run.checkpoints_dir, {"policy": agent.sac.policy.state_dict(), **self.best})
         self.run.save_marginal(c["env_steps"], features, rollouts,
                                keep_snapshot=c["evals"] % cfg.snapshot_every_evals == 0)
         return row

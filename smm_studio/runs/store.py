@@ -59,6 +59,14 @@ def pid_alive(pid: int | None) -> bool:
         return True
 
 
+def _best_of(status: dict) -> dict | None:
+    best = status.get("best")
+    if isinstance(best, dict) and all(isinstance(best.get(k), (int, float)) for k in ("env_steps", "precision",
+                                                                                        "recall")):
+        return best
+    return None
+
+
 @dataclass
 class RunSummary:
     """What a run list shows."""
@@ -74,6 +82,8 @@ class RunSummary:
     wall_s: float
     deadline_s: float | None
     last_metrics: dict | None
+    best: dict | None = None
+    """env_steps, precision and recall of the run's best-matching evaluation (its kept policy)."""
 
     @property
     def progress(self) -> float:
@@ -259,6 +269,7 @@ class Run:
             wall_s=float(status.get("wall_s", 0.0)),
             deadline_s=config.get("minutes") * 60.0 if config.get("minutes") else None,
             last_metrics=last,
+            best=_best_of(status),
         )
 
 

@@ -75,6 +75,9 @@ class RunRow:
         metrics = s.last_metrics or {}
         match = f" · precision {metrics['precision']:.2f}, recall {metrics['recall']:.2f}" \
             if "precision" in metrics and "recall" in metrics else ""
+        if s.best is not None and s.best["env_steps"] != metrics.get("env_steps"):
+            match += (f" · best {s.best['precision']:.2f} / {s.best['recall']:.2f} at {s.best['env_steps']:,} steps"
+                      f" (`eval --policy best`)")
         self.line.content = (f"**{s.state}** · {s.env} · {s.divergence} · {s.target} · {steps} steps · "
                              f"ETA {format_eta(s.eta_s)}{match}")
         self.progress.value = round(100.0 * s.progress, 1)

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
 
 import torch
 
@@ -27,18 +26,9 @@ from smm_studio.envs import get_spec
 from smm_studio.fmax.config import preset_config
 from smm_studio.fmax.discriminator import Discriminator, DiscriminatorTrainer
 
+from cpu_rate import cpu_rate  # benchmarks/ is on sys.path when run as a script
+
 ENVS = ("point-mass", "pusher-draw")
-
-
-def rate(fn, items_per_call: int, seconds: float) -> float:
-    fn()
-    n, start = 0, time.thread_time()
-    while True:
-        fn()
-        n += items_per_call
-        elapsed = time.thread_time() - start
-        if elapsed >= seconds:
-            return n / elapsed
 
 
 def make(env: str, preset: str, smoke: bool):
@@ -70,7 +60,7 @@ def main() -> None:
             config, disc, trainer, target, policy = make(env, preset, args.smoke)
             best = 0.0
             for _ in range(args.repeats):
-                best = max(best, rate(lambda: trainer.update(target, policy), 1, args.seconds))
+                best = max(best, cpu_rate(lambda: trainer.update(target, policy), 1, args.seconds))
             key = f"{env}_{preset}"
             out[f"updates_per_s_{key}"] = round(best, 1)
             print(f"{env:<12} {preset:<5} batch {len(target)}+{len(policy)}, grad_pen_weight {config.grad_pen_weight:g}"
@@ -91,8 +81,8 @@ def main() -> None:
 
         folded, unfolded = 0.0, 0.0
         for _ in range(args.repeats):
-            folded = max(folded, rate(lambda: disc.logits_eval(features), rows, args.seconds))
-            unfolded = max(unfolded, rate(plain, rows, args.seconds))
+            folded = max(folded, cpu_rate(lambda: disc.logits_eval(features), rows, args.seconds))
+            unfolded = max(unfolded, cpu_rate(plain, rows, args.seconds))
         out[f"reward_rows_per_s_{env}"] = round(folded)
         out[f"reward_rows_per_s_plain_{env}"] = round(unfolded)
         print(f"{env:<12} reward pass, {rows} rows: logits_eval {folded:,.0f} rows/s, eval-mode forward"

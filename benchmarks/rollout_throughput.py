@@ -18,26 +18,15 @@ from __future__ import annotations
 import argparse
 import json
 import tempfile
-import time
 
 import numpy as np
 import torch
 
-from sac_throughput import make_trainer  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
+from cpu_rate import cpu_rate  # benchmarks/ is on sys.path when run as a script
+from sac_throughput import make_trainer
 
 ENVS = {"point-mass": "infinity", "pusher-draw": "pusher-sin-trace", "pusher-push": "pusher-push",
         "fetch-push": "fetch-box"}
-
-
-def timed(fn, steps_per_call: int, seconds: float) -> float:
-    fn()
-    n, start = 0, time.thread_time()
-    while True:
-        fn()
-        n += steps_per_call
-        elapsed = time.thread_time() - start
-        if elapsed >= seconds:
-            return n / elapsed
 
 
 def raw_stepper(env_name: str, trainer, block: int):
@@ -90,8 +79,8 @@ def main() -> None:
             raw = raw_stepper(env_name, trainer, raw_block)
             best_raw, best_collect = 0.0, 0.0
             for _ in range(args.repeats):
-                best_raw = max(best_raw, timed(raw, raw_block, args.seconds))
-                best_collect = max(best_collect, timed(collect, num_envs * 20, args.seconds))
+                best_raw = max(best_raw, cpu_rate(raw, raw_block, args.seconds))
+                best_collect = max(best_collect, cpu_rate(collect, num_envs * 20, args.seconds))
             out[f"raw_{env_name}"] = round(best_raw)
             out[f"collect_{env_name}"] = round(best_collect)
             out[f"fraction_{env_name}"] = round(best_collect / best_raw, 3)

@@ -33,6 +33,8 @@ import warnings
 import numpy as np
 import torch
 
+from cpu_rate import cpu_rate  # benchmarks/ is on sys.path when run as a script
+
 SETTINGS = {  # name: (env, target, hidden); observation and action sizes come from the env
     "64x4": ("point-mass", "infinity", (64, 64, 64, 64)),
     "256x2": ("pusher-draw", "pusher-sin-trace", (256, 256)),
@@ -119,17 +121,6 @@ def matmul_rate(hidden: tuple[int, ...], seconds: float, dtype: torch.dtype = to
     return 2.0 * BATCH * h * h * n / (time.thread_time() - start)
 
 
-def rate(fn, updates_per_call: int, seconds: float) -> float:
-    fn()  # warm-up
-    n, start = 0, time.thread_time()
-    while True:
-        fn()
-        n += updates_per_call
-        elapsed = time.thread_time() - start
-        if elapsed >= seconds:
-            return n / elapsed
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--repeats", type=int, default=5, help="alternating measurements of each; best shown")
@@ -165,15 +156,15 @@ def main() -> None:
             steps = cfg.sac_updates_per_iter
             best = {"ours": 0.0, "ours_update": 0.0, "ours_float32": 0.0, "sb3": 0.0}
             for _ in range(args.repeats):
-                best["ours"] = max(best["ours"], rate(lambda: trainer.train_phase(0), steps, args.seconds))
+                best["ours"] = max(best["ours"], cpu_rate(lambda: trainer.train_phase(0), steps, args.seconds))
                 if reference is not None:
                     best["ours_float32"] = max(best["ours_float32"],
-                                               rate(lambda: reference.train_phase(0), steps, args.seconds))
+                                               cpu_rate(lambda: reference.train_phase(0), steps, args.seconds))
                 if sb3 is not None:
                     sb3_steps = 2 if args.smoke else 20
-                    best["sb3"] = max(best["sb3"], rate(
+                    best["sb3"] = max(best["sb3"], cpu_rate(
                         lambda: sb3.train(gradient_steps=sb3_steps, batch_size=BATCH), sb3_steps, args.seconds))
-                best["ours_update"] = max(best["ours_update"], rate(
+                best["ours_update"] = max(best["ours_update"], cpu_rate(
                     lambda: sac.update(batch["obs"], batch["action"], rewards, batch["next_obs"]), 1, args.seconds))
             flops = matmul_flops(hidden, obs_dim, act_dim)
             mm_rate = matmul_rate(hidden, min(args.seconds, 1.0))

@@ -92,6 +92,8 @@ def match_score(row: dict) -> float:
 def load_agent(run_dir: str | Path, policy: str = "latest") -> FMaxAgent:
     """The agent of a run at its newest good checkpoint, or (policy="best") with the policy of its best-matching
     evaluation (`counters["env_steps"]` then says when that was)."""
+    if policy not in ("latest", "best"):
+        raise ValueError(f"policy must be 'latest' or 'best', got {policy!r}")
     run = Run(run_dir)
     agent = FMaxAgent(TrainConfig.from_json(run.config()), run.target())
     if policy == "best":

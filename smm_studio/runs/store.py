@@ -59,6 +59,15 @@ def pid_alive(pid: int | None) -> bool:
         return True
 
 
+def _metrics_row(line: str) -> dict | None:
+    """One metrics.jsonl line as a row; None for a torn or foreign line (skipped by readers)."""
+    try:
+        row = json.loads(line)
+    except json.JSONDecodeError:
+        return None
+    return row if isinstance(row, dict) else None
+
+
 def _best_of(status: dict) -> dict | None:
     best = status.get("best")
     if isinstance(best, dict) and all(isinstance(best.get(k), (int, float)) for k in ("env_steps", "precision",
@@ -190,15 +199,8 @@ class Run:
     def metrics(self) -> list[dict]:
         if not self.metrics_path.is_file():
             return []
-        rows = []
-        for line in self.metrics_path.read_text(errors="replace").splitlines():
-            try:
-                row = json.loads(line)
-            except json.JSONDecodeError:
-                continue
-            if isinstance(row, dict):
-                rows.append(row)
-        return rows
+        rows = (_metrics_row(line) for line in self.metrics_path.read_text(errors="replace").splitlines())
+        return [row for row in rows if row is not None]
 
     def last_metrics(self) -> dict | None:
         """`metrics()[-1]` from the file's tail: what a run list needs, without parsing every row (it refreshes
@@ -214,11 +216,8 @@ class Run:
                     if start > 0:
                         lines = lines[1:]  # may begin mid-row
                     for line in reversed(lines):
-                        try:
-                            row = json.loads(line.decode(errors="replace"))
-                        except json.JSONDecodeError:
-                            continue
-                        if isinstance(row, dict):
+                        row = _metrics_row(line.decode(errors="replace"))
+                        if row is not None:
                             return row
                     if start == 0:
                         return None

@@ -21,7 +21,7 @@ if TYPE_CHECKING:
     from smm_studio.studio.app import StudioApp
 
 POLL_S = 0.1  # snapshot checks are one stat() per shown run: cheap enough for 10 Hz overlays
-LIST_EVERY = 10  # the run list and curves (whole metrics files) at 1 Hz
+LIST_EVERY = 10  # the run list (each run's last metrics row) and the focused run's curves at 1 Hz
 MAX_ROLLOUTS = 8
 NONE = "(none)"
 # Distinct from the target (red) and the sketch preview (orange), and dark enough for light geometry.

@@ -3,22 +3,29 @@
 Two settings, identical for both: [64]*4 networks with point-mass dims (obs 3, act 2) and [256, 256] with Pusher
 Draw dims (obs 18, act 7); batch 256, Adam, twin critics, target update every step, fixed temperature.
 
-- ours: `Trainer.train_phase` with no discriminator updates, on a replay buffer filled by the trainer's own random
-  collection: one replay sample and one discriminator reward pass for the phase's `sac_updates_per_iter` minibatches
-  (from the `fast` preset), then `SAC.update` on each. That is every per-update cost our training loop pays.
+- ours: what `sb3.train` does per gradient step, in the trainer's own code: one replay sample for a training phase's
+  `sac_updates_per_iter` minibatches (from the `fast` preset), then `SAC.update` on each (`Trainer.sac_updates`).
+  Rewards are a fixed tensor from the run's discriminator here, as sb3's are stored ones. ratio_* is ours / sb3.
+- ours_trainer: the whole SAC phase of `Trainer.train_phase` (no discriminator updates): ours plus f-MAX's reward
+  pass, which recomputes every sampled reward with the current discriminator (work sb3 never does).
+  ratio_trainer_* is ours_trainer / sb3.
 - ours_update: `SAC.update` alone on ready tensors (what the FLOP bound is about).
+- ours_torch: as ours with the C++ kernels off (`SAC.use_kernels = False`: the same update in torch calls), shown
+  when the kernels are built, so their gain is visible in the same run.
 - ours_float32: as ours with `matmul_precision=float32`, shown where the default ("auto") runs wide layers in
-  bfloat16 (CPUs with AMX tiles), so the gain of mixed precision is visible in the same run.
+  bfloat16 (CPUs with AMX tiles).
 - sb3: `stable_baselines3.SAC.train(gradient_steps, batch_size=256)` on a filled replay buffer (its sampling
   included); needs the `bench` extra. Skipped, with a note, when stable-baselines3 is not installed.
 
-Measurements alternate ours / sb3 in one process; the best of `--repeats` is reported (on a shared machine the slow
-outliers are other processes). Rates are per second of this thread's CPU time (`time.thread_time`), the cost of the
-work when it has a core: on a machine shared with other jobs wall-clock only says how much of a core we were given. `flop_fraction_*`: ours_update against the FLOP bound, i.e. the multiply-adds of one
-update's necessary matmuls at the float32 matmul rate measured here, at the setting's widths, in the same run
-(bfloat16 layers can take ours_update past it; `matmul_bf16_gflops_*` is their rate).
+Measurements alternate between all of these in one process, with the garbage collector frozen as in the training
+loop (`frozen_gc`); the best of `--repeats` is reported (on a shared machine the slow outliers are other processes).
+Rates are per second of this thread's CPU time (`time.thread_time`), the cost of the work when it has a core: on a
+machine shared with other jobs wall-clock only says how much of a core we were given. `flop_fraction_*`: ours_update
+against the FLOP bound, i.e. the multiply-adds of one update's necessary matmuls at the float32 matmul rate measured
+here, at the setting's widths, in the same run (bfloat16 layers can take ours_update past it;
+`matmul_bf16_gflops_*` is their rate).
 
-    python benchmarks/sac_throughput.py [--json]    # about a minute
+    python benchmarks/sac_throughput.py [--json]    # about two minutes
     python benchmarks/sac_throughput.py --smoke     # seconds, checks that it runs
 """
 
@@ -130,6 +137,8 @@ def main() -> None:
     args = parser.parse_args()
     if args.smoke:
         args.repeats, args.seconds = 1, 0.05
+    from smm_studio.fmax.trainer import frozen_gc
+
     try:
         import stable_baselines3  # noqa: F401
         have_sb3 = True
@@ -146,48 +155,66 @@ def main() -> None:
             obs_dim, act_dim = trainer.agent.spec.obs_dim, trainer.agent.spec.act_dim
             torch.set_num_threads(1)  # after the trainer (which sets its own); same for every measurement
             cfg, sac = trainer.config, trainer.agent.sac
+            steps = cfg.sac_updates_per_iter
+            rewards = trainer.agent.rewards(trainer.agent.buffer.sample(steps * BATCH)["next_features"])
             batch = trainer.agent.buffer.sample(BATCH)
-            rewards = trainer.agent.rewards(batch["next_features"])
-            sb3 = None
+
+            def sac_work(t=trainer):
+                t.sac_updates(t.agent.buffer.sample(steps * BATCH), rewards)
+
+            def sac_work_torch():
+                sac.use_kernels = False
+                try:
+                    sac_work()
+                finally:
+                    sac.use_kernels = kernels
+
+            kernels = sac.use_kernels
+            measures = {"ours": (sac_work, steps), "ours_trainer": (lambda: trainer.train_phase(0), steps),
+                        "ours_update": (lambda: sac.update(batch["obs"], batch["action"], rewards[:BATCH],
+                                                           batch["next_obs"]), 1)}
+            if kernels:
+                measures["ours_torch"] = (sac_work_torch, steps)
+            if reference is not None:
+                measures["ours_float32"] = (lambda: sac_work(reference), steps)
             if have_sb3:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
                     sb3 = make_sb3(obs_dim, act_dim, hidden, cfg, args.smoke)
-            steps = cfg.sac_updates_per_iter
-            best = {"ours": 0.0, "ours_update": 0.0, "ours_float32": 0.0, "sb3": 0.0}
-            for _ in range(args.repeats):
-                best["ours"] = max(best["ours"], cpu_rate(lambda: trainer.train_phase(0), steps, args.seconds))
-                if reference is not None:
-                    best["ours_float32"] = max(best["ours_float32"],
-                                               cpu_rate(lambda: reference.train_phase(0), steps, args.seconds))
-                if sb3 is not None:
-                    sb3_steps = 2 if args.smoke else 20
-                    best["sb3"] = max(best["sb3"], cpu_rate(
-                        lambda: sb3.train(gradient_steps=sb3_steps, batch_size=BATCH), sb3_steps, args.seconds))
-                best["ours_update"] = max(best["ours_update"], cpu_rate(
-                    lambda: sac.update(batch["obs"], batch["action"], rewards, batch["next_obs"]), 1, args.seconds))
+                sb3_steps = 2 if args.smoke else 20
+                measures["sb3"] = (lambda: sb3.train(gradient_steps=sb3_steps, batch_size=BATCH), sb3_steps)
+            best = dict.fromkeys(measures, 0.0)
+            with frozen_gc():
+                for _ in range(args.repeats):
+                    for key, (work, per_call) in measures.items():
+                        best[key] = max(best[key], cpu_rate(work, per_call, args.seconds))
             flops = matmul_flops(hidden, obs_dim, act_dim)
             mm_rate = matmul_rate(hidden, min(args.seconds, 1.0))
-            out[f"ours_{name}"] = round(best["ours"], 1)
-            out[f"ours_update_{name}"] = round(best["ours_update"], 1)
+            for key, rate in best.items():
+                out[f"{key}_{name}"] = round(rate, 1)
             out[f"flop_bound_{name}"] = round(mm_rate / flops, 1)
             out[f"flop_fraction_{name}"] = round(best["ours_update"] * flops / mm_rate, 3)
             out[f"matmul_gflops_{name}"] = round(mm_rate / 1e9, 1)
             if reference is not None:
-                out[f"ours_float32_{name}"] = round(best["ours_float32"], 1)
                 out[f"matmul_bf16_gflops_{name}"] = round(
                     matmul_rate(hidden, min(args.seconds, 1.0), torch.bfloat16) / 1e9, 1)
-            if sb3 is not None:
-                out[f"sb3_{name}"] = round(best["sb3"], 1)
+            if have_sb3:
                 out[f"ratio_{name}"] = round(best["ours"] / best["sb3"], 2)
+                out[f"ratio_trainer_{name}"] = round(best["ours_trainer"] / best["sb3"], 2)
             line = (f"{name:>6} ({env}, batch {BATCH}, {steps} updates per phase): ours {best['ours']:7.1f} updates/s"
-                    f" (SAC.update alone {best['ours_update']:.1f}, {out[f'flop_fraction_{name}']:.0%} of the"
+                    f" (with the f-MAX reward pass {best['ours_trainer']:.1f}; SAC.update alone"
+                    f" {best['ours_update']:.1f}, {out[f'flop_fraction_{name}']:.0%} of the"
                     f" {out[f'flop_bound_{name}']:.0f}/s float32 FLOP bound at {out[f'matmul_gflops_{name}']:.0f} GFLOP/s)")
+            if kernels:
+                line += f"; torch path {best['ours_torch']:.1f}"
+            else:
+                line += "; C++ kernels not built (torch path)"
             if reference is not None:
                 line += (f"; all-float32 {best['ours_float32']:.1f} (wide layers in bfloat16 at"
                          f" {out[f'matmul_bf16_gflops_{name}']:.0f} GFLOP/s)")
-            if sb3 is not None:
-                line += f"; sb3 {best['sb3']:7.1f}; ours/sb3 {out[f'ratio_{name}']:.2f}x"
+            if have_sb3:
+                line += (f"; sb3 {best['sb3']:7.1f}; ours/sb3 {out[f'ratio_{name}']:.2f}x"
+                         f" ({out[f'ratio_trainer_{name}']:.2f}x with the reward pass)")
             print(line, flush=True)
             trainer.env.close()
             if reference is not None:

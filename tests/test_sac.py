@@ -9,7 +9,7 @@ import torch.nn.functional as F
 
 from smm_studio.fmax.buffer import ReplayBuffer
 from smm_studio.fmax.discriminator import Discriminator, DiscriminatorTrainer
-from smm_studio.fmax.sac import SAC, Policy, TwinQ, _adam_step
+from smm_studio.fmax.sac import SAC, Policy, TwinQ, _adam, _adam_step
 
 SETTINGS = [((64, 64, 64, 64), 3, 2), ((32, 32), 18, 7)]
 
@@ -98,7 +98,7 @@ def test_adam_step_equals_optimizer_step_after_a_checkpoint_round_trip():
     torch.manual_seed(0)
     params = [torch.nn.Parameter(torch.randn(5, 3)), torch.nn.Parameter(torch.randn(3))]
     twins = [torch.nn.Parameter(p.detach().clone()) for p in params]
-    ours = torch.optim.Adam(params, lr=1e-2, fused=True)
+    ours = _adam(params, lr=1e-2)  # its state made at once, as step() would at the first step
     reference = torch.optim.Adam(twins, lr=1e-2, fused=True)
     for step in range(5):
         grads = [torch.randn_like(p) for p in params]
@@ -272,7 +272,7 @@ def test_bfloat16_wide_layers_give_float32_gradients_close_to_float32_ones():
     for name, sac in (("full", full), ("mixed", mixed)):
         q_layers = sac._compute_weights(sac.q.weights, sac.q.biases)
         acts, q_out = sac._q_forward(critic_in, q_layers)
-        policy_layers = sac._compute_weights([lin.weight for lin in sac._linears], [lin.bias for lin in sac._linears])
+        policy_layers = sac._compute_weights(sac._policy_w, sac._policy_b)
         policy_acts, head = sac._policy_forward(obs, policy_layers)
         grads[name] = (q_out, head, sac._q_grads(acts, grad_q, q_layers),
                        sac._policy_grads(policy_acts, grad_head, policy_layers))

@@ -3,8 +3,9 @@
 The two critics share one set of stacked weights ([2, in, out]) so each layer is one batched matmul, and `SAC.update`
 writes its forward and backward passes out by hand (no autograd graph) and calls the fused Adam kernel directly: at
 the small widths of these tasks an update is bound by per-operation overhead as much as by arithmetic, so the op
-count is what makes it fast (benchmarks/sac_throughput.py). Temperature is fixed (the paper scales rewards instead)
-or tuned automatically.
+count is what makes it fast (benchmarks/sac_throughput.py). Where a C++ compiler is available the same update runs as
+one C++ call (sac_kernels.cpp, built by kernels.py; 1.2-1.5x faster again); the torch code below is the reference it
+is tested against and the fallback. Temperature is fixed (the paper scales rewards instead) or tuned automatically.
 
 Mixed precision: with `wide_dtype=torch.bfloat16` the hidden-to-hidden matmuls of layers at least `WIDE` units wide
 run in bfloat16 (on CPUs with AMX tiles these are ~2x faster at width 128 and ~5x at 256); weights, gradients,
@@ -15,10 +16,13 @@ full precision.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
+
+from smm_studio.fmax.kernels import kernels_available
 
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
 WIDE = 128  # narrower bfloat16 matmuls are no faster than float32 here (benchmarks/sac_throughput.py)
@@ -39,8 +43,12 @@ _relu_backward = torch.ops.aten.threshold_backward  # grad where the ReLU's outp
 
 
 def _adam(params, lr: float) -> torch.optim.Adam:
-    # The fused CPU kernel does the whole step in one call per parameter group.
-    return torch.optim.Adam(params, lr=lr, fused=True)
+    """Fused Adam (the whole step in one kernel call per parameter group) with its state made now, as its first
+    `step()` would make it: the direct kernel calls below need it from the first update."""
+    optim = torch.optim.Adam(params, lr=lr, fused=True)
+    for p in optim.param_groups[0]["params"]:
+        optim.state[p] = {"step": torch.tensor(0.0), "exp_avg": torch.zeros_like(p), "exp_avg_sq": torch.zeros_like(p)}
+    return optim
 
 
 def _adam_step(optim: torch.optim.Adam, grads: list[torch.Tensor]) -> None:
@@ -48,20 +56,10 @@ def _adam_step(optim: torch.optim.Adam, grads: list[torch.Tensor]) -> None:
 
     Same arithmetic and the same optimiser state as `step()` (so checkpoints are unchanged), without its ~0.2 ms of
     per-call Python (hooks, grouping, checks), which is a tenth of a small-network SAC update. One parameter group,
-    fused, no weight decay/amsgrad/maximize (what `_adam` builds); the first step goes through `step()` to create
-    the state.
+    fused, no weight decay/amsgrad/maximize (what `_adam` builds).
     """
     group = optim.param_groups[0]
-    params = group["params"]
-    state = optim.state
-    if len(state) < len(params):
-        for p, g in zip(params, grads):
-            p.grad = g
-        optim.step()
-        for p in params:  # later steps never set .grad: leave none behind rather than a stale one
-            p.grad = None
-        return
-    states = [state[p] for p in params]
+    states = [optim.state[p] for p in group["params"]]
     steps = [s["step"] for s in states]
     torch._foreach_add_(steps, 1)
     beta1, beta2 = group["betas"]
@@ -70,11 +68,21 @@ def _adam_step(optim: torch.optim.Adam, grads: list[torch.Tensor]) -> None:
     # 0.13 ms at [256, 256]). Zero instead of < 1.2e-38 changes no update. (smm-studio never enables it globally.)
     torch.set_flush_denormal(True)
     try:
-        torch._fused_adam_(params, grads, [s["exp_avg"] for s in states], [s["exp_avg_sq"] for s in states], [],
-                           steps, amsgrad=False, lr=group["lr"], beta1=beta1, beta2=beta2, weight_decay=0.0,
+        torch._fused_adam_(group["params"], grads, [s["exp_avg"] for s in states], [s["exp_avg_sq"] for s in states],
+                           [], steps, amsgrad=False, lr=group["lr"], beta1=beta1, beta2=beta2, weight_decay=0.0,
                            eps=group["eps"], maximize=False, grad_scale=None, found_inf=None)
     finally:
         torch.set_flush_denormal(False)
+
+
+class _Sample(NamedTuple):
+    """What the actor's half of an update needs from the policy pass on obs (made in the critic's half)."""
+    acts: list[torch.Tensor]  # every policy layer's input, compute dtype
+    action: torch.Tensor
+    std: torch.Tensor
+    noise: torch.Tensor
+    in_range: torch.Tensor  # where the raw log-std is inside [LOG_STD_MIN, LOG_STD_MAX] (else no gradient)
+    log_prob: torch.Tensor
 
 
 class Policy(nn.Module):
@@ -173,14 +181,24 @@ class SAC(nn.Module):
         self.policy_optim = _adam(self.policy.parameters(), lr)
         self.q_optim = _adam(self.q.parameters(), lr)
         self.alpha_optim = _adam([self.log_alpha], lr) if auto_temperature else None
+        self._policy_params = list(self.policy.parameters())
         self._q_params = list(self.q.parameters())
         self._target_params = list(self.q_target.parameters())
-        self._linears = self.policy._trunk_linears + [self.policy.head]
+        self._adam_args = None  # (the optimisers' state dicts, the kernel's arguments from them)
+        linears = self.policy._trunk_linears + [self.policy.head]
+        self._policy_w, self._policy_b = [lin.weight for lin in linears], [lin.bias for lin in linears]
+        self._q_w, self._q_b = list(self.q.weights), list(self.q.biases)
+        self._target_w, self._target_b = list(self.q_target.weights), list(self.q_target.biases)
         # Per layer: the dtype its matmuls run in (hidden-to-hidden layers at least WIDE wide, when asked).
         sizes = [obs_dim, *hidden]
         self._layer_dtypes = [
             wide_dtype if wide_dtype is not None and 0 < i < len(hidden) and min(sizes[i], sizes[i + 1]) >= WIDE
             else None for i in range(len(hidden) + 1)]
+        self._wide = [int(d is not None) for d in self._layer_dtypes]
+        if wide_dtype not in (None, torch.bfloat16):
+            raise ValueError(f"wide_dtype must be None or torch.bfloat16, got {wide_dtype}")
+        # The C++ update (the same passes, float32 only); False runs the torch code below.
+        self.use_kernels = all(p.dtype == torch.float32 for p in self.parameters()) and kernels_available()
 
     # -- explicit forward passes that keep what their backward passes need ----------------------------------------
     def _compute_weights(self, weights, biases) -> list[tuple[torch.Tensor, torch.Tensor]]:
@@ -248,61 +266,89 @@ class SAC(nn.Module):
     def update(self, obs: torch.Tensor, action: torch.Tensor, reward: torch.Tensor, next_obs: torch.Tensor,
                ) -> dict[str, torch.Tensor]:
         """One SAC step on a minibatch; returns detached losses (no host sync)."""
-        n, a_dim = len(obs), self.act_dim
+        noise = torch.randn(2 * len(obs), self.act_dim)  # next_obs rows first, as separate draws would be
+        if self.use_kernels:
+            q_loss, policy_loss, entropy = torch.ops.smm_sac.update(
+                obs, action, reward, next_obs, noise, self._wide, self.gamma, self.tau, self.log_alpha,
+                self.target_entropy, *self._kernel_adam_args)
+            return {"q_loss": q_loss, "policy_loss": policy_loss, "entropy": entropy}
         alpha = self.log_alpha.detach().exp()
-        q, qt = self.q, self.q_target
+        q_loss, q_grads, sample = self._critic_torch(obs, action, reward, next_obs, noise, alpha)
+        _adam_step(self.q_optim, q_grads)
+        policy_loss, policy_grads = self._actor_torch(obs, sample, alpha)
+        _adam_step(self.policy_optim, policy_grads)
+        if self.alpha_optim is not None:
+            _adam_step(self.alpha_optim, [-(sample.log_prob.mean() + self.target_entropy)])
+        torch._foreach_lerp_(self._target_params, self._q_params, self.tau)
+        return {"q_loss": q_loss, "policy_loss": policy_loss, "entropy": -sample.log_prob.mean()}
 
-        # One policy pass for next_obs (the critic's target) and obs (the actor): the policy is unchanged until
-        # the actor step. Noise rows: next_obs first, as separate draws would be.
-        policy_layers = self._compute_weights([lin.weight for lin in self._linears], [lin.bias for lin in self._linears])
+    @property
+    def _kernel_adam_args(self) -> list:
+        """The optimisers' parameters, state and hyperparameters in the kernel's argument order (rebuilt only when
+        an optimiser's state was replaced, as `load_state_dict` does)."""
+        optims = (self.policy_optim, self.q_optim, self.alpha_optim)
+        states = [None if o is None else o.state for o in optims]
+        if self._adam_args is None or any(a is not b for a, b in zip(states, self._adam_args[0])):
+            def group(optim):
+                if optim is None:
+                    return [[], [], []]
+                per_param = [optim.state[p] for p in optim.param_groups[0]["params"]]
+                return [[s[key] for s in per_param] for key in ("exp_avg", "exp_avg_sq", "step")]
+
+            g = self.q_optim.param_groups[0]  # one lr, betas and eps for all three (`_adam`)
+            self._adam_args = (states, [self._policy_params, *group(self.policy_optim), self._q_params,
+                                        *group(self.q_optim), self._target_params, *group(self.alpha_optim),
+                                        [g["lr"], *g["betas"], g["eps"]]])
+        return self._adam_args[1]
+
+    def _critic_torch(self, obs, action, reward, next_obs, noise, alpha) -> tuple[torch.Tensor, list, _Sample]:
+        """The critic's loss and gradients, and the actor's sample (one policy pass serves both: the policy is
+        unchanged until the actor step)."""
+        n, a_dim = len(obs), self.act_dim
+        policy_layers = self._compute_weights(self._policy_w, self._policy_b)
         acts, out = self._policy_forward(torch.cat([next_obs, obs]), policy_layers)
         mean, raw_log_std = out[:, :a_dim], out[:, a_dim:]
         log_std = raw_log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
         std = log_std.exp()
-        noise = torch.randn_like(mean)
         pre_tanh = torch.addcmul(mean, std, noise)
         squashed = torch.tanh(pre_tanh)
         # log N(pre_tanh) - log|d tanh/dx|, with log(1 - tanh^2 x) = 2(log 2 - x - softplus(-2x)).
         log_prob = ((pre_tanh + F.softplus(-2 * pre_tanh)).sum(-1).mul_(2)
                     .sub_(noise.square().sum(-1), alpha=0.5).sub_(log_std.sum(-1))
                     .sub_(a_dim * (0.5 * math.log(2 * math.pi) + 2 * math.log(2))))
-        next_action, next_log_prob = squashed[:n], log_prob[:n]
-        new_action, new_log_prob = squashed[n:], log_prob[n:]
 
-        # Critic: no terminal states (time limits only, time is in the observation), so always bootstrap.
-        _, next_q = self._q_forward(torch.cat([next_obs, next_action], -1), self._compute_weights(qt.weights, qt.biases))
-        q_backup = torch.add(reward, next_q.squeeze(-1).amin(0) - alpha * next_log_prob, alpha=self.gamma)
-        q_layers = self._compute_weights(q.weights, q.biases)
+        # No terminal states (time limits only, time is in the observation), so always bootstrap.
+        qt_layers = self._compute_weights(self._target_w, self._target_b)
+        _, next_q = self._q_forward(torch.cat([next_obs, squashed[:n]], -1), qt_layers)
+        q_backup = torch.add(reward, next_q.squeeze(-1).amin(0) - alpha * log_prob[:n], alpha=self.gamma)
+        q_layers = self._compute_weights(self._q_w, self._q_b)
         q_acts, q_out = self._q_forward(torch.cat([obs, action], -1), q_layers)
         diff = q_out.squeeze(-1) - q_backup
         q_loss = diff.square().sum() / n
-        _adam_step(self.q_optim, self._q_grads(q_acts, (diff * (2.0 / n)).unsqueeze(-1), q_layers))
+        in_range = (raw_log_std[n:] >= LOG_STD_MIN) & (raw_log_std[n:] <= LOG_STD_MAX)
+        sample = _Sample([x[n:] for x in acts], squashed[n:], std[n:], noise[n:], in_range, log_prob[n:])
+        return q_loss, self._q_grads(q_acts, (diff * (2.0 / n)).unsqueeze(-1), q_layers), sample
 
-        # Actor: through the updated critic to the action only (critic weights get no gradient), then the policy.
-        q_layers = self._compute_weights(q.weights, q.biases)
-        q_acts, q_out = self._q_forward(torch.cat([obs, new_action], -1), q_layers)
+    def _actor_torch(self, obs, sample: _Sample, alpha) -> tuple[torch.Tensor, list]:
+        """The actor's loss and gradients, through the updated critic to the action only."""
+        n = len(obs)
+        q_layers = self._compute_weights(self._q_w, self._q_b)
+        q_acts, q_out = self._q_forward(torch.cat([obs, sample.action], -1), q_layers)
         q_pi = q_out.squeeze(-1)
         min_q, argmin = q_pi.min(0)
-        policy_loss = (alpha * new_log_prob - min_q).mean()
-        g = (argmin == torch.arange(q.num_q).unsqueeze(-1)).unsqueeze(-1).to(q_pi.dtype).mul_(-1.0 / n)
+        policy_loss = (alpha * sample.log_prob - min_q).mean()
+        g = (argmin == torch.arange(self.q.num_q).unsqueeze(-1)).unsqueeze(-1).to(q_pi.dtype).mul_(-1.0 / n)
         for i in range(len(q_layers) - 1, 0, -1):
             w = q_layers[i][0]
             g = _relu_backward(torch.bmm(g.to(w.dtype), w.transpose(1, 2)), q_acts[i], 0)
-        grad_action = torch.bmm(g.to(obs.dtype), q.weights[0][:, self.obs_dim:].transpose(1, 2)).sum(0)
-        a_new, std_new, noise_new = new_action, std[n:], noise[n:]
+        grad_action = torch.bmm(g.to(obs.dtype), self._q_w[0][:, self.obs_dim:].transpose(1, 2)).sum(0)
+        a = sample.action
         grad_log_prob = alpha / n  # d loss / d log_prob, every row
         # d log_prob / d pre_tanh = 2 tanh(pre_tanh); d tanh / d pre_tanh = 1 - tanh^2.
-        grad_pre = torch.addcmul(grad_action, grad_action, a_new.square(), value=-1.0).add_(a_new * (2 * grad_log_prob))
-        in_range = (raw_log_std[n:] >= LOG_STD_MIN) & (raw_log_std[n:] <= LOG_STD_MAX)
-        grad_log_std = (grad_pre * std_new * noise_new - grad_log_prob) * in_range
-        _adam_step(self.policy_optim,
-                   self._policy_grads([x[n:] for x in acts], torch.cat([grad_pre, grad_log_std], -1), policy_layers))
-
-        if self.alpha_optim is not None:
-            _adam_step(self.alpha_optim, [-(new_log_prob.mean() + self.target_entropy)])
-
-        torch._foreach_lerp_(self._target_params, self._q_params, self.tau)
-        return {"q_loss": q_loss, "policy_loss": policy_loss, "entropy": -new_log_prob.mean()}
+        grad_pre = torch.addcmul(grad_action, grad_action, a.square(), value=-1.0).add_(a * (2 * grad_log_prob))
+        grad_log_std = (grad_pre * sample.std * sample.noise - grad_log_prob) * sample.in_range
+        policy_layers = self._compute_weights(self._policy_w, self._policy_b)
+        return policy_loss, self._policy_grads(sample.acts, torch.cat([grad_pre, grad_log_std], -1), policy_layers)
 
     def optimizers(self) -> dict[str, torch.optim.Optimizer]:
         out = {"policy": self.policy_optim, "q": self.q_optim}

@@ -7,6 +7,8 @@ writes status, metrics, marginal snapshots and checkpoints there.
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import os
 import signal
 import sys
@@ -138,6 +140,19 @@ def save_frame(env, path: Path) -> None:
     atomic_write_bytes(path, iio.imwrite("<bytes>", frame, extension=".jpg", quality=85))
 
 
+@contextlib.contextmanager
+def frozen_gc():
+    """Keep Python's cyclic garbage collector off every object that exists now (torch's modules, the networks, the
+    envs: all live as long as the loop). The loop's short-lived tensors still trigger collections, and without this
+    each one re-traverses those objects: ~10% of a small-network SAC update (benchmarks/sac_throughput.py)."""
+    gc.collect()
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+
+
 class Trainer:
     """Runs one run folder's training until its budget is spent or it is asked to stop (SIGTERM/SIGINT)."""
 
@@ -223,12 +238,18 @@ class Trainer:
         # All of this phase's minibatches at once: one discriminator pass for every reward (it is fixed here).
         batch = agent.buffer.sample(cfg.sac_updates_per_iter * cfg.sac_batch)
         rewards = agent.rewards(batch["next_features"])
-        for i in range(cfg.sac_updates_per_iter):
-            part = slice(i * cfg.sac_batch, (i + 1) * cfg.sac_batch)
-            stats |= agent.sac.update(batch["obs"][part], batch["action"][part], rewards[part],
-                                      batch["next_obs"][part])
-        agent.counters["sac_updates"] += cfg.sac_updates_per_iter
+        stats |= self.sac_updates(batch, rewards)
         stats["mean_reward"] = rewards.mean()
+        return stats
+
+    def sac_updates(self, batch: dict[str, torch.Tensor], rewards: torch.Tensor) -> dict[str, torch.Tensor]:
+        """One SAC update per `sac_batch` rows of a phase's replay sample; the last update's statistics."""
+        cfg, stats = self.config, {}
+        for i in range(len(rewards) // cfg.sac_batch):
+            part = slice(i * cfg.sac_batch, (i + 1) * cfg.sac_batch)
+            stats = self.agent.sac.update(batch["obs"][part], batch["action"][part], rewards[part],
+                                          batch["next_obs"][part])
+            self.agent.counters["sac_updates"] += 1
         return stats
 
     def evaluate(self, stats: dict[str, torch.Tensor]) -> dict:
@@ -263,25 +284,26 @@ class Trainer:
         last_checkpoint = time.monotonic()
         clock = time.monotonic()
         try:
-            while self._budget_left() and not self.stop_requested:
-                warming_up = c["env_steps"] < cfg.warmup_steps
-                obs = self.collect(obs, cfg.warmup_steps - c["env_steps"] if warming_up else cfg.steps_per_iter,
-                                   random=warming_up)
-                if c["env_steps"] >= cfg.warmup_steps:
-                    first = c["sac_updates"] == 0 and c["disc_updates"] == 0
-                    stats = self.train_phase(cfg.initial_disc_updates if first else cfg.disc_updates_per_iter)
-                now = time.monotonic()
-                c["wall_s"] += now - clock
-                clock = now
-                if stats and c["env_steps"] - last_eval_steps >= cfg.eval_every_steps:
-                    last_row = self.evaluate(stats)
-                    last_eval_steps = c["env_steps"]
-                    self._status("running")
-                if self.on_progress:
-                    self.on_progress(c, last_row)
-                if time.monotonic() - last_checkpoint >= cfg.checkpoint_every_s:
-                    self.checkpoint()
-                    last_checkpoint = time.monotonic()
+            with frozen_gc():
+                while self._budget_left() and not self.stop_requested:
+                    warming_up = c["env_steps"] < cfg.warmup_steps
+                    obs = self.collect(obs, cfg.warmup_steps - c["env_steps"] if warming_up else cfg.steps_per_iter,
+                                       random=warming_up)
+                    if c["env_steps"] >= cfg.warmup_steps:
+                        first = c["sac_updates"] == 0 and c["disc_updates"] == 0
+                        stats = self.train_phase(cfg.initial_disc_updates if first else cfg.disc_updates_per_iter)
+                    now = time.monotonic()
+                    c["wall_s"] += now - clock
+                    clock = now
+                    if stats and c["env_steps"] - last_eval_steps >= cfg.eval_every_steps:
+                        last_row = self.evaluate(stats)
+                        last_eval_steps = c["env_steps"]
+                        self._status("running")
+                    if self.on_progress:
+                        self.on_progress(c, last_row)
+                    if time.monotonic() - last_checkpoint >= cfg.checkpoint_every_s:
+                        self.checkpoint()
+                        last_checkpoint = time.monotonic()
             if stats and last_eval_steps != c["env_steps"]:
                 last_row = self.evaluate(stats)
             self.checkpoint()

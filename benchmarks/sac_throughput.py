@@ -151,7 +151,8 @@ def main() -> None:
         for name, (env, target, hidden) in SETTINGS.items():
             trainer = make_trainer(env, target, hidden, tmp, args.smoke)
             mixed = torch.bfloat16 in trainer.agent.sac._layer_dtypes
-            reference = make_trainer(env, target, hidden, tmp, args.smoke, matmul_precision="float32") if mixed else None
+            reference = (make_trainer(env, target, hidden, tmp, args.smoke, matmul_precision="float32") if mixed
+                         else None)
             obs_dim, act_dim = trainer.agent.spec.obs_dim, trainer.agent.spec.act_dim
             torch.set_num_threads(1)  # after the trainer (which sets its own); same for every measurement
             cfg, sac = trainer.config, trainer.agent.sac
@@ -204,7 +205,8 @@ def main() -> None:
             line = (f"{name:>6} ({env}, batch {BATCH}, {steps} updates per phase): ours {best['ours']:7.1f} updates/s"
                     f" (with the f-MAX reward pass {best['ours_trainer']:.1f}; SAC.update alone"
                     f" {best['ours_update']:.1f}, {out[f'flop_fraction_{name}']:.0%} of the"
-                    f" {out[f'flop_bound_{name}']:.0f}/s float32 FLOP bound at {out[f'matmul_gflops_{name}']:.0f} GFLOP/s)")
+                    f" {out[f'flop_bound_{name}']:.0f}/s float32 FLOP bound at"
+                    f" {out[f'matmul_gflops_{name}']:.0f} GFLOP/s)")
             if kernels:
                 line += f"; torch path {best['ours_torch']:.1f}"
             else:

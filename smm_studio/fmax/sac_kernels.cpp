@@ -25,11 +25,12 @@ Tensor in_dtype(const Tensor& t, at::ScalarType dtype) { return t.scalar_type() 
 void add_bias_relu_(Tensor& y, const Tensor& bias, bool relu) {
   const int64_t width = y.size(-1), rows = y.size(-2), groups = y.dim() == 3 ? y.size(0) : 1;
   float* out = y.data_ptr<float>();
-  const float* b = bias.contiguous().data_ptr<float>();
+  const Tensor bc = bias.contiguous();
+  const float* b = bc.data_ptr<float>();
   for (int64_t g = 0; g < groups; ++g) {
-    const float* bg = b + g * width;
+    const float* __restrict__ bg = b + g * width;
     for (int64_t r = 0; r < rows; ++r) {
-      float* row = out + (g * rows + r) * width;
+      float* __restrict__ row = out + (g * rows + r) * width;
       if (relu) {
         for (int64_t j = 0; j < width; ++j) row[j] = std::max(row[j] + bg[j], 0.0f);
       } else {
@@ -39,13 +40,34 @@ void add_bias_relu_(Tensor& y, const Tensor& bias, bool relu) {
   }
 }
 
-// g *= (x > 0): the ReLU's backward, where x is the ReLU's output (the next layer's input), both float32.
-void relu_backward_(Tensor& g, const Tensor& x) {
+// g *= (x > 0): the ReLU's backward, where x is the ReLU's output (the next layer's input), both float32
+// [groups, rows, width] or [rows, width]. With `sums`, also returns the masked g's sums over rows (the layer's bias
+// gradient), [groups, 1, width] or [width], from the same pass.
+Tensor relu_backward_(Tensor& g, const Tensor& x, bool sums) {
+  const int64_t width = g.size(-1), rows = g.size(-2), groups = g.dim() == 3 ? g.size(0) : 1;
   float* gp = g.data_ptr<float>();
   const Tensor xc = x.contiguous();
   const float* xp = xc.data_ptr<float>();
-  const int64_t n = g.numel();
-  for (int64_t i = 0; i < n; ++i) gp[i] = xp[i] > 0.0f ? gp[i] : 0.0f;
+  if (!sums) {
+    const int64_t n = g.numel();
+    for (int64_t i = 0; i < n; ++i) gp[i] = xp[i] > 0.0f ? gp[i] : 0.0f;
+    return Tensor();
+  }
+  Tensor out = g.dim() == 3 ? at::zeros({groups, 1, width}) : at::zeros({width});
+  float* sp = out.data_ptr<float>();
+  for (int64_t k = 0; k < groups; ++k) {
+    float* __restrict__ sum = sp + k * width;  // restrict: distinct buffers, so the loop vectorises
+    for (int64_t r = 0; r < rows; ++r) {
+      float* __restrict__ row = gp + (k * rows + r) * width;
+      const float* __restrict__ xr = xp + (k * rows + r) * width;
+      for (int64_t j = 0; j < width; ++j) {
+        const float v = xr[j] > 0.0f ? row[j] : 0.0f;
+        row[j] = v;
+        sum[j] += v;
+      }
+    }
+  }
+  return out;
 }
 
 // The critics' scalar heads (width -> 1) as dot-product loops: a matmul with one output column costs ~15 us a call
@@ -165,7 +187,7 @@ std::vector<Tensor> q_forward(const Tensor& input, const std::vector<Tensor>& w,
 std::vector<Tensor> q_grads(const std::vector<Tensor>& acts, Tensor g, const std::vector<Tensor>& w,
                             at::IntArrayRef wide) {
   const int64_t layers = static_cast<int64_t>(w.size()), num_q = w[0].size(0);
-  std::vector<Tensor> weight_grads(layers), bias_grads(layers);
+  std::vector<Tensor> weight_grads(layers), bias_grads(layers);  // a bias gradient may come from the pass above
   for (int64_t i = layers - 1; i >= 0; --i) {
     const Tensor& x = acts[i];
     if (i == layers - 1 && i > 0 && scalar_head(x, w[i])) {
@@ -173,6 +195,7 @@ std::vector<Tensor> q_grads(const std::vector<Tensor>& acts, Tensor g, const std
       weight_grads[i] = head_weight_grad(gf, x);
       bias_grads[i] = gf.sum(1, true);
       g = head_input_grad(gf, x, w[i]);
+      bias_grads[i - 1] = g.sum(1, true);
       continue;
     }
     if (wide[i]) {
@@ -187,11 +210,11 @@ std::vector<Tensor> q_grads(const std::vector<Tensor>& acts, Tensor g, const std
         at::mm_out(part, x.select(0, k).t(), g.select(0, k));
       }
     }
-    bias_grads[i] = g.sum(1, true, at::kFloat);
+    if (!bias_grads[i].defined()) bias_grads[i] = g.sum(1, true, at::kFloat);
     if (i > 0) {
       Tensor back = at::bmm(g, w[i].transpose(1, 2));
       if (is_float(back) && is_float(acts[i])) {
-        relu_backward_(back, acts[i]);
+        bias_grads[i - 1] = relu_backward_(back, acts[i], true);
         g = back;
       } else {
         g = at::threshold_backward(back, acts[i], 0);
@@ -210,11 +233,11 @@ std::vector<Tensor> policy_grads(const std::vector<Tensor>& acts, Tensor g, cons
   for (int64_t i = layers - 1; i >= 0; --i) {
     g = in_dtype(g, w[i].scalar_type());
     grads[2 * i] = g.t().mm(acts[i]).to(at::kFloat);
-    grads[2 * i + 1] = g.sum(0, false, at::kFloat);
+    if (!grads[2 * i + 1].defined()) grads[2 * i + 1] = g.sum(0, false, at::kFloat);
     if (i > 0) {
       Tensor back = g.mm(w[i]);
       if (is_float(back) && is_float(acts[i])) {
-        relu_backward_(back, acts[i]);
+        grads[2 * i - 1] = relu_backward_(back, acts[i], true);
         g = back;
       } else {
         g = at::threshold_backward(back, acts[i], 0);
@@ -372,7 +395,7 @@ std::vector<Tensor> actor(const Tensor& obs, const Sample& sample, TensorList po
     g = in_dtype(g, qw[i].scalar_type());
     Tensor back = at::bmm(g, qw[i].transpose(1, 2));
     if (is_float(back) && is_float(q_acts[i])) {
-      relu_backward_(back, q_acts[i]);
+      relu_backward_(back, q_acts[i], false);
       g = back;
     } else {
       g = at::threshold_backward(back, q_acts[i], 0);

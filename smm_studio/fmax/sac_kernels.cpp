@@ -186,7 +186,7 @@ std::vector<Tensor> q_forward(const Tensor& input, const std::vector<Tensor>& w,
 // Backpropagate d loss / d Q-values [num_q, rows, 1] through both critics: weight gradients then bias gradients.
 std::vector<Tensor> q_grads(const std::vector<Tensor>& acts, Tensor g, const std::vector<Tensor>& w,
                             at::IntArrayRef wide) {
-  const int64_t layers = static_cast<int64_t>(w.size()), num_q = w[0].size(0);
+  const int64_t layers = static_cast<int64_t>(w.size());
   std::vector<Tensor> weight_grads(layers), bias_grads(layers);  // a bias gradient may come from the pass above
   for (int64_t i = layers - 1; i >= 0; --i) {
     const Tensor& x = acts[i];
@@ -198,18 +198,8 @@ std::vector<Tensor> q_grads(const std::vector<Tensor>& acts, Tensor g, const std
       bias_grads[i - 1] = g.sum(1, true);
       continue;
     }
-    if (wide[i]) {
-      g = in_dtype(g, at::kBFloat16);
-      weight_grads[i] = at::bmm(x.transpose(1, 2), g).to(at::kFloat);
-    } else {
-      g = in_dtype(g, at::kFloat);
-      // One matmul per critic: a batched transposed-operand matmul runs at ~70% of two plain ones here.
-      weight_grads[i] = at::empty({num_q, x.size(2), g.size(2)});
-      for (int64_t k = 0; k < num_q; ++k) {
-        Tensor part = weight_grads[i].select(0, k);
-        at::mm_out(part, x.select(0, k).t(), g.select(0, k));
-      }
-    }
+    g = in_dtype(g, wide[i] ? at::kBFloat16 : at::kFloat);
+    weight_grads[i] = in_dtype(at::bmm(x.transpose(1, 2), g), at::kFloat);
     if (!bias_grads[i].defined()) bias_grads[i] = g.sum(1, true, at::kFloat);
     if (i > 0) {
       Tensor back = at::bmm(g, w[i].transpose(1, 2));
@@ -265,7 +255,8 @@ struct FlushDenormal {
 };
 
 void adam_step(const Adam& adam, TensorList grads) {
-  at::_foreach_add_(adam.steps, 1);
+  // The step counters are one-element float32 tensors: a TensorIterator add each would cost ~4 us.
+  for (const Tensor& step : adam.steps) *step.data_ptr<float>() += 1.0f;
   FlushDenormal flush;
   at::_fused_adam_(adam.params, grads, adam.exp_avg, adam.exp_avg_sq, {}, adam.steps, adam.lr, adam.beta1,
                    adam.beta2, 0.0, adam.eps, false, false);
@@ -444,14 +435,28 @@ std::vector<Tensor> update(const Tensor& obs, const Tensor& action, const Tensor
   adam_step({q_params, q_exp_avg, q_exp_avg_sq, q_steps, lr, beta1, beta2, eps}, q_grad);
   const auto policy_grad = actor(obs, sample, policy_params, q_params, wide, alpha, policy_loss);
   adam_step({policy_params, policy_exp_avg, policy_exp_avg_sq, policy_steps, lr, beta1, beta2, eps}, policy_grad);
-  const Tensor mean_log_prob = sample.log_prob.mean();
+  double log_prob_sum = 0.0;
+  const float* lp = sample.log_prob.data_ptr<float>();
+  for (int64_t r = 0; r < sample.log_prob.numel(); ++r) log_prob_sum += lp[r];
+  const double mean_log_prob = log_prob_sum / static_cast<double>(sample.log_prob.numel());
   if (!alpha_steps.empty()) {
     const Tensor log_alpha_list[] = {log_alpha};
-    const Tensor grad[] = {-(mean_log_prob + target_entropy)};
+    const Tensor grad[] = {at::full({}, -(mean_log_prob + target_entropy))};
     adam_step({log_alpha_list, alpha_exp_avg, alpha_exp_avg_sq, alpha_steps, lr, beta1, beta2, eps}, grad);
   }
-  at::_foreach_lerp_(target_params, q_params, tau);
-  return {q_loss, policy_loss, -mean_log_prob};
+  // Target critic: lerp_ towards the critic in plain loops (lerp's formula; its 10 calls cost ~20 us).
+  const float weight = static_cast<float>(tau);
+  for (size_t i = 0; i < target_params.size(); ++i) {
+    float* __restrict__ t = target_params[i].data_ptr<float>();
+    const float* __restrict__ q = q_params[i].data_ptr<float>();
+    const int64_t n = target_params[i].numel();
+    if (weight < 0.5f) {
+      for (int64_t j = 0; j < n; ++j) t[j] += weight * (q[j] - t[j]);
+    } else {
+      for (int64_t j = 0; j < n; ++j) t[j] = q[j] - (q[j] - t[j]) * (1.0f - weight);
+    }
+  }
+  return {q_loss, policy_loss, at::full({}, -mean_log_prob)};
 }
 
 }  // namespace

@@ -4,7 +4,7 @@ The two critics share one set of stacked weights ([2, in, out]) so each layer is
 writes its forward and backward passes out by hand (no autograd graph) and calls the fused Adam kernel directly: at
 the small widths of these tasks an update is bound by per-operation overhead as much as by arithmetic, so the op
 count is what makes it fast (benchmarks/sac_throughput.py). Where a C++ compiler is available the same update runs as
-one C++ call (sac_kernels.cpp, built by kernels.py; 1.2-1.5x faster again); the torch code below is the reference it
+one C++ call (sac_kernels.cpp, built by kernels.py; 1.35-1.7x faster again); the torch code below is the reference it
 is tested against and the fallback. Temperature is fixed (the paper scales rewards instead) or tuned automatically.
 
 Mixed precision: with `wide_dtype=torch.bfloat16` the hidden-to-hidden matmuls of layers at least `WIDE` units wide

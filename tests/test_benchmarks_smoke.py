@@ -25,11 +25,15 @@ def test_sac_throughput_smoke():
     out, figures = run_smoke("sac_throughput.py")
     for setting in ("64x4", "256x2"):
         assert figures[f"ours_{setting}"] > 0 and figures[f"ours_update_{setting}"] > 0
+        assert figures[f"ours_trainer_{setting}"] > 0  # with the f-MAX reward pass
+        assert figures.get(f"ours_torch_{setting}", 0) > 0 or "C++ kernels not built" in out
         assert 0 < figures[f"flop_fraction_{setting}"]
         if HAVE_SB3:
             assert figures[f"sb3_{setting}"] > 0
             assert figures[f"ratio_{setting}"] == pytest.approx(
                 figures[f"ours_{setting}"] / figures[f"sb3_{setting}"], rel=0.02)
+            assert figures[f"ratio_trainer_{setting}"] == pytest.approx(
+                figures[f"ours_trainer_{setting}"] / figures[f"sb3_{setting}"], rel=0.02)
         else:
             assert f"sb3_{setting}" not in figures and "stable-baselines3 not installed" in out
     assert "updates/s" in out

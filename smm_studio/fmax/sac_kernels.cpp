@@ -2,7 +2,7 @@
 // and the same fused Adam steps, with the elementwise work between matmuls in plain loops and the matmuls issued
 // without biases (a broadcast bias costs baddbmm a copy). At the small widths of these tasks an update spends as long
 // in per-operation overhead as in arithmetic; one call removes the Python side of ~150 operations and the loops remove
-// ~80 of them. Built on first use by smm_studio/fmax/kernels.py; tests/test_sac.py checks it against the torch code.
+// ~80 of them. Built on first use by smm_studio/fmax/kernels.py; tests/test_sac_kernels.py checks it against the torch code.
 #include <ATen/ATen.h>
 #include <torch/library.h>
 
@@ -104,9 +104,10 @@ Tensor head_input_grad(const Tensor& g, const Tensor& x, const Tensor& w) {
   for (int64_t k = 0; k < num_q; ++k) {
     for (int64_t r = 0; r < rows; ++r) {
       const float gr = gp[k * rows + r];
-      const float* xr = xp + (k * rows + r) * width;
-      float* o = op + (k * rows + r) * width;
-      for (int64_t j = 0; j < width; ++j) o[j] = xr[j] > 0.0f ? gr * wp[k * width + j] : 0.0f;
+      const float* __restrict__ xr = xp + (k * rows + r) * width;
+      const float* __restrict__ wk = wp + k * width;
+      float* __restrict__ o = op + (k * rows + r) * width;
+      for (int64_t j = 0; j < width; ++j) o[j] = xr[j] > 0.0f ? gr * wk[j] : 0.0f;
     }
   }
   return out;
@@ -120,10 +121,10 @@ Tensor head_weight_grad(const Tensor& g, const Tensor& x) {
   const float *gp = gc.data_ptr<float>(), *xp = x.data_ptr<float>();
   float* op = out.data_ptr<float>();
   for (int64_t k = 0; k < num_q; ++k) {
-    float* o = op + k * width;
+    float* __restrict__ o = op + k * width;
     for (int64_t r = 0; r < rows; ++r) {
       const float gr = gp[k * rows + r];
-      const float* xr = xp + (k * rows + r) * width;
+      const float* __restrict__ xr = xp + (k * rows + r) * width;
       for (int64_t j = 0; j < width; ++j) o[j] += xr[j] * gr;
     }
   }
@@ -222,7 +223,7 @@ std::vector<Tensor> policy_grads(const std::vector<Tensor>& acts, Tensor g, cons
   std::vector<Tensor> grads(2 * layers);
   for (int64_t i = layers - 1; i >= 0; --i) {
     g = in_dtype(g, w[i].scalar_type());
-    grads[2 * i] = g.t().mm(acts[i]).to(at::kFloat);
+    grads[2 * i] = in_dtype(g.t().mm(acts[i]), at::kFloat);
     if (!grads[2 * i + 1].defined()) grads[2 * i + 1] = g.sum(0, false, at::kFloat);
     if (i > 0) {
       Tensor back = g.mm(w[i]);

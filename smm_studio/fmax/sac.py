@@ -284,8 +284,9 @@ class SAC(nn.Module):
 
     @property
     def _kernel_adam_args(self) -> list:
-        """The optimisers' parameters, state and hyperparameters in the kernel's argument order (rebuilt only when
-        an optimiser's state was replaced, as `load_state_dict` does)."""
+        """The optimisers' parameters, state and hyperparameters in the kernel's argument order, rebuilt when an
+        optimiser's state dict was replaced (`load_state_dict` does, with its hyperparameters; nothing else changes
+        them during a run)."""
         optims = (self.policy_optim, self.q_optim, self.alpha_optim)
         states = [None if o is None else o.state for o in optims]
         if self._adam_args is None or any(a is not b for a, b in zip(states, self._adam_args[0])):

@@ -51,6 +51,17 @@ def autograd_update(sac: SAC, obs, action, reward, next_obs) -> dict:
     return {"q_loss": q_loss.detach(), "policy_loss": policy_loss.detach(), "entropy": -log_prob.detach().mean()}
 
 
+def assert_same_sac_state(a: SAC, b: SAC, rtol: float, atol: float, moment_atol: float) -> None:
+    """Parameters, target critic, temperature and every optimiser's step count and moments agree."""
+    for (name, x), (_, y) in zip(a.state_dict().items(), b.state_dict().items()):
+        torch.testing.assert_close(x, y, rtol=rtol, atol=atol, msg=name)
+    for name, optim in a.optimizers().items():
+        other = b.optimizers()[name]
+        for p, q in zip(optim.param_groups[0]["params"], other.param_groups[0]["params"]):
+            for key in ("step", "exp_avg", "exp_avg_sq"):
+                torch.testing.assert_close(optim.state[p][key], other.state[q][key], rtol=rtol, atol=moment_atol)
+
+
 def make_sac(hidden, obs_dim, act_dim, auto_temperature=False, seed=0) -> SAC:
     torch.manual_seed(seed)
     return SAC(obs_dim, act_dim, hidden, lr=1e-3, gamma=0.99, tau=0.05, temperature=0.2,
@@ -74,14 +85,8 @@ def test_update_equals_autograd_sac(float64, hidden, obs_dim, act_dim, auto_temp
         want = autograd_update(reference, obs, action, reward, next_obs)
         for key in want:
             torch.testing.assert_close(got[key], want[key], rtol=1e-9, atol=1e-12)
-    for (name, a), (_, b) in zip(ours.state_dict().items(), reference.state_dict().items()):
-        torch.testing.assert_close(a, b, rtol=1e-9, atol=1e-12, msg=name)
     # Same optimiser state too, so checkpoints written by either load into the other.
-    for name, optim in ours.optimizers().items():
-        other = reference.optimizers()[name]
-        for p, q in zip(optim.param_groups[0]["params"], other.param_groups[0]["params"]):
-            for key in ("step", "exp_avg", "exp_avg_sq"):
-                torch.testing.assert_close(optim.state[p][key], other.state[q][key], rtol=1e-9, atol=1e-12)
+    assert_same_sac_state(ours, reference, rtol=1e-9, atol=1e-12, moment_atol=1e-12)
 
 
 def test_update_returns_finite_detached_stats_and_moves_every_parameter():

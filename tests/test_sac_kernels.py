@@ -10,6 +10,7 @@ import torch.utils.cpp_extension
 
 from smm_studio.fmax import kernels
 from smm_studio.fmax.sac import SAC
+from test_sac import assert_same_sac_state  # tests/ is on sys.path under pytest
 
 if os.environ.get("SMM_STUDIO_KERNELS") == "0":
     pytest.skip("C++ kernels turned off (SMM_STUDIO_KERNELS=0)", allow_module_level=True)
@@ -57,14 +58,8 @@ def test_kernel_update_equals_torch_update_in_float32(hidden, obs_dim, act_dim, 
         assert fast.use_kernels and not slow.use_kernels
         for key in want:
             torch.testing.assert_close(got[key], want[key], rtol=1e-5, atol=1e-6)
-    # Parameters, target critic, temperature and every optimiser's state: float32 rounding apart, the same.
-    for (name, a), (_, b) in zip(fast.state_dict().items(), slow.state_dict().items()):
-        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6, msg=name)
-    for name, optim in fast.optimizers().items():
-        other = slow.optimizers()[name]
-        for p, q in zip(optim.param_groups[0]["params"], other.param_groups[0]["params"]):
-            for key in ("step", "exp_avg", "exp_avg_sq"):
-                torch.testing.assert_close(optim.state[p][key], other.state[q][key], rtol=1e-4, atol=1e-7)
+    # Float32 rounding apart, the same parameters and optimiser state.
+    assert_same_sac_state(fast, slow, rtol=1e-4, atol=1e-6, moment_atol=1e-7)
 
 
 def test_kernel_update_with_bfloat16_wide_layers_tracks_the_torch_update():

@@ -189,14 +189,14 @@ class SAC(nn.Module):
         self._policy_w, self._policy_b = [lin.weight for lin in linears], [lin.bias for lin in linears]
         self._q_w, self._q_b = list(self.q.weights), list(self.q.biases)
         self._target_w, self._target_b = list(self.q_target.weights), list(self.q_target.biases)
+        if wide_dtype not in (None, torch.bfloat16):
+            raise ValueError(f"wide_dtype must be None or torch.bfloat16, got {wide_dtype}")
         # Per layer: the dtype its matmuls run in (hidden-to-hidden layers at least WIDE wide, when asked).
         sizes = [obs_dim, *hidden]
         self._layer_dtypes = [
             wide_dtype if wide_dtype is not None and 0 < i < len(hidden) and min(sizes[i], sizes[i + 1]) >= WIDE
             else None for i in range(len(hidden) + 1)]
         self._wide = [int(d is not None) for d in self._layer_dtypes]
-        if wide_dtype not in (None, torch.bfloat16):
-            raise ValueError(f"wide_dtype must be None or torch.bfloat16, got {wide_dtype}")
         # The C++ update (the same passes, float32 only); False runs the torch code below.
         self.use_kernels = all(p.dtype == torch.float32 for p in self.parameters()) and kernels_available()
 
@@ -277,10 +277,11 @@ class SAC(nn.Module):
         _adam_step(self.q_optim, q_grads)
         policy_loss, policy_grads = self._actor_torch(obs, sample, alpha)
         _adam_step(self.policy_optim, policy_grads)
+        mean_log_prob = sample.log_prob.mean()
         if self.alpha_optim is not None:
-            _adam_step(self.alpha_optim, [-(sample.log_prob.mean() + self.target_entropy)])
+            _adam_step(self.alpha_optim, [-(mean_log_prob + self.target_entropy)])
         torch._foreach_lerp_(self._target_params, self._q_params, self.tau)
-        return {"q_loss": q_loss, "policy_loss": policy_loss, "entropy": -sample.log_prob.mean()}
+        return {"q_loss": q_loss, "policy_loss": policy_loss, "entropy": -mean_log_prob}
 
     @property
     def _kernel_adam_args(self) -> list:

@@ -56,7 +56,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="smm-studio", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
 
-    train = sub.add_parser("train", help="train a policy to match a target's state marginal")
+    train = sub.add_parser("train", help="train a policy to match a target's state marginal",
+                           epilog="SAC's update runs as compiled C++ where a C++ compiler is available (built once, "
+                                  "cached in ~/.cache/smm-studio/kernels); SMM_STUDIO_KERNELS=0 runs the same update "
+                                  "in plain torch calls.")
     train.add_argument("--env", choices=ENV_NAMES, default=None, help="environment (default: the target's env)")
     train.add_argument("--target", default=None, help="scripted target name (see `targets list`) or a .npz file")
     train.add_argument("--divergence", default="rkl",

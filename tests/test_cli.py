@@ -60,3 +60,7 @@ def test_help_lists_every_command():
     out = smm("--help").stdout
     for command in ("train", "eval", "render", "targets", "serve"):
         assert command in out
+
+
+def test_train_help_names_the_kernel_switch():
+    assert "SMM_STUDIO_KERNELS=0" in smm("train", "--help").stdout

@@ -1,14 +1,17 @@
 """Wall-clock time until a point-mass run first matches its target: precision and recall >= 0.9 at radius 1.0.
 
-For each target (infinity, spiral) and seed, one `Trainer` run with the default `fast` preset exactly as
-`smm-studio train --env point-mass --target NAME --divergence rkl --seed S` builds it (hyperparameters are read from
-the preset, never set here; only the radius the goal is defined at, 1.0, and the budget are given), stopped at the
-first evaluation that meets the goal or at `--minutes`. Reports the trainer's own clock (`wall_s` of that metrics
-row: collection, updates and evaluations, not process start-up) and the env steps it took; the median over seeds.
-Runs one after another in this process, one thread each (the preset's). Needs an otherwise idle core to mean much.
+For each divergence (default rkl; `--divergences all` for every entry of the README's table), target (infinity,
+spiral) and seed, one `Trainer` run with the default `fast` preset exactly as `smm-studio train --env point-mass
+--target NAME --divergence D --seed S` builds it (hyperparameters are read from the preset, never set here; only the
+radius the goal is defined at, 1.0, and the budget are given). A run stops at the first evaluation that meets the goal,
+or with `--full-budget` trains all of `--minutes` and also reports its last evaluation. Reports the trainer's own
+clock (`wall_s` of that metrics row: collection, updates and evaluations, not process start-up) and the env steps it
+took; the median over seeds. `--jobs N` trains N runs at once (one thread each, the preset's); the times need an
+otherwise idle core per job to mean much.
 
-    python benchmarks/time_to_match.py                       # 3 seeds x 2 targets, up to 4 minutes each
+    python benchmarks/time_to_match.py                       # rkl, 3 seeds x 2 targets, up to 4 minutes each
     python benchmarks/time_to_match.py --targets infinity --seeds 0 1 2 --minutes 3
+    python benchmarks/time_to_match.py --divergences all --minutes 2 --full-budget --jobs 2 --markdown
     python benchmarks/time_to_match.py --smoke               # seconds: a tiny budget, checks that it runs
 """
 
@@ -19,12 +22,14 @@ import json
 import statistics
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor
 
 GOAL = 0.9
 RADIUS = 1.0
 
 
-def time_to_match(target_name: str, seed: int, minutes: float, runs_dir: str, smoke: bool) -> dict:
+def time_to_match(divergence: str, target_name: str, seed: int, minutes: float, runs_dir: str, smoke: bool,
+                  full_budget: bool) -> dict:
     from smm_studio.fmax.config import preset_config
     from smm_studio.fmax.trainer import Trainer
     from smm_studio.runs import RunStore
@@ -32,7 +37,7 @@ def time_to_match(target_name: str, seed: int, minutes: float, runs_dir: str, sm
     from smm_studio.targets import load_target
 
     target = load_target(target_name, env="point-mass", seed=seed)
-    overrides = dict(divergence="rkl", seed=seed, target_name=target_name, metric_radius=RADIUS, minutes=minutes)
+    overrides = dict(divergence=divergence, seed=seed, target_name=target_name, metric_radius=RADIUS, minutes=minutes)
     if target.horizon is not None:
         overrides["horizon"] = target.horizon
     if smoke:  # a budget, not hyperparameters: a few iterations and one evaluation
@@ -45,26 +50,48 @@ def time_to_match(target_name: str, seed: int, minutes: float, runs_dir: str, sm
     def on_progress(counters, row):
         if row is not None and not matched and row["precision"] >= GOAL and row["recall"] >= GOAL:
             matched.update(row)
-            trainer.stop_requested = True
+            trainer.stop_requested = not full_budget
 
     start = time.monotonic()
     trainer = Trainer(run, on_progress=on_progress)
     last = trainer.train()
     outside = time.monotonic() - start
-    row = matched or last or {}
-    return {"target": target_name, "seed": seed, "matched": bool(matched), "wall_s": row.get("wall_s"),
-            "env_steps": row.get("env_steps"), "precision": row.get("precision"), "recall": row.get("recall"),
-            "process_s": round(outside, 1)}
+    row, last = matched or last or {}, last or {}
+    return {"divergence": divergence, "target": target_name, "seed": seed, "matched": bool(matched),
+            "wall_s": row.get("wall_s"), "env_steps": row.get("env_steps"), "precision": row.get("precision"),
+            "recall": row.get("recall"), "final_precision": last.get("precision"), "final_recall": last.get("recall"),
+            "final_env_steps": last.get("env_steps"), "process_s": round(outside, 1)}
+
+
+def print_markdown(runs: list[dict], minutes: float) -> None:
+    """The README's table: one row per divergence and target, seeds side by side."""
+    print(f"| divergence | target | first match (s; env steps), per seed | precision / recall after {minutes:g} min |")
+    print("|---|---|---|---|")
+    keys = dict.fromkeys((r["divergence"], r["target"]) for r in runs)
+    for divergence, target_name in keys:
+        group = [r for r in runs if (r["divergence"], r["target"]) == (divergence, target_name)]
+        first = ", ".join(f"{r['wall_s']:.0f} ({r['env_steps'] / 1000:.0f}k)" if r["matched"] else "never"
+                          for r in group)
+        final = ", ".join(f"{r['final_precision']:.2f} / {r['final_recall']:.2f}" for r in group)
+        print(f"| {divergence} | {target_name} | {first} | {final} |")
 
 
 def main() -> None:
+    from smm_studio.fmax.divergences import DIVERGENCE_NAMES
+
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--divergences", nargs="+", default=["rkl"], help="divergence ids, or all")
     parser.add_argument("--targets", nargs="+", default=["infinity", "spiral"])
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     parser.add_argument("--minutes", type=float, default=4.0, help="give up on a run after this long")
+    parser.add_argument("--full-budget", action="store_true", help="train every run for all of --minutes")
+    parser.add_argument("--jobs", type=int, default=1, help="runs trained at once (one core each)")
+    parser.add_argument("--markdown", action="store_true", help="end with the README's results table")
     parser.add_argument("--json", action="store_true", help="end with one JSON line of every figure")
     parser.add_argument("--smoke", action="store_true", help="a tiny env-step budget: only checks that it runs")
     args = parser.parse_args()
+    if args.divergences == ["all"]:
+        args.divergences = [d for d in DIVERGENCE_NAMES if d != "fairl"]
     if args.smoke:
         args.seeds = args.seeds[:1]
     from smm_studio.fmax.config import preset_config
@@ -75,23 +102,29 @@ def main() -> None:
           f"{preset.disc_updates_per_iter}, disc_batch {preset.disc_batch}, grad_pen_batch {preset.grad_pen_batch}, "
           f"eval_every_steps {preset.eval_every_steps}, threads {preset.threads}", flush=True)
     out: dict = {"runs": []}
-    with tempfile.TemporaryDirectory() as tmp:
+    with tempfile.TemporaryDirectory() as tmp, ProcessPoolExecutor(max_workers=args.jobs) as pool:
+        jobs = [(d, t, s, args.minutes, tmp, args.smoke, args.full_budget)
+                for d in args.divergences for t in args.targets for s in args.seeds]
+        for result in pool.map(time_to_match, *zip(*jobs)):
+            out["runs"].append(result)
+            state = "matched" if result["matched"] else "not matched within its budget, last eval"
+            print(f"{result['divergence']:<9} {result['target']:<9} seed {result['seed']}: {state} at "
+                  f"{result['wall_s']} s, {result['env_steps']} env steps (precision {result['precision']}, recall "
+                  f"{result['recall']}; {result['process_s']} s with setup; last eval {result['final_precision']} / "
+                  f"{result['final_recall']})", flush=True)
+    for divergence in args.divergences:
         for target_name in args.targets:
-            times = []
-            for seed in args.seeds:
-                result = time_to_match(target_name, seed, args.minutes, tmp, args.smoke)
-                out["runs"].append(result)
-                # An unmatched run counts as infinitely slow for the median.
-                times.append(result["wall_s"] if result["matched"] else float("inf"))
-                state = "matched" if result["matched"] else "not matched within its budget, last eval"
-                print(f"{target_name:<9} seed {seed}: {state} at {result['wall_s']} s, {result['env_steps']} env steps"
-                      f" (precision {result['precision']}, recall {result['recall']}; {result['process_s']} s with"
-                      f" setup)", flush=True)
+            # An unmatched run counts as infinitely slow for the median.
+            times = [r["wall_s"] if r["matched"] else float("inf") for r in out["runs"]
+                     if (r["divergence"], r["target"]) == (divergence, target_name)]
             median = statistics.median(times)
-            out[f"median_s_{target_name}"] = median if median != float("inf") else None
+            key = f"median_s_{target_name}" if divergence == "rkl" else f"median_s_{divergence}_{target_name}"
+            out[key] = median if median != float("inf") else None
             shown = f"{median:.1f} s" if median != float("inf") else f"> {args.minutes:g} min"
-            print(f"{target_name:<9} median time to precision and recall >= {GOAL} at radius {RADIUS}: {shown}"
-                  f" over seeds {args.seeds}", flush=True)
+            print(f"{divergence:<9} {target_name:<9} median time to precision and recall >= {GOAL} at radius "
+                  f"{RADIUS}: {shown} over seeds {args.seeds}", flush=True)
+    if args.markdown:
+        print_markdown(out["runs"], args.minutes)
     if args.json:
         print(json.dumps(out))
 

@@ -62,6 +62,7 @@ CLOSED_FORM = {
     "js-neglog": lambda: js_numeric(TARGET, POLICY),
     "rkl": lambda: kl_gauss(POLICY, TARGET),
     "fkl": lambda: kl_gauss(TARGET, POLICY),
+    "fairl": lambda: kl_gauss(TARGET, POLICY),
     "chi2": lambda: pearson_gauss(TARGET, POLICY),
     "hellinger": lambda: hellinger_gauss(TARGET, POLICY),
 }
@@ -91,16 +92,65 @@ def test_reverse_kl_fmax_reward_is_minus_kl_minus_one(logits):
     assert float(DIVERGENCES["rkl"].reward(l_p).mean()) == pytest.approx(-kl_gauss(POLICY, TARGET), abs=5e-3)
 
 
-def test_fairl_reward_is_minus_forward_kl(logits):
+def test_fairl_reward_is_minus_forward_kl_in_value(logits):
     _, l_p = logits
-    assert float(DIVERGENCES["fkl"].reward(l_p).mean()) == pytest.approx(-kl_gauss(TARGET, POLICY), abs=5e-3)
+    assert float(DIVERGENCES["fairl"].reward(l_p).mean()) == pytest.approx(-kl_gauss(TARGET, POLICY), abs=5e-3)
 
 
 @pytest.mark.parametrize("policy", [(0.5, 1.2), (2.0, 1.5), (-1.0, 3.0)])
-def test_forward_kl_fmax_reward_has_no_signal(policy):
-    """E_policy[u] = int p_target = 1 for every policy: the f-MAX forward-KL reward cannot rank policies."""
+def test_forward_kl_reward_has_the_same_expectation_for_every_policy(policy):
+    """E_policy[u] = int p_target = 1 for every policy (the paper's "no signal"): the value cannot rank policies,
+    yet its gradient with the discriminator fixed is not zero (next test)."""
     _, l_p = exact_logits(TARGET, policy, seed=1)
-    assert float(DIVERGENCES["fkl"].fmax_reward(l_p).mean()) == pytest.approx(1.0, abs=0.02)
+    assert float(DIVERGENCES["fkl"].reward(l_p).mean()) == pytest.approx(1.0, abs=0.02)
+
+
+def score_gradient(name, policy, seed=2):
+    """d/d(mean, std) of E_policy'[r(l)] at policy' = policy, with l the exact logit of `policy` held fixed:
+    the policy gradient SAC follows within a phase, estimated with score functions."""
+    mean, std = policy
+    x = mean + std * torch.randn(N, generator=torch.Generator().manual_seed(seed), dtype=torch.float64)
+    r = DIVERGENCES[name].reward(_log_pdf(x, *TARGET) - _log_pdf(x, mean, std))
+    r = r - r.mean()  # a baseline: same expectation, less variance
+    score_mean, score_std = (x - mean) / std**2, (x - mean) ** 2 / std**3 - 1 / std
+    return float((r * score_mean).mean()), float((r * score_std).mean())
+
+
+def divergence_gradient(name, policy, h=1e-4):
+    """d/d(mean, std) of the closed-form D_f(target || policy), by central differences."""
+    mean, std = policy
+    if name == "js":  # GAIL's log D = l - softplus(l): the reverse-KL reward minus the exact JS reward
+        return tuple(a - b for a, b in zip(divergence_gradient("rkl", policy), divergence_gradient("js-neglog", policy)))
+    d = lambda m, s: (kl_gauss((m, s), TARGET) if name == "rkl" else  # noqa: E731
+                      CLOSED_FORM_OF_POLICY[name](TARGET, (m, s)))
+    return (d(mean + h, std) - d(mean - h, std)) / (2 * h), (d(mean, std + h) - d(mean, std - h)) / (2 * h)
+
+
+CLOSED_FORM_OF_POLICY = {"fkl": kl_gauss, "js-neglog": js_numeric, "chi2": pearson_gauss,
+                         "hellinger": hellinger_gauss}
+
+
+@pytest.mark.parametrize("name", ["rkl", "fkl", "js", "js-neglog", "chi2", "hellinger"])
+def test_reward_gradient_is_minus_the_divergence_gradient(name):
+    """The estimator each reward implements: with the discriminator fixed, the policy gradient of E[r] is
+    -grad D_f(target || policy) (the functional derivative of D_f in q is -(u f'(u) - f(u))). GAIL's log D is the
+    non-saturating form: it follows -grad (KL(policy || target) - 2 JSD)."""
+    got = score_gradient(name, POLICY)
+    expected = divergence_gradient(name, POLICY)
+    for g, e in zip(got, expected):
+        assert g == pytest.approx(-e, rel=0.06, abs=4e-3)
+
+
+def test_fairl_gradient_collapses_and_flees_where_forward_kl_widens_and_approaches():
+    """A policy narrower than the target and off its centre (as a policy starting at a point is): the forward-KL
+    reward widens it and moves it toward the target; FAIRL's reward narrows it and moves it away."""
+    policy = (1.0, 0.6)
+    fkl_mean, fkl_std = score_gradient("fkl", policy)
+    fairl_mean, fairl_std = score_gradient("fairl", policy)
+    expected_mean, expected_std = divergence_gradient("fkl", policy)
+    assert fkl_mean == pytest.approx(-expected_mean, rel=0.1) and fkl_mean < 0
+    assert fkl_std == pytest.approx(-expected_std, rel=0.1) and fkl_std > 0
+    assert fairl_mean > 0 and fairl_std < 0
 
 
 def test_gail_forms_differ_by_a_constant_from_fmax_js():
@@ -116,7 +166,7 @@ def test_rewards_increase_with_the_logit_and_stay_finite(name):
     l = torch.linspace(-10, 10, 201, dtype=torch.float64)
     r = DIVERGENCES[name].reward(l)
     assert torch.isfinite(r).all()
-    region = l < -1.0 if name == "fkl" else torch.ones_like(l, dtype=torch.bool)
+    region = l < -1.0 if name == "fairl" else torch.ones_like(l, dtype=torch.bool)
     assert (r[region].diff() > 0).all()
 
 

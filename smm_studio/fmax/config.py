@@ -48,6 +48,10 @@ class TrainConfig:
     """Target/policy interpolates per gradient-penalty estimate (None: disc_batch). 128 of 512 makes a
     discriminator update 1.6x faster and point-mass matches in as many env steps as with all 512."""
     logit_clamp: float = 10.0
+    reward_logit_max: float | None = None
+    """The reward sees the logit clamped to at most this (None: only logit_clamp). Bounds the rewards that grow
+    exponentially in l (fkl's u = e^l) where the policy has not reached target mass yet; the fixed point l = 0, where
+    policy and target match, is unchanged. Set per divergence by the presets (DIVERGENCE_SETTINGS)."""
     disc_recent_episodes: int | None = 1
     """Discriminator negatives come from the newest this-many episodes of every env (None: the whole buffer), so
     the logit tracks the current policy's marginal even when SAC replays older data."""
@@ -129,6 +133,8 @@ class TrainConfig:
             raise UserError(f"temperature must be > 0, got {self.temperature}")
         if self.grad_pen_batch is not None and self.grad_pen_batch < 1:
             raise UserError(f"grad-pen-batch must be >= 1, got {self.grad_pen_batch}")
+        if self.reward_logit_max is not None and not -self.logit_clamp < self.reward_logit_max <= self.logit_clamp:
+            raise UserError(f"reward-logit-max must be in (-logit-clamp, logit-clamp], got {self.reward_logit_max}")
         if self.grad_pen_weight < 0:
             raise UserError(f"grad-pen-weight must be >= 0, got {self.grad_pen_weight}")
         if self.matmul_precision not in MATMUL_PRECISIONS:
@@ -148,6 +154,8 @@ class TrainConfig:
             raise UserError(f"unknown config fields: {sorted(unknown)}")
         data = dict(data)
         data.setdefault("grad_pen_batch", None)  # configs written before the field penalised every interpolate
+        if "reward_logit_max" not in data and data.get("divergence") == "fkl":
+            data["divergence"] = "fairl"  # before the field existed, fkl meant FAIRL's reward: resume as trained
         if "hidden" in data:
             data["hidden"] = tuple(data["hidden"])
         return cls(**data)

@@ -3,8 +3,19 @@
 Convention (the paper's): the discriminator logit l(s) estimates log p_target(s) - log p_policy(s), u = e^l is the
 density ratio, and D_f(target || policy) = E_policy[f(u)]. At the optimal critic T = f'(u), the variational bound
 E_target[T] - E_policy[f*(T)] is tight, and the f-MAX policy reward is f*(f'(u)) = u f'(u) - f(u).
-Three entries replace that generic reward by the forms used in practice: AIRL (l, the reverse-KL reward up to the
-constant -1), FAIRL (-l e^l, since the forward-KL f-MAX reward u carries no signal) and GAIL's log D.
+
+Why that reward trains the policy: the functional derivative of D_f(target || policy) with respect to the policy's
+state density q at a state s is f(u(s)) - u(s) f'(u(s)), i.e. minus the reward. So with the discriminator held fixed
+(as SAC holds it within a phase), the policy gradient of E_policy[sum_t r(s_t)] is minus the gradient of the
+divergence, for every f (tests/test_divergences.py checks this on Gaussians with score-function gradients).
+For forward KL the reward is u itself. Its expectation under the current policy is always 1 (the paper's appendix
+"The Problem with Forward KL" reads that as "no signal"), but its gradient is not zero: it is -grad KL(target ||
+policy). The released code's FAIRL reward -l e^l is kept as `fairl`: it equals -KL in value at the optimal
+discriminator but not in gradient; it rewards states where the policy has slightly more mass than the target and
+punishes the ones it has not reached, which on state marginals makes the policy collapse or flee.
+Three more entries replace the generic reward by the forms used in practice: AIRL (l, the reverse-KL reward up to
+the constant -1), GAIL's -log(1 - D) (the JS reward up to a constant) and the released code's GAIL log D, the
+non-saturating form, whose gradient is that of KL(policy || target) - 2 JSD.
 """
 
 from __future__ import annotations
@@ -74,7 +85,14 @@ DIVERGENCES: dict[str, Divergence] = {
         ),
         Divergence(
             "fkl",
-            "forward KL(target || policy), FAIRL reward r = -l e^l",
+            "forward KL(target || policy), f-MAX reward r = u = e^l",
+            f=_xlogx,
+            f_prime_of_logit=lambda l: l + 1.0,
+            conjugate=lambda t: torch.exp(t - 1.0),
+        ),
+        Divergence(
+            "fairl",
+            "forward KL(target || policy), the released code's FAIRL reward r = -l e^l",
             f=_xlogx,
             f_prime_of_logit=lambda l: l + 1.0,
             conjugate=lambda t: torch.exp(t - 1.0),

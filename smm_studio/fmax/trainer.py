@@ -61,7 +61,10 @@ class FMaxAgent:
         return self.sac.policy.act(self.scale_obs(obs), deterministic).numpy()
 
     def rewards(self, next_features: torch.Tensor) -> torch.Tensor:
-        return self.config.reward_scale * self.divergence.reward(self.disc.logits_eval(next_features))
+        logits = self.disc.logits_eval(next_features)
+        if self.config.reward_logit_max is not None:
+            logits = logits.clamp(max=self.config.reward_logit_max)
+        return self.config.reward_scale * self.divergence.reward(logits)
 
     # -- checkpoint state ------------------------------------------------------------------------------------
     def state_dict(self) -> dict:

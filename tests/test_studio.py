@@ -87,7 +87,7 @@ def test_regions_blobs_weights_and_subtraction(app):
     assert box.shape == "box" and not box.subtract
     assert isinstance(region, Region) and region.subtract and region.shape == "sphere"
     click(app, 0, 0)  # on the box's centre handle: selects it rather than adding a stroke
-    assert app.sketch.selected == 0 and len(app.sketch.spec.strokes) == 2
+    assert app.sketch.editor.selected == 0 and len(app.sketch.spec.strokes) == 2
     app.sketch.stroke.value = "(none)"
     app.sketch.tool.value = "blob"
     app.sketch.std.value = 0.5
@@ -102,8 +102,8 @@ def test_drag_delete_undo_redo(app):
     for x, y in [(0, 0), (10, 0), (20, 5)]:
         click(app, x, y)
     click(app, 10, 0)  # picks the middle control point
-    assert app.sketch.selected_point == 1 and app.sketch._gizmo is not None
-    app.sketch.move_selected(np.array([10.0, 7.0, 0.0]))
+    assert app.sketch.editor.selected_point == 1 and app.sketch.drawing.gizmo is not None
+    app.sketch.editor.move_selected(np.array([10.0, 7.0, 0.0]))
     assert app.sketch.spec.strokes[0].points[1][:2] == (10.0, 7.0)
     press(app.sketch.delete_point)
     assert len(app.sketch.spec.strokes[0].points) == 2
@@ -352,3 +352,55 @@ def test_pusher_push_target_built_by_clicks_and_the_episode_builder(app):
     np.testing.assert_allclose(s[:, 49, :2], s[:, 49, 3:])  # the tip reaches the object
     np.testing.assert_allclose(s[:, 50:, :2], s[:, 50:, 3:])  # and they dwell together near C
     assert np.abs(s[:, 50:, 3:] - [0.30, -0.05]).max() < 0.15
+
+
+@pytest.fixture
+def context(tmp_path):
+    """A StudioContext of a test's own: a panel is built on it alone, and cross-panel events are recorded."""
+    from smm_studio.studio.context import StudioContext
+    from smm_studio.studio.envview import env_view
+
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    events = []
+    ctx = StudioContext(server, RunStore(tmp_path / "runs"), tmp_path / "targets",
+                        set_target=lambda target, spec: events.append(("set_target", target, spec)))
+    ctx.view = env_view("point-mass")
+    yield ctx, events
+    server.stop()
+
+
+def test_targets_panel_on_its_own_context_loads_and_draws(context):
+    from smm_studio.studio.targets_panel import TargetsPanel
+
+    ctx, events = context
+    panel = TargetsPanel(ctx)
+    panel.refresh()
+    assert "spiral" in panel.scripted.options
+    panel.scripted.value = "spiral"
+    press(panel.load_scripted)
+    ((kind, target, spec),) = events
+    assert kind == "set_target" and target.name == "spiral" and spec is None
+    ctx.target = target
+    panel.draw()
+    assert panel._root is not None and panel._root.name == "/target"
+    press(panel.download)  # from Python there is no client to send the file to; a target exists: no notice
+    assert not ctx.notifications
+
+
+def test_runs_panel_and_monitor_talk_only_through_their_callbacks(context):
+    from smm_studio.studio.monitor import MonitorPanel
+    from smm_studio.studio.runs_panel import RunsPanel
+
+    ctx, _ = context
+    shown = []
+    runs = RunsPanel(ctx, show_run=lambda run_id, on: shown.append((run_id, on)), focus_run=lambda run_id: None)
+    listed = []
+    monitor = MonitorPanel(ctx, on_list=listed.append, on_shown=runs.mark_shown)
+    run = fake_run(ctx.store, "stopped")
+    monitor.poll()
+    assert [s.run_id for s in listed[-1]] == [run.run_id] and not runs.rows  # the monitor only reports
+    runs.sync(listed[-1], monitor.shown)
+    runs.rows[run.run_id].show.value = True
+    assert shown == [(run.run_id, True)]  # the runs panel only asks
+    monitor.set_shown(run.run_id, False)
+    assert runs.rows[run.run_id].show.value is False

@@ -44,6 +44,12 @@ def get_spec(name: str) -> EnvSpec:
     return vector_env_class(name).spec
 
 
+def renders_frames(name: str) -> bool:
+    """Env `name` can render frames (MuJoCo envs have a camera; the point-mass has none): the one place that
+    decides whether a run writes a frame per evaluation for the studio's monitor."""
+    return getattr(vector_env_class(name), "camera", None) is not None
+
+
 def make_vector_env(name: str, num_envs: int, horizon: int | None = None) -> VectorEnv:
     cls = vector_env_class(name)
     return cls(num_envs=num_envs, horizon=horizon or cls.spec.default_horizon)

@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from smm_studio import UserError
-from smm_studio.envs import get_spec, make_vector_env
+from smm_studio.envs import get_spec, make_vector_env, renders_frames
 from smm_studio.fmax.buffer import ReplayBuffer
 from smm_studio.fmax.config import TrainConfig
 from smm_studio.fmax.discriminator import Discriminator, DiscriminatorTrainer
@@ -254,7 +254,7 @@ class Trainer:
 
     def evaluate(self, stats: dict[str, torch.Tensor]) -> dict:
         agent, cfg = self.agent, self.config
-        frame = self.run.frame_path() if cfg.render_frames and cfg.env != "point-mass" else None
+        frame = self.run.frame_path() if cfg.render_frames and renders_frames(cfg.env) else None
         rollouts = rollout_features(agent, cfg.eval_episodes, cfg.eval_deterministic,
                                     seed=int(self.rng.integers(2**31)), frame_path=frame)
         features = rollouts.reshape(-1, rollouts.shape[-1])

@@ -7,7 +7,6 @@ state. Training runs in child processes; the studio follows them through the run
 from __future__ import annotations
 
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -17,8 +16,8 @@ import viser
 from smm_studio import UserError
 from smm_studio.runs import RunStore
 from smm_studio.sketch import SketchSpec
+from smm_studio.studio.context import StudioContext
 from smm_studio.studio.envview import EnvView, env_availability, env_view
-from smm_studio.studio.geometry import to_scene
 from smm_studio.studio.monitor import MonitorPanel
 from smm_studio.studio.runs_panel import RunsPanel
 from smm_studio.studio.scene import ScenePanel
@@ -27,22 +26,17 @@ from smm_studio.studio.targets_panel import TargetsPanel
 from smm_studio.targets import Target, make_scripted
 
 DEFAULT_ENV = "point-mass"
-TARGET_COLOR = (214, 39, 40)
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
 
 
 class StudioApp:
-    """The studio's state and panels. Tests build one on a `viser.ViserServer(port=0)` and drive its handles."""
+    """Builds the panels on one `StudioContext` and connects their events; owns the env switch.
+
+    Tests build one on a `viser.ViserServer(port=0)` and drive its panels' handles."""
 
     def __init__(self, server: viser.ViserServer, runs_dir: Path, targets_dir: Path):
         self.server = server
-        self.store = RunStore(runs_dir)
-        self.targets_dir = Path(targets_dir)
-        self.lock = threading.RLock()  # GUI callbacks run on a thread pool; the monitor has its own thread
-        self.notifications: list[tuple[str, str]] = []  # (title, body) of every notification, newest last
-        self.target: Target | None = None
-        self.view: EnvView | None = None
-        self._target_root: viser.FrameHandle | None = None
+        ctx = self.ctx = StudioContext(server, RunStore(runs_dir), Path(targets_dir), set_target=self.set_target)
         self.availability = env_availability()
         usable = tuple(n for n, why in self.availability.items() if why is None)
 
@@ -56,19 +50,23 @@ class StudioApp:
         if missing:
             gui.add_markdown("Unavailable here: " + "; ".join(f"{n} ({why})" for n, why in missing.items()))
         tabs = gui.add_tab_group()
+        # The runs list and the monitor talk through these lambdas: each is built before the other exists.
         with tabs.add_tab("Sketch", viser.Icon.PENCIL):
-            self.scene = ScenePanel(self)
-            self.sketch = SketchPanel(self)
+            self.scene = ScenePanel(ctx)
+            self.sketch = SketchPanel(ctx, set_plane_height=self.scene.set_plane_height)
         with tabs.add_tab("Target", viser.Icon.TARGET):
-            self.targets = TargetsPanel(self)
+            self.targets = TargetsPanel(ctx)
         with tabs.add_tab("Runs", viser.Icon.PLAYER_PLAY):
-            self.runs = RunsPanel(self)
+            self.runs = RunsPanel(ctx, show_run=lambda run_id, on: self.monitor.set_shown(run_id, on),
+                                  focus_run=lambda run_id: self.monitor.focus(run_id))
         with tabs.add_tab("Monitor", viser.Icon.CHART_LINE):
-            self.monitor = MonitorPanel(self)
+            self.monitor = MonitorPanel(ctx, on_list=lambda summaries: self.runs.sync(summaries, self.monitor.shown),
+                                        on_shown=self.runs.mark_shown)
+        self.scene.click_listeners.append(self.sketch.on_scene_point)
 
         @self.env.on_update
         def _(event: viser.GuiEvent) -> None:
-            if self.view is not None and self.env.value != self.view.name:
+            if ctx.view is not None and self.env.value != ctx.view.name:
                 self.switch_env(event.client, self.env.value)
 
         @server.on_client_connect
@@ -78,28 +76,39 @@ class StudioApp:
         self.switch_env(None, DEFAULT_ENV)
         self.monitor.start()
 
-    # --- shared actions ---------------------------------------------------------------------------------------
+    # The state tests and benchmarks read.
+    @property
+    def store(self) -> RunStore:
+        return self.ctx.store
 
-    def notify(self, client: viser.ClientHandle | None, title: str, body: str, error: bool = True) -> None:
-        """Tell the user (the clicking client; everyone when the action came from Python)."""
-        self.notifications.append((title, body))
-        clients = [client] if client is not None else list(self.server.get_clients().values())
-        for c in clients:
-            c.add_notification(title, body, color="red" if error else "green", auto_close_seconds=8.0)
+    @property
+    def target(self) -> Target | None:
+        return self.ctx.target
+
+    @property
+    def view(self) -> EnvView | None:
+        return self.ctx.view
+
+    @property
+    def notifications(self) -> list[tuple[str, str]]:
+        return self.ctx.notifications
+
+    # --- shared actions ---------------------------------------------------------------------------------------
 
     def switch_env(self, client: viser.ClientHandle | None, name: str, target: Target | None = None,
                    spec: SketchSpec | None = None) -> bool:
         """Show env `name` with `target` (default: its default scripted target) and a fresh or given sketch."""
-        with self.lock:
+        ctx = self.ctx
+        with ctx.lock:
             try:
                 view = env_view(name)
                 target = target or make_scripted(view.spec.default_target)
             except (UserError, ImportError, OSError) as exc:
-                self.notify(client, f"Cannot open env {name}", f"{exc.__class__.__name__}: {exc}")
-                if self.view is not None:
-                    self.env.value = self.view.name
+                ctx.notify(client, f"Cannot open env {name}", f"{exc.__class__.__name__}: {exc}")
+                if ctx.view is not None:
+                    self.env.value = ctx.view.name
                 return False
-            self.view = view
+            ctx.view = view
             if self.env.value != name:
                 self.env.value = name
             self.scene.show_env(view)
@@ -112,10 +121,11 @@ class StudioApp:
 
     def frame_camera(self, client: viser.ClientHandle) -> None:
         """Look at the env's drawing space from above and in front, so the drawing plane fills the view."""
-        if self.view is None:
+        view = self.ctx.view
+        if view is None:
             return
-        centre = (self.view.low + self.view.high) / 2
-        scale = self.view.scale
+        centre = (view.low + view.high) / 2
+        scale = view.scale
         look = centre + np.array([0.12 * scale, 0.0, 0.0])  # the control panel covers the right of the view
         with client.atomic():
             client.camera.position = tuple(look + scale * np.array([0.0, -0.45, 0.75]))
@@ -123,29 +133,16 @@ class StudioApp:
 
     def set_target(self, target: Target, spec: SketchSpec | None = None) -> None:
         """Make `target` current (switching env when it is for another); a given sketch goes into the editor."""
-        with self.lock:
-            if self.view is None or target.env != self.view.name:
+        ctx = self.ctx
+        with ctx.lock:
+            if ctx.view is None or target.env != ctx.view.name:
                 self.switch_env(None, target.env, target, spec)
                 return
-            self.target = target
+            ctx.target = target
             if spec is not None:
-                self.sketch.reset(self.view, spec)
+                self.sketch.reset(ctx.view, spec)
             self.targets.refresh()
-            self.draw_target()
-
-    def draw_target(self) -> None:
-        if self.view is None or self.target is None:
-            return
-        visible = self.targets.show.value
-        with self.server.atomic():
-            if self._target_root is not None:
-                self._target_root.remove()  # the last target's clouds, possibly of another env's groups
-            self._target_root = self.server.scene.add_frame("/target", show_axes=False)
-            for g in self.view.groups:
-                points = to_scene(self.target.samples, g, self.view.heights.get(g.name, 0.0))
-                self.server.scene.add_point_cloud(
-                    f"/target/{g.label}", points, np.array(TARGET_COLOR, np.uint8),
-                    point_size=self.view.point_size, precision="float32", visible=visible)
+            self.targets.draw()
 
     def close(self) -> None:
         self.monitor.close()

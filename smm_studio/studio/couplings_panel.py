@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from typing import TYPE_CHECKING
+from typing import Callable
 
 import viser
 
@@ -14,20 +14,24 @@ from smm_studio import UserError
 from smm_studio.sketch import Episode, Leg, Region, Ring, SketchSpec
 from smm_studio.sketch.spec import LEG_MODES
 from smm_studio.sketch.templates import TEMPLATES
+from smm_studio.studio.context import StudioContext
+from smm_studio.studio.controls import set_options
 from smm_studio.studio.envview import EnvView
-
-if TYPE_CHECKING:
-    from smm_studio.studio.sketch_panel import SketchPanel
+from smm_studio.studio.sketch_editor import SketchEditor
 
 STAY = "(stay)"
 
 
 class CouplingsPanel:
-    def __init__(self, sketch: "SketchPanel"):
-        self.sketch = sketch
-        self.app = sketch.app
+    """Couplings of the sketch in `editor`; every change goes through `edit(change)`, the sketch panel's one
+    undoable, redrawing edit."""
+
+    def __init__(self, ctx: StudioContext, editor: SketchEditor, edit: Callable[[Callable[[], None]], None]):
+        self.ctx = ctx
+        self.editor = editor
+        self.edit = edit
         self.view: EnvView | None = None
-        gui = self.app.server.gui
+        gui = ctx.server.gui
         self.folder = gui.add_folder("Couple groups", expand_by_default=False)
         with self.folder:
             self.template = gui.add_button("Load the paper's sketch", visible=False)
@@ -53,22 +57,23 @@ class CouplingsPanel:
         self._wire()
 
     def _wire(self) -> None:
-        sketch, app = self.sketch, self.app
+        editor, edit, ctx = self.editor, self.edit, self.ctx
 
         @self.template.on_click
         def _(_) -> None:
-            template = TEMPLATES.get(sketch.spec.env)
+            template = TEMPLATES.get(editor.spec.env)
             if template is not None:
-                sketch.edit(lambda: sketch._replace(template()))
+                edit(lambda: editor.load(template()))
 
         @self.add_ring.on_click
         def _(event: viser.GuiEvent) -> None:
-            ring = Ring(self._name(self.ring_group.value), self._name(self.ring_anchor.value),
+            assert self.view is not None
+            ring = Ring(self.view.group_name(self.ring_group.value), self.view.group_name(self.ring_anchor.value),
                         float(self.ring_min.value), float(self.ring_max.value))
             if ring.group == ring.anchor:
-                app.notify(event.client, "Ring needs two groups", "pick a different group to go around")
+                ctx.notify(event.client, "Ring needs two groups", "pick a different group to go around")
                 return
-            sketch.edit(lambda: sketch.spec.couplings.append(ring))
+            edit(lambda: editor.spec.couplings.append(ring))
 
         @self.add_leg.on_click
         def _(event: viser.GuiEvent) -> None:
@@ -76,45 +81,41 @@ class CouplingsPanel:
             to = {g: d.value for g, d in self.leg_to.items() if d.value != STAY}
             episode = self.episode()
             if episode is None and len(start) < len(self.starts):
-                app.notify(event.client, "Episode needs a start", "choose a start stroke for every group first")
+                ctx.notify(event.client, "Episode needs a start", "choose a start stroke for every group first")
                 return
             leg = Leg(int(self.leg_steps.value), self.leg_mode.value, to)
 
             def add() -> None:
                 current = self.episode()
                 if current is None:
-                    sketch.spec.couplings.append(Episode(start=start, legs=[leg]))
+                    editor.spec.couplings.append(Episode(start=start, legs=[leg]))
                 else:
                     current.start = start or current.start
                     current.legs.append(leg)
-            sketch.edit(add)
+            edit(add)
 
         @self.clear_episode.on_click
         def _(_) -> None:
-            sketch.edit(lambda: setattr(sketch.spec, "couplings",
-                                        [c for c in sketch.spec.couplings if not isinstance(c, Episode)]))
+            edit(lambda: setattr(editor.spec, "couplings",
+                                 [c for c in editor.spec.couplings if not isinstance(c, Episode)]))
 
         @self.apply.on_click
         def _(event: viser.GuiEvent) -> None:
             try:
                 data = json.loads(self.json.value)
-                parsed = SketchSpec.from_dict({**sketch.spec.to_dict(), "couplings": data}).couplings
+                parsed = SketchSpec.from_dict({**editor.spec.to_dict(), "couplings": data}).couplings
             except (json.JSONDecodeError, UserError) as exc:
-                app.notify(event.client, "Couplings not applied", str(exc))
+                ctx.notify(event.client, "Couplings not applied", str(exc))
                 return
-            sketch.edit(lambda: setattr(sketch.spec, "couplings", parsed))
+            edit(lambda: setattr(editor.spec, "couplings", parsed))
 
     def episode(self) -> Episode | None:
-        return next((c for c in self.sketch.spec.couplings if isinstance(c, Episode)), None)
-
-    def _name(self, label: str) -> str:
-        assert self.view is not None
-        return next((g.name for g in self.view.groups if g.label == label), self.view.groups[0].name)
+        return next((c for c in self.editor.spec.couplings if isinstance(c, Episode)), None)
 
     def reset(self, view: EnvView) -> None:
         """Controls for `view`'s feature groups (one start and one leg target per group)."""
         self.view = view
-        gui = self.app.server.gui
+        gui = self.ctx.server.gui
         labels = tuple(g.label for g in view.groups)
         for handle in (self.ring_group, self.ring_anchor):
             handle.options = labels
@@ -134,20 +135,14 @@ class CouplingsPanel:
 
     def sync(self) -> None:
         """Stroke choices and the JSON follow the sketch."""
-        spec = self.sketch.spec
+        spec = self.editor.spec
         for name, start in self.starts.items():
             ids = [s.id for s in spec.strokes
                    if s.group == name and s.id and not (isinstance(s, Region) and s.subtract)]
             others = [f"@{g}" for g in self.starts if g != name]
-            _options(start, (STAY, *ids))
-            _options(self.leg_to[name], (STAY, *ids, *others))
+            set_options(start, (STAY, *ids))
+            set_options(self.leg_to[name], (STAY, *ids, *others))
         text = json.dumps([dataclasses.asdict(c) for c in spec.couplings])
         if self.json.value != text:
             self.json.value = text
 
-
-def _options(dropdown: viser.GuiDropdownHandle, options: tuple[str, ...]) -> None:
-    if tuple(dropdown.options) != options:
-        current = dropdown.value
-        dropdown.options = options
-        dropdown.value = current if current in options else options[0]

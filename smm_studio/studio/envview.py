@@ -39,6 +39,10 @@ class EnvView:
     def group(self, name: str) -> FeatureGroup:
         return next(g for g in self.groups if g.name == name)
 
+    def group_name(self, label: str) -> str:
+        """The name of the group a dropdown shows as `label` (the first group's for an unknown label)."""
+        return next((g.name for g in self.groups if g.label == label), self.groups[0].name)
+
 
 def env_availability() -> dict[str, str | None]:
     """Env name -> None when it can be used here, else why not (a missing MuJoCo install, say)."""

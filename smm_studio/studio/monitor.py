@@ -6,24 +6,22 @@ from __future__ import annotations
 import threading
 import zlib
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import Callable
 
 import numpy as np
 import viser
 
 from smm_studio import UserError
 from smm_studio.runs import Run, RunSummary
+from smm_studio.studio.context import StudioContext
+from smm_studio.studio.controls import NONE, set_options
 from smm_studio.studio.envview import EnvView, env_view
 from smm_studio.studio.geometry import to_scene
 from smm_studio.studio.scene import add_segments
 
-if TYPE_CHECKING:
-    from smm_studio.studio.app import StudioApp
-
 POLL_S = 0.1  # snapshot checks are one stat() per shown run: cheap enough for 10 Hz overlays
 LIST_EVERY = 10  # the run list (each run's last metrics row) and the focused run's curves at 1 Hz
 MAX_ROLLOUTS = 8
-NONE = "(none)"
 # Distinct from the target (red) and the sketch preview (orange), and dark enough for light geometry.
 PALETTE = ((31, 119, 180), (44, 160, 44), (148, 103, 189), (23, 190, 207), (227, 119, 194), (140, 86, 75),
            (0, 90, 90), (40, 40, 160))
@@ -54,9 +52,15 @@ class _Overlay:
 
 
 class MonitorPanel:
-    def __init__(self, app: "StudioApp"):
-        self.app = app
-        self.server = app.server
+    """Follows the run store. `on_list(summaries)` hears each read of the run list; `on_shown(run_id, on)` hears a
+    run's overlay go on or off (the run list ticks its checkbox)."""
+
+    def __init__(self, ctx: StudioContext, on_list: Callable[[list[RunSummary]], None],
+                 on_shown: Callable[[str, bool], None]):
+        self.ctx = ctx
+        self.server = ctx.server
+        self.on_list = on_list
+        self.on_shown = on_shown
         self.shown: set[str] = set()
         self.overlays: dict[str, _Overlay] = {}
         self.overlay_updates = 0  # point-cloud updates sent (benchmarks and tests read it)
@@ -102,7 +106,7 @@ class MonitorPanel:
             self._thread.join(timeout=5)
 
     def set_shown(self, run_id: str, on: bool) -> None:
-        with self.app.lock:
+        with self.ctx.lock:
             if on:
                 self.shown.add(run_id)
             else:
@@ -110,9 +114,7 @@ class MonitorPanel:
                 overlay = self.overlays.pop(run_id, None)
                 if overlay is not None and overlay.root is not None:
                     overlay.root.remove()  # cascades to its clouds and rollouts
-            row = self.app.runs.rows.get(run_id)
-            if row is not None and row.show.value != on:
-                row.show.value = on
+            self.on_shown(run_id, on)
 
     def focus(self, run_id: str) -> None:
         options = tuple(self.focus_run.options)
@@ -135,13 +137,10 @@ class MonitorPanel:
     def poll(self, full: bool = True) -> None:
         """One pass: overlays of shown runs; with `full`, also the run list, curves, frame and table."""
         if full:
-            self.summaries = self.app.store.summaries()
-            self.app.runs.sync(self.summaries)
-            ids = tuple(s.run_id for s in self.summaries)
-            if ids and tuple(self.focus_run.options) != ids:
-                current = self.focus_run.value
-                self.focus_run.options = ids
-                self.focus_run.value = current if current in ids else ids[-1]
+            self.summaries = self.ctx.store.summaries()
+            self.on_list(self.summaries)
+            ids = [s.run_id for s in self.summaries]
+            set_options(self.focus_run, ids, fallback=ids[-1] if ids else None)
             self._update_curves()
             self._update_table()
         for run_id in sorted(self.shown):
@@ -149,7 +148,7 @@ class MonitorPanel:
         self._update_frame()
 
     def _update_overlay(self, run_id: str) -> None:
-        run = self.app.store.run(run_id)
+        run = self.ctx.store.run(run_id)
         try:
             stamp = (run.marginals_dir / "latest.npz").stat().st_mtime_ns
         except OSError:
@@ -162,7 +161,7 @@ class MonitorPanel:
                 print(f"studio monitor: cannot show {run_id}: {exc}")
                 self.shown.discard(run_id)
                 return
-        on_scene = self.app.view is not None and overlay.view.name == self.app.view.name
+        on_scene = self.ctx.view is not None and overlay.view.name == self.ctx.view.name
         if overlay.root is not None and overlay.root.visible != on_scene:
             overlay.root.visible = on_scene  # a run of another env waits until its env is on the scene
         if overlay.stamp == stamp:
@@ -202,7 +201,7 @@ class MonitorPanel:
 
     def _focused(self) -> Run | None:
         value = self.focus_run.value
-        return None if value == NONE else self.app.store.run(value)
+        return None if value == NONE else self.ctx.store.run(value)
 
     def _update_curves(self) -> None:
         run = self._focused()

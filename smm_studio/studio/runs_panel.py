@@ -4,21 +4,19 @@ list of every run in the run store with its state, progress and ETA."""
 from __future__ import annotations
 
 import subprocess
-from typing import TYPE_CHECKING
+from typing import Callable, Collection
 
 import numpy as np
 import torch
 import viser
 
 from smm_studio import UserError
-from smm_studio.envs import vector_env_class
+from smm_studio.envs import renders_frames
 from smm_studio.fmax.config import PRESETS, preset_config
 from smm_studio.fmax.divergences import DIVERGENCES, get_divergence
 from smm_studio.runs import Run, RunSummary
 from smm_studio.runs.launch import create_run, start_training, stop_training
-
-if TYPE_CHECKING:
-    from smm_studio.studio.app import StudioApp
+from smm_studio.studio.context import StudioContext
 
 LOGITS = np.linspace(-4.0, 4.0, 161)
 RESUMABLE = ("stopped", "interrupted", "failed")
@@ -29,11 +27,6 @@ def reward_curve(divergence: str) -> np.ndarray:
     with torch.no_grad():
         r = get_divergence(divergence).reward(torch.as_tensor(LOGITS)).numpy()
     return np.clip(r, -10.0, 10.0)
-
-
-def renders_frames(env: str) -> bool:
-    """MuJoCo envs have a camera: their runs write a frame per evaluation for the monitor."""
-    return getattr(vector_env_class(env), "camera", None) is not None
 
 
 def format_eta(seconds: float | None) -> str:
@@ -47,7 +40,7 @@ class RunRow:
     """One run in the list: state line, progress bar, overlay toggle, stop and resume."""
 
     def __init__(self, panel: "RunsPanel", summary: RunSummary):
-        gui = panel.app.server.gui
+        gui = panel.ctx.server.gui
         self.run_id = summary.run_id
         with panel.list_folder:
             self.folder = gui.add_folder(summary.run_id, expand_by_default=False)
@@ -60,7 +53,7 @@ class RunRow:
 
         @self.show.on_update
         def _(_) -> None:
-            panel.app.monitor.set_shown(self.run_id, self.show.value)
+            panel.show_run(self.run_id, self.show.value)
 
         @self.stop.on_click
         def _(event: viser.GuiEvent) -> None:
@@ -86,11 +79,17 @@ class RunRow:
 
 
 class RunsPanel:
-    def __init__(self, app: "StudioApp"):
-        self.app = app
+    """The run launcher and the run list. `show_run(run_id, on)` puts a run's overlay on the scene or takes it off;
+    `focus_run(run_id)` makes it the monitor's focused run."""
+
+    def __init__(self, ctx: StudioContext, show_run: Callable[[str, bool], None],
+                 focus_run: Callable[[str], None]):
+        self.ctx = ctx
+        self.show_run = show_run
+        self.focus_run = focus_run
         self.rows: dict[str, RunRow] = {}
         self.processes: dict[str, subprocess.Popen] = {}
-        gui = app.server.gui
+        gui = ctx.server.gui
         self.divergence = gui.add_dropdown("Divergence", tuple(DIVERGENCES), initial_value="rkl")
         self.divergence_label = gui.add_markdown("")
         self.reward_plot = gui.add_uplot(
@@ -124,10 +123,10 @@ class RunsPanel:
     # --- actions ----------------------------------------------------------------------------------------------
 
     def start(self, client: viser.ClientHandle | None) -> Run | None:
-        app = self.app
-        target = app.target
+        ctx = self.ctx
+        target = ctx.target
         if target is None:
-            app.notify(client, "No target", "load or draw a target first")
+            ctx.notify(client, "No target", "load or draw a target first")
             return None
         minutes = float(self.minutes.value) or None
         env_steps = int(self.env_steps.value) or None
@@ -138,31 +137,31 @@ class RunsPanel:
                                    render_frames=renders_frames(target.env))
             config.validate()
         except UserError as exc:
-            app.notify(client, "Run not started", str(exc))
+            ctx.notify(client, "Run not started", str(exc))
             return None
         if minutes is None and env_steps is None:
-            app.notify(client, "Run not started", "give the run a budget in minutes or env steps")
+            ctx.notify(client, "Run not started", "give the run a budget in minutes or env steps")
             return None
-        run = create_run(app.store, config.to_json(), target)
+        run = create_run(ctx.store, config.to_json(), target)
         self.processes[run.run_id] = start_training(run)
-        app.notify(client, "Run started", run.run_id, error=False)
-        app.monitor.set_shown(run.run_id, True)
-        app.monitor.focus(run.run_id)
-        self.sync(app.store.summaries())
+        ctx.notify(client, "Run started", run.run_id, error=False)
+        self.show_run(run.run_id, True)
+        self.focus_run(run.run_id)
+        self.sync(ctx.store.summaries(), shown={run.run_id})
         return run
 
     def stop(self, client: viser.ClientHandle | None, run_id: str) -> None:
-        if not stop_training(self.app.store.run(run_id)):
-            self.app.notify(client, "Not running", f"{run_id} has no live trainer process")
+        if not stop_training(self.ctx.store.run(run_id)):
+            self.ctx.notify(client, "Not running", f"{run_id} has no live trainer process")
 
     def resume(self, client: viser.ClientHandle | None, run_id: str) -> None:
-        run = self.app.store.run(run_id)
+        run = self.ctx.store.run(run_id)
         state = run.status().get("state")
         if state not in RESUMABLE:
-            self.app.notify(client, "Cannot resume", f"{run_id} is {state}; only {', '.join(RESUMABLE)} runs resume")
+            self.ctx.notify(client, "Cannot resume", f"{run_id} is {state}; only {', '.join(RESUMABLE)} runs resume")
             return
         self.processes[run_id] = start_training(run, resume=True)
-        self.app.monitor.set_shown(run_id, True)
+        self.show_run(run_id, True)
 
     def terminate_all(self, timeout: float = 30.0) -> None:
         """Stop every trainer this studio started and wait for each (tests and benchmarks: in normal use runs
@@ -179,14 +178,20 @@ class RunsPanel:
 
     # --- list -------------------------------------------------------------------------------------------------
 
-    def sync(self, summaries: list[RunSummary]) -> None:
-        """Add rows for new runs (also ones started elsewhere) and update every row; called by the monitor."""
-        with self.app.lock:
+    def mark_shown(self, run_id: str, on: bool) -> None:
+        """Tick or untick a run's overlay checkbox (when the monitor shows or hides it)."""
+        row = self.rows.get(run_id)
+        if row is not None and row.show.value != on:
+            row.show.value = on
+
+    def sync(self, summaries: list[RunSummary], shown: Collection[str] = ()) -> None:
+        """Add rows for new runs (also ones started elsewhere; ticked when in `shown`) and update every row."""
+        with self.ctx.lock:
             for s in summaries:
                 row = self.rows.get(s.run_id)
                 if row is None:
                     row = self.rows[s.run_id] = RunRow(self, s)
-                    row.show.value = s.run_id in self.app.monitor.shown
+                    row.show.value = s.run_id in shown
                 row.update(s)
             self.empty.visible = not self.rows
             for process in self.processes.values():

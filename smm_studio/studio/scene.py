@@ -4,17 +4,15 @@ from __future__ import annotations
 
 import asyncio
 import concurrent.futures
-from typing import TYPE_CHECKING, Callable
+from typing import Callable
 
 import numpy as np
 import trimesh
 import viser
 
+from smm_studio.studio.context import StudioContext
 from smm_studio.studio.envview import EnvView
 from smm_studio.studio.geometry import box_edges, group_bounds, ray_plane, segment_prisms
-
-if TYPE_CHECKING:
-    from smm_studio.studio.app import StudioApp
 
 PLANES = {"horizontal (z)": 2, "x = const": 0, "y = const": 1}
 LANDS_ON = ("plane", "surfaces", "nearest")
@@ -22,9 +20,10 @@ PLANE_LINES = 11  # grid lines each way
 
 
 class ScenePanel:
-    def __init__(self, app: "StudioApp"):
-        self.app = app
-        self.server = app.server
+    """The env on the scene and the drawing plane; each click that lands goes to every `click_listeners` entry."""
+
+    def __init__(self, ctx: StudioContext):
+        self.server = ctx.server
         self.view: EnvView | None = None
         self._env_root: viser.FrameHandle | None = None
         self.click_listeners: list[Callable[[viser.ClientHandle | None, np.ndarray, np.ndarray, np.ndarray], None]] = []

@@ -2,26 +2,28 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
+import numpy as np
 import viser
 
 from smm_studio import UserError
 from smm_studio.runs import safe_name
 from smm_studio.sketch import SketchSpec
+from smm_studio.studio.context import StudioContext
+from smm_studio.studio.controls import NONE, set_options
+from smm_studio.studio.geometry import to_scene
 from smm_studio.targets import MAX_FILE_BYTES, Target, load_target_file, make_scripted, scripted_targets, \
     target_from_bytes
 
-if TYPE_CHECKING:
-    from smm_studio.studio.app import StudioApp
-
-NONE = "(none)"
+TARGET_COLOR = (214, 39, 40)
 
 
 class TargetsPanel:
-    def __init__(self, app: "StudioApp"):
-        self.app = app
-        gui = app.server.gui
+    """The target panel, and the current target's cloud on the scene (`/target/<group>`)."""
+
+    def __init__(self, ctx: StudioContext):
+        self.ctx = ctx
+        self._root: viser.FrameHandle | None = None
+        gui = ctx.server.gui
         self.info = gui.add_markdown("No target yet.")
         self.show = gui.add_checkbox("Show target", True)
         with gui.add_folder("Scripted"):
@@ -38,11 +40,11 @@ class TargetsPanel:
         self._wire()
 
     def _wire(self) -> None:
-        app = self.app
+        ctx = self.ctx
 
         @self.show.on_update
         def _(_) -> None:
-            app.draw_target()
+            self.draw()
 
         @self.load_scripted.on_click
         def _(event: viser.GuiEvent) -> None:
@@ -51,21 +53,21 @@ class TargetsPanel:
             try:
                 target = make_scripted(self.scripted.value)
             except UserError as exc:
-                app.notify(event.client, "Cannot load the scripted target", str(exc))
+                ctx.notify(event.client, "Cannot load the scripted target", str(exc))
                 return
-            app.set_target(target)
+            ctx.set_target(target, None)
 
         @self.open_saved.on_click
         def _(event: viser.GuiEvent) -> None:
             if self.saved.value == NONE:
                 return
             try:
-                target = load_target_file(app.targets_dir / f"{safe_name(self.saved.value, 'target name')}.npz")
+                target = load_target_file(ctx.targets_dir / f"{safe_name(self.saved.value, 'target name')}.npz")
                 spec = SketchSpec.from_json(target.sketch) if target.sketch else None
             except UserError as exc:
-                app.notify(event.client, "Cannot open the target", str(exc))
+                ctx.notify(event.client, "Cannot open the target", str(exc))
                 return
-            app.set_target(target, spec)
+            ctx.set_target(target, spec)
 
         @self.save.on_click
         def _(event: viser.GuiEvent) -> None:
@@ -73,11 +75,11 @@ class TargetsPanel:
 
         @self.download.on_click
         def _(event: viser.GuiEvent) -> None:
-            if app.target is None:
-                app.notify(event.client, "Nothing to download", "load, draw or upload a target first")
+            if ctx.target is None:
+                ctx.notify(event.client, "Nothing to download", "load, draw or upload a target first")
                 return
             if event.client is not None:
-                event.client.send_file_download(f"{app.target.name}.npz", app.target.to_bytes())
+                event.client.send_file_download(f"{ctx.target.name}.npz", ctx.target.to_bytes())
 
         @self.upload.on_upload
         def _(event: viser.GuiEvent) -> None:
@@ -85,49 +87,62 @@ class TargetsPanel:
             self.upload_bytes(event.client, file.name, file.content)
 
     def save_current(self, client: viser.ClientHandle | None, name: str) -> None:
-        app = self.app
-        if app.target is None:
-            app.notify(client, "Nothing to save", "load, draw or upload a target first")
+        ctx = self.ctx
+        if ctx.target is None:
+            ctx.notify(client, "Nothing to save", "load, draw or upload a target first")
             return
         try:
             name = safe_name(name.strip(), "target name")
         except UserError as exc:
-            app.notify(client, "Target not saved", str(exc))
+            ctx.notify(client, "Target not saved", str(exc))
             return
-        t = app.target
+        t = ctx.target
         named = Target(t.samples, t.feature_names, t.env, t.horizon, name=name, sketch=t.sketch)
-        named.save(app.targets_dir / f"{name}.npz")
-        app.target = named
-        app.notify(client, "Target saved", f"{app.targets_dir / (name + '.npz')}", error=False)
+        named.save(ctx.targets_dir / f"{name}.npz")
+        ctx.target = named
+        ctx.notify(client, "Target saved", f"{ctx.targets_dir / (name + '.npz')}", error=False)
         self.refresh()
 
     def upload_bytes(self, client: viser.ClientHandle | None, filename: str, data: bytes) -> None:
-        app = self.app
+        ctx = self.ctx
         stem = filename.rsplit("/", 1)[-1].removesuffix(".npz") or "upload"
         if len(data) > MAX_FILE_BYTES:
-            app.notify(client, "Upload refused",
+            ctx.notify(client, "Upload refused",
                        f"{filename!r} is {len(data) / 2**20:.1f} MiB; the limit is {MAX_FILE_BYTES // 2**20} MiB")
             return
         try:
             target = target_from_bytes(data, name=stem)
             spec = SketchSpec.from_json(target.sketch) if target.sketch else None
         except UserError as exc:
-            app.notify(client, "Upload refused", str(exc))
+            ctx.notify(client, "Upload refused", str(exc))
             return
-        app.set_target(target, spec)
+        ctx.set_target(target, spec)
 
     def refresh(self) -> None:
         """Options for the current env; the description of the current target."""
-        app = self.app
-        names = [n for n, info in scripted_targets().items() if app.view and info["env"] == app.view.name]
-        saved = sorted(p.stem for p in app.targets_dir.glob("*.npz")) if app.targets_dir.is_dir() else []
-        for dropdown, options in ((self.scripted, names), (self.saved, saved)):
-            current = dropdown.value
-            dropdown.options = tuple(options) or (NONE,)
-            dropdown.value = current if current in options else dropdown.options[0]
-        t = app.target
+        ctx = self.ctx
+        names = [n for n, info in scripted_targets().items() if ctx.view and info["env"] == ctx.view.name]
+        saved = sorted(p.stem for p in ctx.targets_dir.glob("*.npz")) if ctx.targets_dir.is_dir() else []
+        set_options(self.scripted, names)
+        set_options(self.saved, saved)
+        t = ctx.target
         if t is None:
             self.info.content = "No target yet."
         else:
             drawn = " · drawn (editable sketch)" if t.sketch else ""
             self.info.content = f"**{t.name}** · {t.env} · {len(t.samples)} samples · horizon {t.horizon}{drawn}"
+
+    def draw(self) -> None:
+        """The current target's samples as one red cloud per feature group (replacing the last target's)."""
+        ctx = self.ctx
+        if ctx.view is None or ctx.target is None:
+            return
+        scene = ctx.server.scene
+        with ctx.server.atomic():
+            if self._root is not None:
+                self._root.remove()  # the last target's clouds, possibly of another env's groups
+            self._root = scene.add_frame("/target", show_axes=False)
+            for g in ctx.view.groups:
+                points = to_scene(ctx.target.samples, g, ctx.view.heights.get(g.name, 0.0))
+                scene.add_point_cloud(f"/target/{g.label}", points, np.array(TARGET_COLOR, np.uint8),
+                                      point_size=ctx.view.point_size, precision="float32", visible=self.show.value)

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from smm_studio import UserError
 
 MATMUL_PRECISIONS = ("auto", "float32", "bfloat16")
+METHODS = ("fmax", "firl")
 
 
 @dataclass
@@ -20,6 +21,9 @@ class TrainConfig:
     """Scripted target name or the file it came from (the run keeps its own copy as target.npz)."""
     divergence: str = "rkl"
     """Divergence id (see smm_studio.fmax.divergences)."""
+    method: str = "fmax"
+    """"fmax": SAC's reward is the divergence's function of the discriminator logit (the paper). "firl": SAC's
+    reward is a learned network moved by f-IRL's gradient of the same divergence (smm_studio.fmax.firl)."""
     horizon: int = 120
     """Episode length; set from the target."""
     seed: int = 0
@@ -57,6 +61,11 @@ class TrainConfig:
     the logit tracks the current policy's marginal even when SAC replays older data."""
     initial_disc_updates: int = 200
     """Discriminator-only updates before the first SAC update."""
+    # f-IRL's reward network (method="firl")
+    reward_hidden: tuple[int, ...] = (64, 64)
+    reward_lr: float = 1e-3
+    reward_updates_per_iter: int = 2
+    """Reward-network steps per training phase, each on the newest complete episode of every env."""
     # SAC
     sac_updates_per_iter: int = 60
     sac_batch: int = 256
@@ -115,10 +124,12 @@ class TrainConfig:
             if getattr(self, name) < 1:
                 raise UserError(f"{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
         for name in ("warmup_steps", "disc_updates_per_iter", "sac_updates_per_iter", "initial_disc_updates",
-                     "disc_blocks"):
+                     "disc_blocks", "reward_updates_per_iter"):
             if getattr(self, name) < 0:
                 raise UserError(f"{name.replace('_', '-')} must be >= 0, got {getattr(self, name)}")
-        for name in ("lr", "disc_lr", "reward_scale", "metric_radius", "checkpoint_every_s"):
+        if self.method not in METHODS:
+            raise UserError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
+        for name in ("lr", "disc_lr", "reward_lr", "reward_scale", "metric_radius", "checkpoint_every_s"):
             if not getattr(self, name) > 0:
                 raise UserError(f"{name.replace('_', '-')} must be > 0, got {getattr(self, name)}")
         if self.minutes is not None and not self.minutes > 0:
@@ -156,8 +167,9 @@ class TrainConfig:
         data.setdefault("grad_pen_batch", None)  # configs written before the field penalised every interpolate
         if "reward_logit_max" not in data and data.get("divergence") == "fkl":
             data["divergence"] = "fairl"  # before the field existed, fkl meant FAIRL's reward: resume as trained
-        if "hidden" in data:
-            data["hidden"] = tuple(data["hidden"])
+        for name in ("hidden", "reward_hidden"):
+            if name in data:
+                data[name] = tuple(data[name])
         return cls(**data)
 
 

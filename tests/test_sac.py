@@ -1,5 +1,6 @@
-"""SAC, discriminator and replay-buffer units: the hand-written SAC update against autograd, the tanh-Gaussian
-density, the twin critic, the target update, the direct Adam step, the folded reward pass, the ring buffer."""
+"""SAC, discriminator and replay-buffer units: the hand-written SAC update (sac_fast) against the autograd reference
+(sac), the tanh-Gaussian density, the twin critic, the target update, the direct Adam step, the folded reward pass,
+the ring buffer."""
 
 import math
 
@@ -9,7 +10,8 @@ import torch.nn.functional as F
 
 from smm_studio.fmax.buffer import ReplayBuffer
 from smm_studio.fmax.discriminator import Discriminator, DiscriminatorTrainer
-from smm_studio.fmax.sac import SAC, Policy, TwinQ, _adam, _adam_step
+from smm_studio.fmax.sac import SAC, Policy, TwinQ
+from smm_studio.fmax.sac_fast import FastSAC, adam_step, make_adam_state
 
 SETTINGS = [((64, 64, 64, 64), 3, 2), ((32, 32), 18, 7)]
 
@@ -20,35 +22,6 @@ def float64():
     torch.set_default_dtype(torch.float64)
     yield
     torch.set_default_dtype(previous)
-
-
-def autograd_update(sac: SAC, obs, action, reward, next_obs) -> dict:
-    """The textbook SAC step with autograd and optimizer.step(): what SAC.update must equal."""
-    alpha = sac.log_alpha.detach().exp()
-    with torch.no_grad():
-        next_action, next_log_prob = sac.policy.sample(next_obs)
-        next_q = sac.q_target(next_obs, next_action).min(0).values - alpha * next_log_prob
-        q_backup = reward + sac.gamma * next_q
-    q_loss = (sac.q(obs, action) - q_backup).pow(2).mean(1).sum()
-    sac.q_optim.zero_grad(set_to_none=True)
-    q_loss.backward()
-    sac.q_optim.step()
-    sac.q.requires_grad_(False)
-    new_action, log_prob = sac.policy.sample(obs)
-    policy_loss = (alpha * log_prob - sac.q(obs, new_action).min(0).values).mean()
-    sac.policy_optim.zero_grad(set_to_none=True)
-    policy_loss.backward()
-    sac.policy_optim.step()
-    sac.q.requires_grad_(True)
-    if sac.alpha_optim is not None:
-        alpha_loss = -(sac.log_alpha * (log_prob.detach() + sac.target_entropy)).mean()
-        sac.alpha_optim.zero_grad(set_to_none=True)
-        alpha_loss.backward()
-        sac.alpha_optim.step()
-    with torch.no_grad():
-        for t, p in zip(sac.q_target.parameters(), sac.q.parameters()):
-            t.lerp_(p, sac.tau)
-    return {"q_loss": q_loss.detach(), "policy_loss": policy_loss.detach(), "entropy": -log_prob.detach().mean()}
 
 
 def assert_same_sac_state(a: SAC, b: SAC, rtol: float, atol: float, moment_atol: float) -> None:
@@ -62,17 +35,18 @@ def assert_same_sac_state(a: SAC, b: SAC, rtol: float, atol: float, moment_atol:
                 torch.testing.assert_close(optim.state[p][key], other.state[q][key], rtol=rtol, atol=moment_atol)
 
 
-def make_sac(hidden, obs_dim, act_dim, auto_temperature=False, seed=0) -> SAC:
+def make_sac(hidden, obs_dim, act_dim, auto_temperature=False, seed=0, kind=FastSAC) -> SAC:
     torch.manual_seed(seed)
-    return SAC(obs_dim, act_dim, hidden, lr=1e-3, gamma=0.99, tau=0.05, temperature=0.2,
-               auto_temperature=auto_temperature, target_entropy=-float(act_dim))
+    return kind(obs_dim, act_dim, hidden, lr=1e-3, gamma=0.99, tau=0.05, temperature=0.2,
+                auto_temperature=auto_temperature, target_entropy=-float(act_dim))
 
 
 @pytest.mark.parametrize("auto_temperature", [False, True])
 @pytest.mark.parametrize("hidden,obs_dim,act_dim", SETTINGS)
-def test_update_equals_autograd_sac(float64, hidden, obs_dim, act_dim, auto_temperature):
+def test_hand_written_update_equals_the_autograd_reference(float64, hidden, obs_dim, act_dim, auto_temperature):
     ours = make_sac(hidden, obs_dim, act_dim, auto_temperature)
-    reference = make_sac(hidden, obs_dim, act_dim, auto_temperature)
+    assert not ours.use_kernels  # float64: the hand-written torch passes
+    reference = make_sac(hidden, obs_dim, act_dim, auto_temperature, kind=SAC)
     reference.load_state_dict(ours.state_dict())
     data = torch.Generator().manual_seed(1)
     for step in range(6):
@@ -82,7 +56,7 @@ def test_update_equals_autograd_sac(float64, hidden, obs_dim, act_dim, auto_temp
         torch.manual_seed(100 + step)  # the same noise for both (ours draws next_obs's rows first, as they do)
         got = ours.update(obs, action, reward, next_obs)
         torch.manual_seed(100 + step)
-        want = autograd_update(reference, obs, action, reward, next_obs)
+        want = reference.update(obs, action, reward, next_obs)
         for key in want:
             torch.testing.assert_close(got[key], want[key], rtol=1e-9, atol=1e-12)
     # Same optimiser state too, so checkpoints written by either load into the other.
@@ -103,13 +77,14 @@ def test_adam_step_equals_optimizer_step_after_a_checkpoint_round_trip():
     torch.manual_seed(0)
     params = [torch.nn.Parameter(torch.randn(5, 3)), torch.nn.Parameter(torch.randn(3))]
     twins = [torch.nn.Parameter(p.detach().clone()) for p in params]
-    ours = _adam(params, lr=1e-2)  # its state made at once, as step() would at the first step
+    ours = torch.optim.Adam(params, lr=1e-2, fused=True)
+    make_adam_state(ours)  # at once, as step() would at the first step
     reference = torch.optim.Adam(twins, lr=1e-2, fused=True)
     for step in range(5):
         grads = [torch.randn_like(p) for p in params]
         if step == 2:  # a reload replaces the state tensors: the direct step must pick the new ones up
             ours.load_state_dict(ours.state_dict())
-        _adam_step(ours, grads)
+        adam_step(ours, grads)
         for p, g in zip(twins, grads):
             p.grad = g.clone()
         reference.step()
@@ -249,7 +224,7 @@ def test_buffer_ring_wraps_and_recent_samples_only_the_newest():
 @pytest.mark.parametrize("hidden,wide_layers", [((64, 64), []), ((256, 256), [1]), ((128, 256, 64), [1]),
                                                 ((128, 128, 128), [1, 2])])
 def test_bfloat16_runs_only_wide_hidden_to_hidden_layers(hidden, wide_layers):
-    sac = SAC(18, 7, hidden, 1e-3, 0.9, 0.01, 1.0, False, -7.0, wide_dtype=torch.bfloat16)
+    sac = FastSAC(18, 7, hidden, 1e-3, 0.9, 0.01, 1.0, False, -7.0, wide_dtype=torch.bfloat16)
     assert [i for i, d in enumerate(sac._layer_dtypes) if d is torch.bfloat16] == wide_layers
     assert sac._layer_dtypes.count(None) == len(hidden) + 1 - len(wide_layers)
 
@@ -264,8 +239,8 @@ def test_bfloat16_wide_layers_give_float32_gradients_close_to_float32_ones():
     rows whose pre-activation is near zero, which moves single entries by a row's gradient; far below minibatch
     noise."""
     full = make_sac((128, 128), 18, 7)
-    mixed = SAC(18, 7, (128, 128), lr=1e-3, gamma=0.99, tau=0.05, temperature=0.2, auto_temperature=False,
-                target_entropy=-7.0, wide_dtype=torch.bfloat16)
+    mixed = FastSAC(18, 7, (128, 128), lr=1e-3, gamma=0.99, tau=0.05, temperature=0.2, auto_temperature=False,
+                    target_entropy=-7.0, wide_dtype=torch.bfloat16)
     mixed.load_state_dict(full.state_dict())
     data = torch.Generator().manual_seed(1)
     obs, next_obs = torch.randn(256, 18, generator=data), torch.randn(256, 18, generator=data)

@@ -1,5 +1,6 @@
-"""The C++ SAC update (smm_studio/fmax/sac_kernels.cpp) against the torch one, and the fallback when it cannot be
-built. The torch update is itself checked against autograd SAC in tests/test_sac.py."""
+"""The C++ SAC update (smm_studio/fmax/sac_kernels.cpp) against the hand-written torch one and the autograd
+reference, and the fallback when it cannot be built. The torch update is checked against the reference in float64 in
+tests/test_sac.py."""
 
 import copy
 import os
@@ -10,6 +11,7 @@ import torch.utils.cpp_extension
 
 from smm_studio.fmax import kernels
 from smm_studio.fmax.sac import SAC
+from smm_studio.fmax.sac_fast import FastSAC
 from test_sac import assert_same_sac_state  # tests/ is on sys.path under pytest
 
 if os.environ.get("SMM_STUDIO_KERNELS") == "0":
@@ -19,7 +21,7 @@ if os.environ.get("SMM_STUDIO_KERNELS") == "0":
 def test_kernels_build_and_load():
     # Not a skip: where a compiler is available (CI installs one) a broken build must fail loudly here.
     assert kernels.kernels_available()
-    assert SAC(3, 2, (8,), 1e-3, 0.99, 0.01, 0.1, False, -2.0).use_kernels
+    assert FastSAC(3, 2, (8,), 1e-3, 0.99, 0.01, 0.1, False, -2.0).use_kernels
 
 
 def minibatch(generator, n, obs_dim, act_dim):
@@ -29,14 +31,14 @@ def minibatch(generator, n, obs_dim, act_dim):
 
 def run_both(hidden, obs_dim, act_dim, auto_temperature, wide_dtype, steps=6, resume_at=None):
     torch.manual_seed(0)
-    fast = SAC(obs_dim, act_dim, hidden, 1e-3, 0.99, 0.05, 0.2, auto_temperature, -float(act_dim), wide_dtype)
+    fast = FastSAC(obs_dim, act_dim, hidden, 1e-3, 0.99, 0.05, 0.2, auto_temperature, -float(act_dim), wide_dtype)
     slow = copy.deepcopy(fast)
     slow.use_kernels = False
     data = torch.Generator().manual_seed(1)
     for step in range(steps):
         if step == resume_at:  # a checkpoint load replaces the optimiser state tensors: the kernel must follow
-            resumed = SAC(obs_dim, act_dim, hidden, 1e-3, 0.99, 0.05, 0.2, auto_temperature, -float(act_dim),
-                          wide_dtype)
+            resumed = FastSAC(obs_dim, act_dim, hidden, 1e-3, 0.99, 0.05, 0.2, auto_temperature, -float(act_dim),
+                              wide_dtype)
             resumed.load_state_dict(fast.state_dict())
             for name, optim in resumed.optimizers().items():
                 optim.load_state_dict(fast.optimizers()[name].state_dict())
@@ -62,6 +64,25 @@ def test_kernel_update_equals_torch_update_in_float32(hidden, obs_dim, act_dim, 
     assert_same_sac_state(fast, slow, rtol=1e-4, atol=1e-6, moment_atol=1e-7)
 
 
+@pytest.mark.parametrize("auto_temperature", [False, True])
+def test_kernel_update_equals_the_autograd_reference_in_float32(auto_temperature):
+    torch.manual_seed(0)
+    fast = FastSAC(3, 2, (64, 64, 64, 64), 1e-3, 0.99, 0.05, 0.2, auto_temperature, -2.0)
+    assert fast.use_kernels
+    reference = SAC(3, 2, (64, 64, 64, 64), 1e-3, 0.99, 0.05, 0.2, auto_temperature, -2.0)
+    reference.load_state_dict(fast.state_dict())
+    data = torch.Generator().manual_seed(1)
+    for step in range(6):
+        batch = minibatch(data, 256, 3, 2)
+        torch.manual_seed(100 + step)  # the same noise: both draw next_obs's rows first
+        got = fast.update(*batch)
+        torch.manual_seed(100 + step)
+        want = reference.update(*batch)
+        for key in want:
+            torch.testing.assert_close(got[key], want[key], rtol=1e-5, atol=1e-6)
+    assert_same_sac_state(fast, reference, rtol=1e-4, atol=1e-6, moment_atol=1e-7)
+
+
 def test_kernel_update_with_bfloat16_wide_layers_tracks_the_torch_update():
     # bfloat16 products round differently in the two (the kernel adds biases in float32), so compare loosely; a
     # wrong or missing gradient term would be off by far more.
@@ -77,7 +98,7 @@ def test_float64_networks_run_the_torch_update():
     previous = torch.get_default_dtype()
     torch.set_default_dtype(torch.float64)
     try:
-        sac = SAC(3, 2, (8,), 1e-3, 0.99, 0.01, 0.1, False, -2.0)
+        sac = FastSAC(3, 2, (8,), 1e-3, 0.99, 0.01, 0.1, False, -2.0)
     finally:
         torch.set_default_dtype(previous)
     assert not sac.use_kernels

@@ -1,88 +1,32 @@
-"""Soft actor-critic: a tanh-Gaussian policy and a twin-Q critic evaluated as one batched module.
+"""Soft actor-critic (Haarnoja et al. 2018), the reference: a tanh-Gaussian policy, a twin-Q critic evaluated as one
+batched module, and `SAC.update`, the textbook update with autograd, top to bottom.
 
-The two critics share one set of stacked weights ([2, in, out]) so each layer is one batched matmul, and `SAC.update`
-writes its forward and backward passes out by hand (no autograd graph) and calls the fused Adam kernel directly: at
-the small widths of these tasks an update is bound by per-operation overhead as much as by arithmetic, so the op
-count is what makes it fast (benchmarks/sac_throughput.py). Where a C++ compiler is available the same update runs as
-one C++ call (sac_kernels.cpp, built by kernels.py; 1.35-1.7x faster again); the torch code below is the reference it
-is tested against and the fallback. Temperature is fixed (the paper scales rewards instead) or tuned automatically.
-
-Mixed precision: with `wide_dtype=torch.bfloat16` the hidden-to-hidden matmuls of layers at least `WIDE` units wide
-run in bfloat16 (on CPUs with AMX tiles these are ~2x faster at width 128 and ~5x at 256); weights, gradients,
-optimiser state, first and last layers and all elementwise arithmetic stay float32, so Q-values and log-probs keep
-full precision.
+Temperature is fixed (the paper scales rewards instead) or tuned automatically. There are no terminal states (time
+limits only, and time is in the observation), so the critic always bootstraps. The trainer runs
+`sac_fast.FastSAC`, which computes this same update with hand-written passes (one C++ call where it is built);
+tests/test_sac.py and tests/test_sac_kernels.py check the three against each other.
 """
 
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
 
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from smm_studio.fmax.kernels import kernels_available
-
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
-WIDE = 128  # narrower bfloat16 matmuls are no faster than float32 here (benchmarks/sac_throughput.py)
 
 
-def wide_dtype(matmul_precision: str) -> torch.dtype | None:
-    """The dtype of wide hidden matmuls for a `TrainConfig.matmul_precision`; None: the parameters' own dtype.
+def tanh_gaussian_log_prob(pre_tanh: torch.Tensor, noise: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
+    """log-density of the action tanh(pre_tanh), pre_tanh = mean + exp(log_std) * noise, summed over its last axis.
 
-    "auto" is bfloat16 only where the CPU multiplies it in AMX tiles: elsewhere bfloat16 matmuls are emulated and
-    slower than float32.
-    """
-    if matmul_precision == "bfloat16" or (matmul_precision == "auto" and torch.cpu._is_amx_tile_supported()):
-        return torch.bfloat16
-    return None
-
-
-_relu_backward = torch.ops.aten.threshold_backward  # grad where the ReLU's output > 0, else 0 (one call)
-
-
-def _adam(params, lr: float) -> torch.optim.Adam:
-    """Fused Adam (the whole step in one kernel call per parameter group) with its state made now, as its first
-    `step()` would make it: the direct kernel calls below need it from the first update."""
-    optim = torch.optim.Adam(params, lr=lr, fused=True)
-    for p in optim.param_groups[0]["params"]:
-        optim.state[p] = {"step": torch.tensor(0.0), "exp_avg": torch.zeros_like(p), "exp_avg_sq": torch.zeros_like(p)}
-    return optim
-
-
-def _adam_step(optim: torch.optim.Adam, grads: list[torch.Tensor]) -> None:
-    """`optim.step()` with these gradients, calling the fused kernel directly.
-
-    Same arithmetic and the same optimiser state as `step()` (so checkpoints are unchanged), without its ~0.2 ms of
-    per-call Python (hooks, grouping, checks), which is a tenth of a small-network SAC update. One parameter group,
-    fused, no weight decay/amsgrad/maximize (what `_adam` builds).
-    """
-    group = optim.param_groups[0]
-    states = [optim.state[p] for p in group["params"]]
-    steps = [s["step"] for s in states]
-    torch._foreach_add_(steps, 1)
-    beta1, beta2 = group["betas"]
-    # Flush denormals to zero in this kernel only: a dead unit's first moment decays by beta1 = 0.9 a step into the
-    # denormal range within ~800 steps, and denormal arithmetic is ~100x slower (seen: a 2.3 ms Adam step instead of
-    # 0.13 ms at [256, 256]). Zero instead of < 1.2e-38 changes no update. (smm-studio never enables it globally.)
-    torch.set_flush_denormal(True)
-    try:
-        torch._fused_adam_(group["params"], grads, [s["exp_avg"] for s in states], [s["exp_avg_sq"] for s in states],
-                           [], steps, amsgrad=False, lr=group["lr"], beta1=beta1, beta2=beta2, weight_decay=0.0,
-                           eps=group["eps"], maximize=False, grad_scale=None, found_inf=None)
-    finally:
-        torch.set_flush_denormal(False)
-
-
-class _Sample(NamedTuple):
-    """What the actor's half of an update needs from the policy pass on obs (made in the critic's half)."""
-    acts: list[torch.Tensor]  # every policy layer's input, compute dtype
-    action: torch.Tensor
-    std: torch.Tensor
-    noise: torch.Tensor
-    in_range: torch.Tensor  # where the raw log-std is inside [LOG_STD_MIN, LOG_STD_MAX] (else no gradient)
-    log_prob: torch.Tensor
+    log N(pre_tanh) - log|d tanh/dx|, with the stable form log(1 - tanh^2 x) = 2(log 2 - x - softplus(-2x)).
+    (sac_kernels.cpp computes the same expression.)"""
+    dim = pre_tanh.shape[-1]
+    return ((pre_tanh + F.softplus(-2 * pre_tanh)).sum(-1).mul_(2)
+            .sub_(noise.square().sum(-1), alpha=0.5).sub_(log_std.sum(-1))
+            .sub_(dim * (0.5 * math.log(2 * math.pi) + 2 * math.log(2))))
 
 
 class Policy(nn.Module):
@@ -106,14 +50,9 @@ class Policy(nn.Module):
     def sample(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """A reparameterised action and its log-probability."""
         mean, log_std = self(obs)
-        std = log_std.exp()
         noise = torch.randn_like(mean)
-        pre_tanh = mean + std * noise
-        action = torch.tanh(pre_tanh)
-        # log N(pre_tanh) - log|d tanh/dx|, with the stable form log(1 - tanh^2 x) = 2(log 2 - x - softplus(-2x)).
-        log_prob = (-0.5 * noise.pow(2) - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
-        log_prob = log_prob - (2 * (math.log(2) - pre_tanh - F.softplus(-2 * pre_tanh))).sum(-1)
-        return action, log_prob
+        pre_tanh = mean + log_std.exp() * noise
+        return torch.tanh(pre_tanh), tanh_gaussian_log_prob(pre_tanh, noise, log_std)
 
     @torch.inference_mode()
     def act(self, obs: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
@@ -157,16 +96,10 @@ class TwinQ(nn.Module):
 
 
 class SAC(nn.Module):
-    """Policy, twin critic, target critic and (optionally learned) temperature, with one `update` per minibatch.
-
-    `update` computes every gradient by hand (no autograd graph): at these widths an autograd SAC step is ~2k ATen
-    calls, most of them bookkeeping, while the explicit forward and backward passes below are ~150. The result is
-    the same as backpropagating the usual losses (tests/test_sac.py checks it against autograd).
-    """
+    """Policy, twin critic, target critic and (optionally learned) temperature, with one `update` per minibatch."""
 
     def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], lr: float, gamma: float, tau: float,
-                 temperature: float, auto_temperature: bool, target_entropy: float,
-                 wide_dtype: torch.dtype | None = None):
+                 temperature: float, auto_temperature: bool, target_entropy: float):
         super().__init__()
         self.policy = Policy(obs_dim, act_dim, hidden)
         self.q = TwinQ(obs_dim, act_dim, hidden)
@@ -178,179 +111,48 @@ class SAC(nn.Module):
         self.auto_temperature = auto_temperature
         self.target_entropy = target_entropy
         self.obs_dim, self.act_dim = obs_dim, act_dim
-        self.policy_optim = _adam(self.policy.parameters(), lr)
-        self.q_optim = _adam(self.q.parameters(), lr)
-        self.alpha_optim = _adam([self.log_alpha], lr) if auto_temperature else None
-        self._policy_params = list(self.policy.parameters())
-        self._q_params = list(self.q.parameters())
-        self._target_params = list(self.q_target.parameters())
-        self._adam_args = None  # (the optimisers' state dicts, the kernel's arguments from them)
-        linears = self.policy._trunk_linears + [self.policy.head]
-        self._policy_w, self._policy_b = [lin.weight for lin in linears], [lin.bias for lin in linears]
-        self._q_w, self._q_b = list(self.q.weights), list(self.q.biases)
-        self._target_w, self._target_b = list(self.q_target.weights), list(self.q_target.biases)
-        if wide_dtype not in (None, torch.bfloat16):
-            raise ValueError(f"wide_dtype must be None or torch.bfloat16, got {wide_dtype}")
-        # Per layer: the dtype its matmuls run in (hidden-to-hidden layers at least WIDE wide, when asked).
-        sizes = [obs_dim, *hidden]
-        self._layer_dtypes = [
-            wide_dtype if wide_dtype is not None and 0 < i < len(hidden) and min(sizes[i], sizes[i + 1]) >= WIDE
-            else None for i in range(len(hidden) + 1)]
-        self._wide = [int(d is not None) for d in self._layer_dtypes]
-        # The C++ update (the same passes, float32 only); False runs the torch code below.
-        self.use_kernels = all(p.dtype == torch.float32 for p in self.parameters()) and kernels_available()
+        # Fused: one kernel per step, which FastSAC calls directly.
+        self.policy_optim = torch.optim.Adam(self.policy.parameters(), lr=lr, fused=True)
+        self.q_optim = torch.optim.Adam(self.q.parameters(), lr=lr, fused=True)
+        self.alpha_optim = torch.optim.Adam([self.log_alpha], lr=lr, fused=True) if auto_temperature else None
 
-    # -- explicit forward passes that keep what their backward passes need ----------------------------------------
-    def _compute_weights(self, weights, biases) -> list[tuple[torch.Tensor, torch.Tensor]]:
-        """Each layer's (weight, bias) in the dtype its matmul runs in."""
-        return [(w, b) if d is None else (w.to(d), b.to(d))
-                for w, b, d in zip(weights, biases, self._layer_dtypes)]
-
-    def _policy_forward(self, obs: torch.Tensor, layers) -> tuple[list[torch.Tensor], torch.Tensor]:
-        """Every layer's input in its compute dtype (obs first) and the head's output."""
-        acts = []
-        x = obs
-        for i, (w, b) in enumerate(layers):
-            if x.dtype != w.dtype:
-                x = x.to(w.dtype)
-            acts.append(x)
-            x = torch.addmm(b, x, w.t())
-            if i < len(layers) - 1:
-                x = x.relu_()
-        return acts, x
-
-    @staticmethod
-    def _q_forward(x: torch.Tensor, layers) -> tuple[list[torch.Tensor], torch.Tensor]:
-        """Twin-Q inputs of every layer ([num_q, batch, width], compute dtype) and the Q-values [num_q, batch, 1]."""
-        acts = []
-        x = x.expand(layers[0][0].shape[0], -1, -1)
-        for i, (w, b) in enumerate(layers):
-            if x.dtype != w.dtype:
-                x = x.to(w.dtype)
-            acts.append(x)
-            x = torch.baddbmm(b, x, w)
-            if i < len(layers) - 1:
-                x = x.relu_()
-        return acts, x
-
-    def _policy_grads(self, acts: list[torch.Tensor], grad_out: torch.Tensor, layers) -> list[torch.Tensor]:
-        """Backpropagate d loss / d head output through the policy MLP: gradients in parameter order."""
-        grads = []
-        g, dtype = grad_out, grad_out.dtype  # the parameters' dtype
-        for i in range(len(layers) - 1, -1, -1):
-            w, x = layers[i][0], acts[i]
-            if g.dtype != w.dtype:
-                g = g.to(w.dtype)
-            grads += [g.sum(0, dtype=dtype), g.t().mm(x).to(dtype)]
-            if i > 0:
-                g = _relu_backward(g.mm(w), x, 0)
-        return grads[::-1]
-
-    @staticmethod
-    def _q_grads(acts: list[torch.Tensor], grad_out: torch.Tensor, layers) -> list[torch.Tensor]:
-        """Backpropagate d loss / d Q-values through both critics: gradients of weights, then biases, per layer."""
-        weight_grads, bias_grads = [], []
-        g, dtype = grad_out, grad_out.dtype  # the parameters' dtype
-        for i in range(len(layers) - 1, -1, -1):
-            w, x = layers[i][0], acts[i]
-            if g.dtype != w.dtype:
-                g = g.to(w.dtype)
-            weight_grads.append(torch.bmm(x.transpose(1, 2), g).to(dtype))
-            bias_grads.append(g.sum(1, keepdim=True, dtype=dtype))
-            if i > 0:
-                g = _relu_backward(torch.bmm(g, w.transpose(1, 2)), x, 0)
-        return weight_grads[::-1] + bias_grads[::-1]
-
-    # -- the update ------------------------------------------------------------------------------------------------
-    @torch.no_grad()
     def update(self, obs: torch.Tensor, action: torch.Tensor, reward: torch.Tensor, next_obs: torch.Tensor,
                ) -> dict[str, torch.Tensor]:
-        """One SAC step on a minibatch; returns detached losses (no host sync)."""
-        noise = torch.randn(2 * len(obs), self.act_dim)  # next_obs rows first, as separate draws would be
-        if self.use_kernels:
-            q_loss, policy_loss, entropy = torch.ops.smm_sac.update(
-                obs, action, reward, next_obs, noise, self._wide, self.gamma, self.tau, self.log_alpha,
-                self.target_entropy, *self._kernel_adam_args)
-            return {"q_loss": q_loss, "policy_loss": policy_loss, "entropy": entropy}
+        """One SAC step on a minibatch; returns detached losses."""
         alpha = self.log_alpha.detach().exp()
-        q_loss, q_grads, sample = self._critic_torch(obs, action, reward, next_obs, noise, alpha)
-        _adam_step(self.q_optim, q_grads)
-        policy_loss, policy_grads = self._actor_torch(obs, sample, alpha)
-        _adam_step(self.policy_optim, policy_grads)
-        mean_log_prob = sample.log_prob.mean()
+
+        # Critic: both Q-networks regress on the soft Bellman backup of the target critic.
+        with torch.no_grad():
+            next_action, next_log_prob = self.policy.sample(next_obs)
+            next_q = self.q_target(next_obs, next_action).min(0).values - alpha * next_log_prob
+            q_backup = reward + self.gamma * next_q
+        q_loss = (self.q(obs, action) - q_backup).pow(2).mean(1).sum()  # the two critics' MSEs, summed
+        self.q_optim.zero_grad(set_to_none=True)
+        q_loss.backward()
+        self.q_optim.step()
+
+        # Actor: maximise the updated critic's min-Q plus entropy; the gradient reaches the policy through the
+        # reparameterised action only (the critic is held fixed).
+        self.q.requires_grad_(False)
+        new_action, log_prob = self.policy.sample(obs)
+        policy_loss = (alpha * log_prob - self.q(obs, new_action).min(0).values).mean()
+        self.policy_optim.zero_grad(set_to_none=True)
+        policy_loss.backward()
+        self.policy_optim.step()
+        self.q.requires_grad_(True)
+
+        # Temperature: move the policy's entropy towards the target entropy.
         if self.alpha_optim is not None:
-            _adam_step(self.alpha_optim, [-(mean_log_prob + self.target_entropy)])
-        torch._foreach_lerp_(self._target_params, self._q_params, self.tau)
-        return {"q_loss": q_loss, "policy_loss": policy_loss, "entropy": -mean_log_prob}
+            alpha_loss = -(self.log_alpha * (log_prob.detach() + self.target_entropy)).mean()
+            self.alpha_optim.zero_grad(set_to_none=True)
+            alpha_loss.backward()
+            self.alpha_optim.step()
 
-    @property
-    def _kernel_adam_args(self) -> list:
-        """The optimisers' parameters, state and hyperparameters in the kernel's argument order, rebuilt when an
-        optimiser's state dict was replaced (`load_state_dict` does, with its hyperparameters; nothing else changes
-        them during a run)."""
-        optims = (self.policy_optim, self.q_optim, self.alpha_optim)
-        states = [None if o is None else o.state for o in optims]
-        if self._adam_args is None or any(a is not b for a, b in zip(states, self._adam_args[0])):
-            def group(optim):
-                if optim is None:
-                    return [[], [], []]
-                per_param = [optim.state[p] for p in optim.param_groups[0]["params"]]
-                return [[s[key] for s in per_param] for key in ("exp_avg", "exp_avg_sq", "step")]
-
-            g = self.q_optim.param_groups[0]  # one lr, betas and eps for all three (`_adam`)
-            self._adam_args = (states, [self._policy_params, *group(self.policy_optim), self._q_params,
-                                        *group(self.q_optim), self._target_params, *group(self.alpha_optim),
-                                        [g["lr"], *g["betas"], g["eps"]]])
-        return self._adam_args[1]
-
-    def _critic_torch(self, obs, action, reward, next_obs, noise, alpha) -> tuple[torch.Tensor, list, _Sample]:
-        """The critic's loss and gradients, and the actor's sample (one policy pass serves both: the policy is
-        unchanged until the actor step)."""
-        n, a_dim = len(obs), self.act_dim
-        policy_layers = self._compute_weights(self._policy_w, self._policy_b)
-        acts, out = self._policy_forward(torch.cat([next_obs, obs]), policy_layers)
-        mean, raw_log_std = out[:, :a_dim], out[:, a_dim:]
-        log_std = raw_log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
-        std = log_std.exp()
-        pre_tanh = torch.addcmul(mean, std, noise)
-        squashed = torch.tanh(pre_tanh)
-        # log N(pre_tanh) - log|d tanh/dx|, with log(1 - tanh^2 x) = 2(log 2 - x - softplus(-2x)).
-        log_prob = ((pre_tanh + F.softplus(-2 * pre_tanh)).sum(-1).mul_(2)
-                    .sub_(noise.square().sum(-1), alpha=0.5).sub_(log_std.sum(-1))
-                    .sub_(a_dim * (0.5 * math.log(2 * math.pi) + 2 * math.log(2))))
-
-        # No terminal states (time limits only, time is in the observation), so always bootstrap.
-        qt_layers = self._compute_weights(self._target_w, self._target_b)
-        _, next_q = self._q_forward(torch.cat([next_obs, squashed[:n]], -1), qt_layers)
-        q_backup = torch.add(reward, next_q.squeeze(-1).amin(0) - alpha * log_prob[:n], alpha=self.gamma)
-        q_layers = self._compute_weights(self._q_w, self._q_b)
-        q_acts, q_out = self._q_forward(torch.cat([obs, action], -1), q_layers)
-        diff = q_out.squeeze(-1) - q_backup
-        q_loss = diff.square().sum() / n
-        in_range = (raw_log_std[n:] >= LOG_STD_MIN) & (raw_log_std[n:] <= LOG_STD_MAX)
-        sample = _Sample([x[n:] for x in acts], squashed[n:], std[n:], noise[n:], in_range, log_prob[n:])
-        return q_loss, self._q_grads(q_acts, (diff * (2.0 / n)).unsqueeze(-1), q_layers), sample
-
-    def _actor_torch(self, obs, sample: _Sample, alpha) -> tuple[torch.Tensor, list]:
-        """The actor's loss and gradients, through the updated critic to the action only."""
-        n = len(obs)
-        q_layers = self._compute_weights(self._q_w, self._q_b)
-        q_acts, q_out = self._q_forward(torch.cat([obs, sample.action], -1), q_layers)
-        q_pi = q_out.squeeze(-1)
-        min_q, argmin = q_pi.min(0)
-        policy_loss = (alpha * sample.log_prob - min_q).mean()
-        g = (argmin == torch.arange(self.q.num_q).unsqueeze(-1)).unsqueeze(-1).to(q_pi.dtype).mul_(-1.0 / n)
-        for i in range(len(q_layers) - 1, 0, -1):
-            w = q_layers[i][0]
-            g = _relu_backward(torch.bmm(g.to(w.dtype), w.transpose(1, 2)), q_acts[i], 0)
-        grad_action = torch.bmm(g.to(obs.dtype), self._q_w[0][:, self.obs_dim:].transpose(1, 2)).sum(0)
-        a = sample.action
-        grad_log_prob = alpha / n  # d loss / d log_prob, every row
-        # d log_prob / d pre_tanh = 2 tanh(pre_tanh); d tanh / d pre_tanh = 1 - tanh^2.
-        grad_pre = torch.addcmul(grad_action, grad_action, a.square(), value=-1.0).add_(a * (2 * grad_log_prob))
-        grad_log_std = (grad_pre * sample.std * sample.noise - grad_log_prob) * sample.in_range
-        policy_layers = self._compute_weights(self._policy_w, self._policy_b)
-        return policy_loss, self._policy_grads(sample.acts, torch.cat([grad_pre, grad_log_std], -1), policy_layers)
+        # Target critic: Polyak averaging towards the critic.
+        with torch.no_grad():
+            for target, param in zip(self.q_target.parameters(), self.q.parameters()):
+                target.lerp_(param, self.tau)
+        return {"q_loss": q_loss.detach(), "policy_loss": policy_loss.detach(), "entropy": -log_prob.detach().mean()}
 
     def optimizers(self) -> dict[str, torch.optim.Optimizer]:
         out = {"policy": self.policy_optim, "q": self.q_optim}

@@ -1,8 +1,9 @@
-// SAC.update (smm_studio/fmax/sac.py) as one C++ call: the same passes as SAC._critic_torch and SAC._actor_torch
+// FastSAC.update (smm_studio/fmax/sac_fast.py) as one C++ call: the same passes as _critic_torch and _actor_torch
 // and the same fused Adam steps, with the elementwise work between matmuls in plain loops and the matmuls issued
 // without biases (a broadcast bias costs baddbmm a copy). At the small widths of these tasks an update spends as long
 // in per-operation overhead as in arithmetic; one call removes the Python side of ~150 operations and the loops remove
-// ~80 of them. Built on first use by smm_studio/fmax/kernels.py; tests/test_sac_kernels.py checks it against the torch code.
+// ~80 of them. Built on first use by smm_studio/fmax/kernels.py; tests/test_sac_kernels.py checks it against the torch
+// passes and the autograd reference (sac.py).
 #include <ATen/ATen.h>
 #include <torch/library.h>
 
@@ -249,7 +250,7 @@ struct Adam {  // one fused-Adam parameter group: parameters, both moments, step
   double lr, beta1, beta2, eps;
 };
 
-// Flush denormals to zero for the Adam kernel only (as sac._adam_step does, and why: see there).
+// Flush denormals to zero for the Adam kernel only (as sac_fast.adam_step does, and why: see there).
 struct FlushDenormal {
   FlushDenormal() { at::globalContext().setFlushDenormal(true); }
   ~FlushDenormal() { at::globalContext().setFlushDenormal(false); }
@@ -417,7 +418,7 @@ std::vector<Tensor> actor(const Tensor& obs, const Sample& sample, TensorList po
   return policy_grads(sample.acts, grad_head, compute_weights(policy_part(policy_params, 0), wide), wide);
 }
 
-// SAC.update: critic step, actor step through the updated critic, temperature step (when alpha_* are given), target
+// FastSAC.update: critic step, actor step through the updated critic, temperature step (when alpha_* are given), target
 // update. Parameters and optimiser state change in place; returns [q_loss, policy_loss, entropy].
 std::vector<Tensor> update(const Tensor& obs, const Tensor& action, const Tensor& reward, const Tensor& next_obs,
                            const Tensor& noise, at::IntArrayRef wide, double gamma, double tau, const Tensor& log_alpha,

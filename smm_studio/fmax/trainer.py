@@ -25,7 +25,7 @@ from smm_studio.fmax.buffer import ReplayBuffer
 from smm_studio.fmax.config import TrainConfig
 from smm_studio.fmax.discriminator import Discriminator, DiscriminatorTrainer
 from smm_studio.fmax.divergences import get_divergence
-from smm_studio.fmax.sac import SAC, wide_dtype
+from smm_studio.fmax.sac_fast import FastSAC, wide_dtype
 from smm_studio.metrics import match_metrics
 from smm_studio.runs.checkpoint import load_best_policy, load_latest_checkpoint, save_best_policy, save_checkpoint
 from smm_studio.runs.store import Run
@@ -42,9 +42,9 @@ class FMaxAgent:
         self.divergence = get_divergence(config.divergence)
         self.obs_scale = torch.tensor(spec.obs_scale or (1.0,) * spec.obs_dim, dtype=torch.float32)
         self.target_samples = torch.as_tensor(target.samples, dtype=torch.float32)
-        self.sac = SAC(spec.obs_dim, spec.act_dim, tuple(config.hidden), config.lr, config.gamma, config.tau,
-                       config.temperature, config.auto_temperature, config.target_entropy_per_dim * spec.act_dim,
-                       wide_dtype(config.matmul_precision))
+        self.sac = FastSAC(spec.obs_dim, spec.act_dim, tuple(config.hidden), config.lr, config.gamma, config.tau,
+                           config.temperature, config.auto_temperature, config.target_entropy_per_dim * spec.act_dim,
+                           wide_dtype(config.matmul_precision))
         std = self.target_samples.std(0).clamp_min(1e-3)
         self.disc = Discriminator(self.target_samples.mean(0), std, config.disc_hidden, config.disc_blocks,
                                   config.logit_clamp)

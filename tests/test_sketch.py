@@ -235,3 +235,23 @@ plain_specs = st.builds(
 @given(spec=plain_specs, seed=st.integers(0, 2**32 - 1))
 def test_planar_sketches_give_finite_samples_or_user_error(spec, seed):
     test_any_spec_gives_finite_samples_or_user_error.hypothesis.inner_test(spec, XY, seed)
+
+
+def test_validate_reads_python_built_specs_with_the_json_readers():
+    """One set of readers: tuples and numpy numbers as Python builds them, limits on coordinates, and the same
+    error for a bad field whether it came from JSON or from Python."""
+    spec = SketchSpec("point-mass", samples=np.int64(500),
+                      strokes=[Curve([(0.0, 0.0, 0.0), np.array([1.0, 2.0, 0.0])], radius=np.float32(0.1))])
+    spec.validate()
+    assert SketchSpec.from_dict(spec.to_dict()).strokes[0].points[1] == (1.0, 2.0, 0.0)  # tuples read back too
+    far = SketchSpec("point-mass", strokes=[Blob((2e6, 0.0, 0.0))])
+    with pytest.raises(UserError, match=r"blob 0 mean must be between -1e\+06 and 1e\+06"):
+        far.validate()
+    with pytest.raises(UserError, match="must be finite"):
+        SketchSpec("point-mass", strokes=[Blob((float("nan"), 0.0, 0.0))]).validate()
+    with pytest.raises(UserError, match="share the id"):
+        SketchSpec("point-mass", strokes=[Blob((0, 0, 0), id="a"), Blob((1, 0, 0), id="a")]).validate()
+    with pytest.raises(UserError, match="ties group"):
+        SketchSpec("fetch-push", strokes=[Blob((0, 0, 0))], couplings=[Ring("object", "object", 0, 1)]).validate()
+    with pytest.raises(UserError, match="at least one leg"):
+        SketchSpec("point-mass", strokes=[Blob((0, 0, 0))], couplings=[Episode(start={"": "0"}, legs=[])]).validate()

@@ -404,3 +404,19 @@ def test_runs_panel_and_monitor_talk_only_through_their_callbacks(context):
     assert shown == [(run.run_id, True)]  # the runs panel only asks
     monitor.set_shown(run.run_id, False)
     assert runs.rows[run.run_id].show.value is False
+
+
+def test_couplings_json_applies_to_a_sketch_with_drawn_strokes(app):
+    pytest.importorskip("mujoco")
+    assert app.switch_env(None, "fetch-push")
+    app.sketch.tool.value = "region"
+    click(app, 1.3, 0.75)  # a box for the object group, its points stored as tuples
+    couplings = app.sketch.couplings
+    couplings.json.value = json.dumps([{"kind": "ring", "group": "gripper", "anchor": "object", "r_min": 0.04,
+                                        "r_max": 0.06}])
+    press(couplings.apply)
+    assert not [n for n in app.notifications if n[0] == "Couplings not applied"], app.notifications
+    (ring,) = app.sketch.spec.couplings
+    assert (ring.group, ring.anchor, ring.r_max) == ("gripper", "object", 0.06)
+    press(app.sketch.undo_button)  # one undo step
+    assert not app.sketch.spec.couplings and len(app.sketch.spec.strokes) == 1

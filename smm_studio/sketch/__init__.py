@@ -5,7 +5,8 @@ Pure functions over numpy; no viser. `SketchSpec` round-trips through JSON and i
 """
 
 from smm_studio.sketch.groups import FeatureGroup, feature_groups
-from smm_studio.sketch.sample import catmull_rom, sketch_to_samples
+from smm_studio.sketch.sample import sketch_to_samples
+from smm_studio.sketch.shapes import catmull_rom
 from smm_studio.sketch.spec import Blob, Curve, Episode, Leg, Region, Ring, SketchSpec
 
 __all__ = [

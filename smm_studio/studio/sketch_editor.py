@@ -11,8 +11,7 @@ from typing import Callable
 import numpy as np
 
 from smm_studio.sketch import Blob, Curve, Region, SketchSpec, sketch_to_samples
-from smm_studio.sketch.sample import stroke_label
-from smm_studio.sketch.spec import Stroke
+from smm_studio.sketch.spec import Stroke, stroke_label
 
 NO_STROKE = "(none)"
 PREVIEW_SEED = 0  # a fixed seed: the preview changes only when the drawing does

@@ -7,6 +7,8 @@ paper's Pusher Draw environment, so the arm tip can trace shapes all around its 
   - r_shoulder_pan_joint range widened from (-2.2854, 1.714602) to (-3.14, 3.14), so the arm can sweep a
     full circle around the shoulder.
 Everything else (masses, damping, actuators, timestep) is unchanged.
+Licence: derived from gymnasium's pusher_v5.xml, MIT License, Copyright (c) 2016 OpenAI and (c) 2022
+Farama Foundation; the licence text is in assets/LICENSE-gymnasium (see assets/README.md).
 -->
 <mujoco model="arm3d">
   <compiler inertiafromgeom="true" angle="radian" coordinate="local"/>

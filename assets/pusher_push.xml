@@ -4,6 +4,8 @@ Pusher Push environment uses the stock model. A copy lives here so the model can
 gymnasium upgrade. Note that gymnasium's v5 file differs from the older pusher.xml of the paper's time in the
 object's density (0.01 instead of 0.00001, gymnasium's fix of a lighter-than-air object) and in a disabled
 invisible sphere on the object; we keep v5.
+Licence: derived from gymnasium's pusher_v5.xml, MIT License, Copyright (c) 2016 OpenAI and (c) 2022
+Farama Foundation; the licence text is in assets/LICENSE-gymnasium (see assets/README.md).
 -->
 <mujoco model="arm3d">
   <compiler inertiafromgeom="true" angle="radian" coordinate="local"/>

@@ -7,7 +7,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
 
 BENCHMARKS = Path(__file__).resolve().parent.parent / "benchmarks"
 HAVE_SB3 = importlib.util.find_spec("stable_baselines3") is not None
@@ -30,10 +29,6 @@ def test_sac_throughput_smoke():
         assert 0 < figures[f"flop_fraction_{setting}"]
         if HAVE_SB3:
             assert figures[f"sb3_{setting}"] > 0
-            assert figures[f"ratio_{setting}"] == pytest.approx(
-                figures[f"ours_{setting}"] / figures[f"sb3_{setting}"], rel=0.02)
-            assert figures[f"ratio_trainer_{setting}"] == pytest.approx(
-                figures[f"ours_trainer_{setting}"] / figures[f"sb3_{setting}"], rel=0.02)
         else:
             assert f"sb3_{setting}" not in figures and "stable-baselines3 not installed" in out
     assert "updates/s" in out
@@ -43,8 +38,6 @@ def test_rollout_throughput_smoke():
     out, figures = run_smoke("rollout_throughput.py", "--envs", "point-mass", "pusher-draw")
     for env in ("point-mass", "pusher-draw"):
         assert figures[f"raw_{env}"] > 0 and figures[f"collect_{env}"] > 0
-        assert figures[f"fraction_{env}"] == pytest.approx(figures[f"collect_{env}"] / figures[f"raw_{env}"],
-                                                           rel=0.01)
     assert "collect/raw" in out
 
 

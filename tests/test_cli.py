@@ -56,10 +56,10 @@ def test_resume_extends_a_finished_run(tmp_path):
     assert steps == sorted(set(steps)) and steps[-1] >= 3840
 
 
-def test_help_lists_every_command():
-    out = smm("--help").stdout
-    for command in ("train", "eval", "render", "targets", "serve"):
-        assert command in out
+def test_help_lists_exactly_the_commands():
+    usage = smm("--help").stdout.splitlines()[0]  # "usage: smm-studio [-h] {train,eval,...} ..."
+    commands = usage[usage.index("{") + 1:usage.index("}")].split(",")
+    assert sorted(commands) == ["eval", "render", "serve", "targets", "train"]
 
 
 def test_train_help_names_the_kernel_switch():

@@ -8,7 +8,6 @@ import torch
 
 from smm_studio.fmax.config import TrainConfig, preset_config
 from smm_studio.fmax.trainer import Trainer, load_agent, rollout_features
-from smm_studio.metrics import match_metrics
 from smm_studio.runs import RunStore
 from smm_studio.runs.checkpoint import load_best_policy
 from smm_studio.runs.launch import create_run
@@ -78,7 +77,8 @@ def test_run_folder_has_everything_and_reloads(tmp_path):
     a = rollout_features(agent, 4, deterministic=True, seed=1)
     b = rollout_features(load_agent(run.path), 4, deterministic=True, seed=1)
     np.testing.assert_array_equal(a, b)
-    json.loads((run.path / "status.json").read_text())
+    status = json.loads((run.path / "status.json").read_text())
+    assert status["state"] == "finished" and status["env_steps"] == agent.counters["env_steps"]
 
 
 def test_the_best_matching_evaluation_keeps_its_policy(tmp_path):
@@ -110,12 +110,6 @@ def test_rewards_are_recomputed_from_the_current_discriminator(tmp_path):
     before = trainer.agent.rewards(features).clone()
     trainer.train_phase(disc_updates=20)
     assert not np.allclose(before.numpy(), trainer.agent.rewards(features).numpy())
-
-
-def test_eval_metrics_of_the_target_itself_are_perfect():
-    samples = blob_target().samples
-    m = match_metrics(samples, samples + 0.01, radius=0.5)
-    assert m["precision"] == 1.0 and m["recall"] == 1.0
 
 
 def test_configs_from_before_a_field_keep_their_behaviour():

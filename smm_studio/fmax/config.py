@@ -161,7 +161,8 @@ class TrainConfig:
         return cls(**data)
 
 
-# The released code's schedules (reference-facts.md), one per env. Env steps are per train call.
+# The schedules of the code the f-MAX authors released with the paper (their `rl_swiss` repository, CoRL 2019
+# camera-ready configs), one per env. Env steps are per train call.
 PAPER_SCHEDULES: dict[str, dict] = {
     "point-mass": dict(steps_per_iter=2400, disc_updates_per_iter=20, sac_updates_per_iter=5, disc_batch=800,
                        sac_batch=256, buffer_size=12_000, warmup_steps=1200, grad_pen_weight=1.0, reward_scale=1.0,

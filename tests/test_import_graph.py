@@ -74,7 +74,8 @@ def test_smm_studio_has_no_import_cycle():
 
 def test_no_panel_imports_the_app():
     graph = import_graph(REPO_ROOT, PACKAGE)
-    importers = {m for m, edges in graph.items() if "smm_studio.studio.app" in edges and m.startswith("smm_studio.studio")}
+    importers = {m for m, edges in graph.items()
+                 if "smm_studio.studio.app" in edges and m.startswith("smm_studio.studio")}
     assert importers == {"smm_studio.studio"}  # the package's entry points; panels get a StudioContext instead
 
 

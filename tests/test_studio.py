@@ -420,3 +420,20 @@ def test_couplings_json_applies_to_a_sketch_with_drawn_strokes(app):
     assert (ring.group, ring.anchor, ring.r_max) == ("gripper", "object", 0.06)
     press(app.sketch.undo_button)  # one undo step
     assert not app.sketch.spec.couplings and len(app.sketch.spec.strokes) == 1
+
+
+def test_sketch_panel_on_its_own_context_draws_and_hands_over_a_target(context):
+    from smm_studio.studio.envview import env_view
+    from smm_studio.studio.sketch_panel import SketchPanel
+
+    ctx, events = context
+    heights = []
+    panel = SketchPanel(ctx, set_plane_height=heights.append)
+    panel.reset(env_view("point-mass"))
+    for x, y in [(0, 0), (10, 5), (20, 0)]:
+        panel.on_scene_point(None, np.array([x, y, 0.0]), np.array([x, y, 50.0]), DOWN)
+    assert len(panel.spec.strokes[0].points) == 3 and panel.preview.shape == (4000, 2)
+    press(panel.use_button)
+    ((kind, target, spec),) = events
+    assert kind == "set_target" and target.name == "sketch" and spec is None
+    assert not heights  # point-mass has one group: the plane never moves

@@ -43,6 +43,10 @@ def _override(text: str) -> tuple[str, object]:
     return key.replace("-", "_"), value
 
 
+TARGETS_DIR_HELP = ("a folder of your own target generators (*.py modules like those of `targets list`), listed "
+                    "beside the packaged ones (default: $SMM_STUDIO_TARGETS_DIR)")
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line naming the problem, like every other input error (no usage block)
         self.exit(2, f"{self.prog}: error: {message}\n")
@@ -52,6 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
     from smm_studio.envs import ENV_NAMES
     from smm_studio.fmax.config import PRESETS
     from smm_studio.fmax.divergences import DIVERGENCES
+    from smm_studio.runs.launch import DEFAULT_MINUTES
 
     parser = _Parser(prog="smm-studio", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -61,17 +66,24 @@ def build_parser() -> argparse.ArgumentParser:
                                   "cached in ~/.cache/smm-studio/kernels); SMM_STUDIO_KERNELS=0 runs the same update "
                                   "in plain torch calls.")
     train.add_argument("--env", choices=ENV_NAMES, default=None, help="environment (default: the target's env)")
-    train.add_argument("--target", default=None, help="scripted target name (see `targets list`) or a .npz file")
+    train.add_argument("--target", default=None,
+                       help="scripted target name (see `targets list`) or a .npz file (default: the env's default "
+                            "target; infinity without --env)")
+    train.add_argument("--targets-dir", type=Path, default=None, help=TARGETS_DIR_HELP)
     train.add_argument("--divergence", default="rkl",
                        help="; ".join(f"{k}: {d.label}" for k, d in DIVERGENCES.items()))
     train.add_argument("--preset", default="fast", choices=PRESETS, help="hyperparameter preset (default: fast)")
     train.add_argument("--seed", type=int, default=0, help="seeds torch, the envs and the scripted target")
     budget = train.add_mutually_exclusive_group()
-    budget.add_argument("--minutes", type=_positive_float, help="wall-clock budget")
+    budget.add_argument("--minutes", type=_positive_float,
+                        help=f"wall-clock budget (default without either budget: {DEFAULT_MINUTES:g} minutes)")
     budget.add_argument("--env-steps", type=_positive_int, help="env-step budget")
     train.add_argument("--run-dir", type=Path, help="run folder (default: a new folder under --runs-dir)")
     train.add_argument("--runs-dir", type=Path, default=Path("runs"), help="where new runs go (default: runs/)")
-    train.add_argument("--resume", action="store_true", help="continue the run in --run-dir from its last checkpoint")
+    train.add_argument("--resume", action="store_true",
+                       help="continue the run in --run-dir from its last checkpoint; there --minutes and --env-steps "
+                            "are the run's new TOTAL budget counted from its start (not more on top), without them "
+                            "the run's own budget; a budget already spent is an error (exit 2)")
     train.add_argument("--set", dest="overrides", type=_override, action="append", default=[], metavar="KEY=VALUE",
                        help="override any TrainConfig field, e.g. --set reward_scale=2 (repeatable)")
     train.add_argument("--no-progress", action="store_true", help="no progress bar (for logs)")
@@ -113,50 +125,40 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def cmd_train(args) -> int:
-    from smm_studio.fmax.config import TrainConfig, preset_config
-    from smm_studio.fmax.divergences import get_divergence
-    from smm_studio.fmax.trainer import Trainer
+    from smm_studio.api import progress_bar
+    from smm_studio.fmax.config import TrainConfig
+    from smm_studio.fmax.trainer import BudgetSpentError, Trainer
     from smm_studio.runs import Run, RunStore
     from smm_studio.runs.checkpoint import checkpoint_paths
-    from smm_studio.runs.launch import create_run
-    from smm_studio.targets import load_target
+    from smm_studio.runs.launch import create_training_run
 
+    new_budget = None
     if args.run_dir is not None and Run(args.run_dir).exists():
         run = Run(args.run_dir)
         if checkpoint_paths(run.checkpoints_dir) and not args.resume:
             raise UserError(f"run {str(run.path)!r} already has checkpoints; pass --resume to continue it")
-        if args.overrides or args.target or args.env:
-            raise UserError(f"--set, --target and --env cannot change the existing run {str(run.path)!r}; "
-                            f"only --minutes or --env-steps extend it")
+        if args.overrides or args.target or args.env or args.targets_dir:
+            raise UserError(f"--set, --target, --env and --targets-dir cannot change the existing run "
+                            f"{str(run.path)!r}; only --minutes or --env-steps extend it")
         config = TrainConfig.from_json(run.config())
-        if args.minutes or args.env_steps:  # extend (or set) the budget of an existing run
-            config = dataclasses.replace(config, minutes=args.minutes, env_steps=args.env_steps)
-            run.write_config(config.to_json())
+        if args.minutes or args.env_steps:  # the run's new total budget, counted from its start
+            config = new_budget = dataclasses.replace(config, minutes=args.minutes, env_steps=args.env_steps)
     else:
         if args.resume:
             raise UserError(f"--resume needs an existing run folder; {str(args.run_dir)!r} is not one")
-        target_name = args.target or "infinity"
-        target = load_target(target_name, env=args.env, seed=args.seed)
-        fields = {f.name for f in dataclasses.fields(TrainConfig)}
-        overrides = dict(args.overrides)
-        for key in overrides:
-            if key not in fields:
-                raise UserError(f"--set: unknown config field {key!r}")
-            if key in ("env", "preset"):
-                raise UserError(f"--set {key}=...: use --{key}")
-        fields_from_args = dict(target_name=target_name, divergence=args.divergence, horizon=target.horizon,
-                                seed=args.seed, minutes=args.minutes, env_steps=args.env_steps)
-        config = preset_config(args.preset, target.env, **(fields_from_args | overrides))
-        if config.minutes is None and config.env_steps is None:
-            config.minutes = 5.0
-        config.validate()
-        get_divergence(config.divergence)  # whether it came from --divergence or --set
-        if args.run_dir is not None:
-            run = create_run(RunStore(args.run_dir.parent), config.to_json(), target, run_id=args.run_dir.name)
-        else:
-            run = create_run(RunStore(args.runs_dir), config.to_json(), target)
-    trainer = Trainer(run, resume=args.resume)  # may still refuse the run: nothing printed before it
-    trainer.on_progress = None if args.no_progress else _progress_bar(config)
+        store, run_id = (args.run_dir.parent, args.run_dir.name) if args.run_dir is not None else (args.runs_dir, None)
+        run = create_training_run(store, args.target, env=args.env, divergence=args.divergence, preset=args.preset,
+                                  seed=args.seed, minutes=args.minutes, env_steps=args.env_steps,
+                                  overrides=dict(args.overrides), run_id=run_id, targets_dir=args.targets_dir)
+        config = TrainConfig.from_json(run.config())
+    try:
+        trainer = Trainer(run, resume=args.resume, config=config)  # may still refuse the run: nothing printed yet
+    except BudgetSpentError as exc:
+        raise UserError(f"{exc}; with --resume, --minutes and --env-steps set the run's total budget, counted "
+                        f"from its start: give a larger one") from None
+    if new_budget is not None:
+        run.write_config(new_budget.to_json())
+    trainer.on_progress = None if args.no_progress else progress_bar(config)
     print(f"run folder: {run.path}", file=sys.stderr)
     if trainer.resumed_from is not None:
         print(f"resumed from {trainer.resumed_from.name} at {trainer.agent.counters['env_steps']} env steps",
@@ -167,22 +169,6 @@ def cmd_train(args) -> int:
               f"precision {row['precision']:.3f}, recall {row['recall']:.3f} (radius {row['radius']}), "
               f"chamfer {row['chamfer']:.3f}", file=sys.stderr)
     return 0
-
-
-def _progress_bar(config):
-    from tqdm import tqdm
-
-    by_steps = config.env_steps is not None
-    bar = tqdm(total=config.env_steps if by_steps else round(config.minutes * 60), unit="step" if by_steps else "s",
-               dynamic_ncols=True, file=sys.stderr)
-
-    def update(counters: dict, row: dict | None) -> None:
-        bar.n = counters["env_steps"] if by_steps else min(bar.total, round(counters["wall_s"]))
-        if row:
-            bar.set_postfix(precision=f"{row['precision']:.2f}", recall=f"{row['recall']:.2f}", refresh=False)
-        bar.refresh()
-
-    return update
 
 
 def cmd_eval(args) -> int:

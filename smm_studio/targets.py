@@ -2,7 +2,9 @@
 
 File format (`.npz`, loaded with allow_pickle=False): `samples` float [N, d]; `feature_names` str [d]; `env` str;
 optional `horizon` int and `sketch` str (the editable sketch spec as JSON). Scripted generators live in the
-top-level `targets/` folder, one module each (ENV, HORIZON, DEFAULT_N, DESCRIPTION, generate(n, rng)).
+top-level `targets/` folder (shipped in the wheel, see `smm_studio.data_dir`), one module each (ENV, HORIZON,
+DEFAULT_N, DESCRIPTION, generate(n, rng)); a user's own generators load from a folder named by `--targets-dir` or
+$SMM_STUDIO_TARGETS_DIR.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from smm_studio import TARGET_SCRIPTS_DIR, UserError
+from smm_studio import UserError, data_dir
 from smm_studio.envs import get_spec
 
 MIN_SAMPLES = 10
@@ -233,48 +235,95 @@ def load_target_file(path: str | os.PathLike, env: str | None = None) -> Target:
 
 # --- scripted generators ---------------------------------------------------------------------------------------
 
-def _script_modules() -> dict[str, Path]:
-    return {p.stem.replace("_", "-"): p for p in sorted(TARGET_SCRIPTS_DIR.glob("*.py")) if not p.stem.startswith("_")}
+TARGETS_DIR_ENV = "SMM_STUDIO_TARGETS_DIR"
+"""Environment variable naming a folder of the user's own generator modules (like `--targets-dir`)."""
+
+_GENERATOR_FIELDS = ("ENV", "HORIZON", "DEFAULT_N", "DESCRIPTION", "generate")
 
 
-def _load_script(name: str):
-    scripts = _script_modules()
+def _generators_in(folder: Path) -> dict[str, Path]:
+    return {p.stem.replace("_", "-"): p for p in sorted(folder.glob("*.py")) if not p.stem.startswith("_")}
+
+
+def user_targets_dir(targets_dir: str | os.PathLike | None = None) -> Path | None:
+    """The folder of the user's own generators: `targets_dir` if given, else $SMM_STUDIO_TARGETS_DIR, else None."""
+    chosen = targets_dir if targets_dir is not None else os.environ.get(TARGETS_DIR_ENV) or None
+    if chosen is None:
+        return None
+    folder = Path(chosen)
+    if not folder.is_dir():
+        source = "--targets-dir" if targets_dir is not None else f"${TARGETS_DIR_ENV}"
+        raise UserError(f"{source} {str(folder)!r} is not a folder")
+    return folder
+
+
+def _script_modules(targets_dir: str | os.PathLike | None = None) -> dict[str, Path]:
+    """Name -> module file of every generator: the packaged ones, then the user's (which may not reuse a name)."""
+    scripts = _generators_in(data_dir("targets"))
+    folder = user_targets_dir(targets_dir)
+    if folder is not None:
+        for name, path in _generators_in(folder).items():
+            if name in scripts:
+                raise UserError(f"target generator {str(path)!r} has the name of the built-in target {name!r}; "
+                                f"rename the file")
+            scripts[name] = path
+    return scripts
+
+
+def _load_script(name: str, targets_dir: str | os.PathLike | None = None):
+    scripts = _script_modules(targets_dir)
     if name not in scripts:
         raise UserError(f"unknown target {name!r}; scripted targets: {', '.join(scripts)}")
-    spec = importlib.util.spec_from_file_location(f"smm_targets_{name.replace('-', '_')}", scripts[name])
+    path = scripts[name]
+    spec = importlib.util.spec_from_file_location(f"smm_targets_{name.replace('-', '_')}", path)
     module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    try:
+        spec.loader.exec_module(module)
+    except Exception as exc:  # a user's generator may fail in any way; name the file, not a traceback
+        raise UserError(f"target generator {str(path)!r} failed to load ({exc.__class__.__name__}: {exc})") from None
+    missing = [field for field in _GENERATOR_FIELDS if not hasattr(module, field)]
+    if missing:
+        raise UserError(f"target generator {str(path)!r} does not define {', '.join(missing)} "
+                        f"(a generator module sets {', '.join(_GENERATOR_FIELDS)})")
     return module
 
 
-def scripted_targets() -> dict[str, dict]:
-    """Name -> {env, horizon, default_n, description} for every generator in targets/."""
+def scripted_targets(targets_dir: str | os.PathLike | None = None) -> dict[str, dict]:
+    """Name -> {env, horizon, default_n, description, path} for every generator (packaged and the user's)."""
     out = {}
-    for name in _script_modules():
-        m = _load_script(name)
-        out[name] = {"env": m.ENV, "horizon": m.HORIZON, "default_n": m.DEFAULT_N, "description": m.DESCRIPTION}
+    for name, path in _script_modules(targets_dir).items():
+        m = _load_script(name, targets_dir)
+        out[name] = {"env": m.ENV, "horizon": m.HORIZON, "default_n": m.DEFAULT_N, "description": m.DESCRIPTION,
+                     "path": path}
     return out
 
 
-def make_scripted(name: str, n: int | None = None, seed: int = 0) -> Target:
-    module = _load_script(name)
+def make_scripted(name: str, n: int | None = None, seed: int = 0,
+                  targets_dir: str | os.PathLike | None = None) -> Target:
+    """Run generator `name` (packaged, or in the user's targets folder) for `n` samples (default: its DEFAULT_N)."""
+    module = _load_script(name, targets_dir)
     n = module.DEFAULT_N if n is None else n
     if n < MIN_SAMPLES or n > MAX_SAMPLES:
         raise UserError(f"sample count must be between {MIN_SAMPLES} and {MAX_SAMPLES}, got {n}")
-    samples = module.generate(n, np.random.default_rng(seed))
+    try:
+        samples = np.asarray(module.generate(n, np.random.default_rng(seed)))
+    except Exception as exc:  # as above: the user's code
+        raise UserError(f"target generator {name!r} failed ({exc.__class__.__name__}: {exc})") from None
     spec = get_spec(module.ENV)
     return Target(samples=samples, feature_names=spec.feature_names, env=module.ENV, horizon=module.HORIZON, name=name)
 
 
-def load_target(name_or_path: str, env: str | None = None, seed: int = 0) -> Target:
-    """A scripted target by name, or a target file by path."""
-    if name_or_path in _script_modules():
-        target = make_scripted(name_or_path, seed=seed)
+def load_target(name_or_path: str, env: str | None = None, seed: int = 0,
+                targets_dir: str | os.PathLike | None = None) -> Target:
+    """A scripted target by name (packaged, or in the user's targets folder), or a target file by path."""
+    scripts = _script_modules(targets_dir)
+    if name_or_path in scripts:
+        target = make_scripted(name_or_path, seed=seed, targets_dir=targets_dir)
         if env is not None and target.env != env:
             raise UserError(f"scripted target {name_or_path!r} is for env {target.env!r}, not {env!r}")
         return target
     if name_or_path.endswith(".npz") or os.sep in name_or_path or Path(name_or_path).exists():
         return load_target_file(name_or_path, env=env)
     raise UserError(
-        f"target {name_or_path!r} is neither a scripted target ({', '.join(_script_modules())}) nor an existing .npz file"
+        f"target {name_or_path!r} is neither a scripted target ({', '.join(scripts)}) nor an existing .npz file"
     )

@@ -55,6 +55,21 @@ def test_resume_extends_a_finished_run(tmp_path):
     steps = [json.loads(line)["env_steps"] for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
     assert steps == sorted(set(steps)) and steps[-1] >= 3840
 
+    # --env-steps with --resume is the run's total: 3840 again is spent, an error that changes nothing.
+    before = {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()}
+    for again in (["--env-steps", "3840"], ["--env-steps", "100"], []):
+        spent = smm("train", "--run-dir", run_dir, "--resume", *again, "--no-progress", check=False)
+        assert spent.returncode == 2 and len(spent.stderr.splitlines()) == 1, spent.stderr
+        assert "has already spent its budget" in spent.stderr and "trained 3840 env steps" in spent.stderr
+        assert "the run's total budget" in spent.stderr
+    assert {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()} == before
+
+
+def test_resume_help_says_what_the_budget_means_there():
+    help_text = " ".join(smm("train", "--help").stdout.split())
+    assert "--minutes and --env-steps are the run's new TOTAL budget counted from its start" in help_text
+    assert "a budget already spent is an error (exit 2)" in help_text
+
 
 def test_help_lists_every_command():
     out = smm("--help").stdout

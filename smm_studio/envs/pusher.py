@@ -10,7 +10,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from smm_studio import ASSETS_DIR
+from smm_studio import data_dir
 from smm_studio.envs._mujoco import (
     CameraView,
     MujocoGymEnv,
@@ -83,7 +83,7 @@ class _PusherVectorEnv(MujocoVectorEnv):
         self._tip = self.model.body("tips_arm").id
 
     def _load_model(self) -> mujoco.MjModel:
-        return load_model(ASSETS_DIR / self.xml_name)
+        return load_model(data_dir("assets") / self.xml_name)
 
     def initial_data(self) -> mujoco.MjData:
         data = mujoco.MjData(self.model)

@@ -12,6 +12,7 @@ import gc
 import os
 import signal
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Callable
@@ -156,12 +157,26 @@ def frozen_gc():
         gc.unfreeze()
 
 
-class Trainer:
-    """Runs one run folder's training until its budget is spent or it is asked to stop (SIGTERM/SIGINT)."""
+class BudgetSpentError(UserError):
+    """A run resumed with no budget left: training it would do nothing."""
 
-    def __init__(self, run: Run, resume: bool = False, on_progress: Callable[[dict, dict | None], None] | None = None):
+
+class Trainer:
+    """Runs one run folder's training until its budget is spent or it is asked to stop: `request_stop()` from any
+    thread, or SIGTERM/SIGINT when `train()` runs in the main thread (signal handlers can only be set there).
+
+    torch's global state: construction sets the intra-op thread count (config.threads) and seeds torch's global RNG
+    (config.seed, or the checkpoint's RNG state when resuming); `train()` freezes Python's garbage collector over
+    the loop's long-lived objects and unfreezes it on return. `smm_studio.FMax` restores the first two afterwards.
+
+    `config` replaces the run's stored config (a new budget for a resumed run; the caller writes it to the run);
+    a resumed run whose budget is already spent raises BudgetSpentError before anything in the run is changed.
+    """
+
+    def __init__(self, run: Run, resume: bool = False, on_progress: Callable[[dict, dict | None], None] | None = None,
+                 config: TrainConfig | None = None):
         self.run = run
-        self.config = TrainConfig.from_json(run.config())
+        self.config = config if config is not None else TrainConfig.from_json(run.config())
         self.config.validate()
         self.target = run.target()
         torch.set_num_threads(self.config.threads)
@@ -179,6 +194,11 @@ class Trainer:
                 self.resumed_from, state = found
                 self.agent.load_state_dict(state)
                 self.rng.bit_generator.state = state["np_rng"]
+            if not self._budget_left():
+                c, cfg = self.agent.counters, self.config
+                budget = f"{cfg.env_steps} env steps" if cfg.env_steps is not None else f"{cfg.minutes:g} minutes"
+                raise BudgetSpentError(f"run {str(run.path)!r} has already spent its budget ({budget}): it has "
+                                       f"trained {c['env_steps']} env steps in {c['wall_s'] / 60:.2f} minutes")
             run.truncate_metrics(self.agent.counters["env_steps"])  # 0 when no checkpoint: starting over
             try:
                 best = load_best_policy(run.checkpoints_dir)
@@ -188,7 +208,9 @@ class Trainer:
             if best is not None:
                 self.best = {k: best[k] for k in ("env_steps", "precision", "recall")}
 
-    def _request_stop(self, *_) -> None:
+    def request_stop(self, *_) -> None:
+        """Ask `train()` to checkpoint and return after its current iteration (safe from any thread; also the
+        SIGTERM/SIGINT handler)."""
         self.stop_requested = True
 
     def _budget_left(self) -> bool:
@@ -279,7 +301,10 @@ class Trainer:
     def train(self) -> dict | None:
         """The loop. Returns the last metrics row."""
         cfg, agent, c = self.config, self.agent, self.agent.counters
-        previous = {s: signal.signal(s, self._request_stop) for s in (signal.SIGTERM, signal.SIGINT)}
+        # Signals reach only the main thread; elsewhere (a notebook's worker, a server) request_stop() stops it.
+        in_main_thread = threading.current_thread() is threading.main_thread()
+        previous = ({s: signal.signal(s, self.request_stop) for s in (signal.SIGTERM, signal.SIGINT)}
+                    if in_main_thread else {})
         self._status("running")
         obs = self.env.reset(seed=int(self.rng.integers(2**31)))
         last_row, stats = None, {}

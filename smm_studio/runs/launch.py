@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import signal
 import subprocess
@@ -10,11 +11,70 @@ from pathlib import Path
 
 from smm_studio import UserError
 from smm_studio.runs.store import Run, RunStore, pid_alive, safe_name
-from smm_studio.targets import Target
+from smm_studio.targets import Target, load_target
+
+DEFAULT_MINUTES = 5.0
+"""The budget of a run given neither minutes nor env steps (CLI `train`, the studio's Start run, `FMax.learn`)."""
+
+
+def create_training_run(store: RunStore | str | os.PathLike, target: Target | str | None = None, *,
+                        env: str | None = None, divergence: str = "rkl", preset: str = "fast", seed: int = 0,
+                        minutes: float | None = None, env_steps: int | None = None,
+                        overrides: dict | None = None, run_id: str | None = None,
+                        targets_dir: str | os.PathLike | None = None) -> Run:
+    """Make a new training run: the one place that turns a user's choices into a run folder.
+
+    Every new run is made here (`smm-studio train`, the studio's Start run, `smm_studio.FMax`, sweeps), so all of
+    them agree on the preset, the horizon and the default budget:
+    - `target`: a Target, a scripted target's name (packaged, or in `targets_dir` / $SMM_STUDIO_TARGETS_DIR) or a
+      `.npz` path; None: the env's default target (point-mass's infinity when `env` is None too). A scripted
+      target is generated with `seed`.
+    - `env`: None takes the target's env; otherwise it must be the target's.
+    - The horizon is the target's (a scripted spiral trains at its 480 steps, not the env's 120) unless
+      `overrides` sets `horizon`.
+    - Budget: `minutes` or `env_steps` (or both: whichever comes first); neither means DEFAULT_MINUTES.
+    - `overrides`: any other TrainConfig fields on top of the preset (type-checked; `env` and `preset` are
+      arguments of their own).
+    - `run_id`: the folder name inside `store` (default: time, env, target and divergence).
+
+    Nothing is started: train it with `Trainer(run).train()` in this process or `start_training(run)` in its own.
+    Bad input raises UserError before anything is written.
+    """
+    from smm_studio.envs import get_spec
+    from smm_studio.fmax.config import TrainConfig, preset_config
+    from smm_studio.fmax.divergences import get_divergence
+
+    if not isinstance(store, RunStore):
+        store = RunStore(store)
+    if target is None:
+        target = get_spec(env or "point-mass").default_target
+    if isinstance(target, Target):
+        if env is not None and target.env != env:
+            raise UserError(f"target {target.name!r} is for env {target.env!r}, not {env!r}")
+        target_name = target.name
+    else:
+        target_name = str(target)
+        target = load_target(target_name, env=env, seed=seed, targets_dir=targets_dir)
+    overrides = dict(overrides or {})
+    fields = {f.name for f in dataclasses.fields(TrainConfig)}
+    for key in overrides:
+        if key not in fields:
+            raise UserError(f"unknown config field {key!r}")
+        if key in ("env", "preset"):
+            raise UserError(f"{key} is not an override: choose it with --{key} (the {key} argument)")
+    chosen = dict(target_name=target_name, divergence=divergence, horizon=target.horizon, seed=seed,
+                  minutes=minutes, env_steps=env_steps)
+    config = preset_config(preset, target.env, **(chosen | overrides))
+    if config.minutes is None and config.env_steps is None:
+        config.minutes = DEFAULT_MINUTES
+    config.validate()
+    get_divergence(config.divergence)  # whether it came from `divergence` or `overrides`
+    return create_run(store, config.to_json(), target, run_id=run_id)
 
 
 def create_run(store: RunStore, config: dict, target: Target, run_id: str | None = None) -> Run:
-    """A new run folder holding its config and its own copy of the target; nothing is started."""
+    """A new run folder holding `config` as given and its own copy of the target; nothing is started. Use
+    create_training_run, which builds the config from a preset; this is its last step (and tests' shortcut)."""
     # `is None`, not falsiness: an empty name (from `--run-dir /` or `.`) is refused, not replaced by a new one.
     run_id = safe_name(run_id, "run name") if run_id is not None else store.new_run_id(
         config["env"], config["divergence"], config["target_name"]

@@ -1,0 +1,275 @@
+"""The Python API: `FMax` trains, evaluates, runs, saves and loads an f-MAX run in the manner of stable-baselines3.
+
+Every FMax is a run folder (the same as `smm-studio train` makes and the studio shows), created through
+`smm_studio.runs.launch.create_training_run`, the path the CLI and the studio use too.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import os
+import shutil
+import sys
+import tempfile
+import threading
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from smm_studio import UserError
+from smm_studio.fmax.config import TrainConfig
+from smm_studio.fmax.trainer import FMaxAgent, Trainer, load_agent, rollout_features
+from smm_studio.metrics import match_metrics
+from smm_studio.runs import Run
+from smm_studio.runs.checkpoint import checkpoint_paths
+from smm_studio.runs.launch import DEFAULT_MINUTES, create_training_run
+from smm_studio.targets import Target
+from smm_studio.task_metrics import task_metrics
+
+
+@contextlib.contextmanager
+def torch_state_kept():
+    """Restore torch's global RNG state and intra-op thread count on exit (training and loading set both)."""
+    threads = torch.get_num_threads()
+    with torch.random.fork_rng(devices=[]):
+        try:
+            yield
+        finally:
+            torch.set_num_threads(threads)
+
+
+def evaluate_agent(agent: FMaxAgent, target: Target, episodes: int, deterministic: bool = False, seed: int = 12345,
+                   radius: float | None = None) -> tuple[dict, np.ndarray]:
+    """Roll out `episodes` full episodes and measure their match to `target`: precision and recall at `radius`
+    (default: the run's), kNN KL both ways, Chamfer, and the env's task metrics. `seed` seeds the episode starts
+    and the policy's action noise (torch's global RNG is left as it was). Returns (metrics, rollouts [E, T, d])."""
+    with torch_state_kept():
+        torch.manual_seed(seed)
+        rollouts = rollout_features(agent, episodes, deterministic, seed=seed)
+    features = rollouts.reshape(-1, rollouts.shape[-1])
+    metrics = {"env_steps": agent.counters["env_steps"], "episodes": episodes, "deterministic": deterministic}
+    metrics |= match_metrics(target.samples, features, radius or agent.config.metric_radius, agent.config.knn_k)
+    metrics |= task_metrics(agent.config.env, rollouts)
+    return metrics, rollouts
+
+
+def progress_bar(config: TrainConfig):
+    """A tqdm bar on stderr over the run's budget (env steps, else seconds), for Trainer.on_progress."""
+    from tqdm import tqdm
+
+    by_steps = config.env_steps is not None
+    bar = tqdm(total=config.env_steps if by_steps else round(config.minutes * 60), unit="step" if by_steps else "s",
+               dynamic_ncols=True, file=sys.stderr)
+
+    def update(counters: dict, row: dict | None) -> None:
+        bar.n = min(bar.total, counters["env_steps"] if by_steps else round(counters["wall_s"]))
+        if row:
+            bar.set_postfix(precision=f"{row['precision']:.2f}", recall=f"{row['recall']:.2f}", refresh=False)
+        bar.refresh()
+
+    update.close = bar.close
+    return update
+
+
+class FMax:
+    """An f-MAX agent bound to a run folder: learn, evaluate, predict, save, load.
+
+    ```python
+    agent = FMax(env="point-mass", target="infinity", divergence="rkl", seed=0, run_dir="runs/demo")
+    agent.learn(minutes=2)                  # or env_steps=...; call again to train on
+    metrics = agent.evaluate(episodes=20)   # precision, recall, kNN KLs, chamfer, task metrics
+    actions = agent.predict(obs, deterministic=True)
+    agent = FMax.load("runs/demo", policy="best")
+    ```
+
+    Args:
+        env: env name (point-mass, pusher-draw, pusher-push, fetch-push); None: the target's env.
+        target: a scripted target's name, a `.npz` path or a `smm_studio.targets.Target`; None: the env's default.
+        divergence: rkl, fkl, js, js-neglog, chi2, hellinger, neyman (`smm_studio.fmax.divergences`).
+        preset: "fast" or "paper".
+        seed: seeds the scripted target, torch and the envs.
+        run_dir: the new run's folder (must not exist or be empty); None: a new folder under `runs_dir`.
+        runs_dir: where new runs go when `run_dir` is None.
+        targets_dir: a folder of your own target generators (like `--targets-dir`).
+        **config: any other `TrainConfig` field, e.g. `hidden=(128, 128)`, `eval_every_steps=5000`.
+
+    The horizon comes from the target. The run folder is made at once (with the default budget in its config until
+    `learn` sets one), so `smm-studio eval/render RUN`, TensorBoard and the studio see it like any other run.
+
+    Threads: `learn` runs in any thread (in the main thread SIGINT/SIGTERM checkpoint and stop it; from any thread
+    `stop()` does). It sets torch's intra-op thread count (config `threads`, default 1) and seeds torch's global RNG
+    while it trains, and restores both when it returns; so do `evaluate` and `load`. Two agents learning in
+    separate threads at once share those globals, so their runs are not reproducible. `predict` draws action
+    noise from torch's global RNG, as any torch policy does.
+    """
+
+    def __init__(self, env: str | None = None, target: str | os.PathLike | Target | None = None, divergence: str = "rkl",
+                 *, preset: str = "fast", seed: int = 0, run_dir: str | os.PathLike | None = None,
+                 runs_dir: str | os.PathLike = "runs", targets_dir: str | os.PathLike | None = None, **config):
+        if isinstance(target, os.PathLike):
+            target = os.fspath(target)
+        if run_dir is not None:
+            run_dir = Path(run_dir)
+            run = create_training_run(run_dir.parent, target, env=env, divergence=divergence, preset=preset,
+                                      seed=seed, overrides=config, run_id=run_dir.name, targets_dir=targets_dir)
+        else:
+            run = create_training_run(runs_dir, target, env=env, divergence=divergence, preset=preset, seed=seed,
+                                      overrides=config, targets_dir=targets_dir)
+        self._attach(run, None)
+
+    def _attach(self, run: Run, agent: FMaxAgent | None) -> None:
+        self.run = run
+        self.config = TrainConfig.from_json(run.config())
+        self.target = run.target()
+        if agent is None:
+            with torch_state_kept():
+                torch.manual_seed(self.config.seed)
+                agent = FMaxAgent(self.config, self.target)
+        self.agent = agent
+        self._trainer: Trainer | str | None = None  # the learn() in progress ("starting" before its Trainer exists)
+        self._stop_early = False
+        self._lock = threading.Lock()
+
+    # -- what it is --------------------------------------------------------------------------------------------
+    @property
+    def run_dir(self) -> Path:
+        """The run folder."""
+        return self.run.path
+
+    @property
+    def env_steps(self) -> int:
+        """Env steps the current policy has trained for."""
+        return int(self.agent.counters["env_steps"])
+
+    def metrics(self) -> list[dict]:
+        """The run's training evaluations (metrics.jsonl), oldest first."""
+        return self.run.metrics()
+
+    def __repr__(self) -> str:
+        return (f"FMax(env={self.config.env!r}, target={self.config.target_name!r}, "
+                f"divergence={self.config.divergence!r}, run_dir={str(self.run_dir)!r}, env_steps={self.env_steps})")
+
+    # -- training ----------------------------------------------------------------------------------------------
+    def learn(self, minutes: float | None = None, env_steps: int | None = None, progress: bool = True) -> FMax:
+        """Train for `minutes` more minutes or `env_steps` more env steps (neither: DEFAULT_MINUTES), continuing
+        from the run's newest checkpoint. `progress=False` drops the progress bar (for logs). Returns self.
+
+        The run's config then holds the new total budget, so `smm-studio train --run-dir RUN --resume` agrees.
+        """
+        if minutes is not None and env_steps is not None:
+            raise UserError("learn() takes minutes or env_steps, not both")
+        if env_steps is not None and (isinstance(env_steps, bool) or not isinstance(env_steps, int) or env_steps < 1):
+            raise UserError(f"env_steps must be an integer >= 1, got {env_steps!r}")
+        if minutes is not None and (isinstance(minutes, bool) or not isinstance(minutes, (int, float))
+                                    or not 0 < minutes < float("inf")):
+            raise UserError(f"minutes must be a finite number > 0, got {minutes!r}")
+        if minutes is None and env_steps is None:
+            minutes = DEFAULT_MINUTES
+        with self._lock:
+            if self._trainer is not None:
+                raise UserError(f"run {str(self.run_dir)!r} is already learning (in another thread)")
+            self._trainer = "starting"  # claims the run until the trainer exists
+        bar = None
+        try:
+            with torch_state_kept():  # one block: the trainer's thread count must hold while it trains
+                # Unbounded until the trainer has loaded the checkpoint that says how much was trained already.
+                config = dataclasses.replace(self.config, minutes=None, env_steps=None)
+                trainer = Trainer(self.run, resume=True, config=config)
+                c = trainer.agent.counters
+                if env_steps is not None:
+                    config.env_steps = c["env_steps"] + env_steps
+                else:
+                    config.minutes = c["wall_s"] / 60 + minutes
+                self.run.write_config(config.to_json())
+                if progress:
+                    trainer.on_progress = bar = progress_bar(config)
+                with self._lock:
+                    stop_early = self._stop_early
+                    self._trainer = trainer
+                if stop_early:
+                    trainer.request_stop()
+                trainer.train()
+        finally:
+            if bar is not None:
+                bar.close()
+            with self._lock:
+                self._trainer, self._stop_early = None, False
+        self.config, self.agent = config, trainer.agent
+        return self
+
+    def stop(self) -> bool:
+        """Ask a `learn` running in another thread to checkpoint and return soon. False when none is running."""
+        with self._lock:
+            if self._trainer is None:
+                return False
+            if isinstance(self._trainer, Trainer):
+                self._trainer.request_stop()
+            else:  # still loading its checkpoint: stop as soon as it starts
+                self._stop_early = True
+            return True
+
+    # -- using the policy --------------------------------------------------------------------------------------
+    def evaluate(self, episodes: int = 20, deterministic: bool = False, seed: int = 12345,
+                 radius: float | None = None) -> dict:
+        """Roll out `episodes` episodes of the current policy (all at once) and measure their match to the target:
+        precision and recall at `radius` (default: the run's), kNN KL both ways, Chamfer, and the env's task
+        metrics (Pusher Push, Fetch Push). Seeded: the same call gives the same numbers."""
+        if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+            raise UserError(f"episodes must be an integer >= 1, got {episodes!r}")
+        metrics, _ = evaluate_agent(self.agent, self.target, episodes, deterministic, seed, radius)
+        return metrics
+
+    def predict(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
+        """Actions in [-1, 1]^act_dim for env observations: one observation [obs_dim] gives [act_dim], a batch
+        [n, obs_dim] gives [n, act_dim]. Stochastic (the policy the state marginal was matched with) unless
+        `deterministic`."""
+        obs = np.asarray(obs, np.float32)
+        obs_dim = self.agent.spec.obs_dim
+        if obs.shape[-1:] != (obs_dim,) or obs.ndim not in (1, 2):
+            raise UserError(f"observations for {self.config.env} must have shape [{obs_dim}] or [n, {obs_dim}], "
+                            f"got {list(obs.shape)}")
+        actions = self.agent.act(np.ascontiguousarray(obs.reshape(-1, obs_dim)), deterministic)
+        return actions[0] if obs.ndim == 1 else actions
+
+    # -- files -------------------------------------------------------------------------------------------------
+    def save(self, path: str | os.PathLike) -> Path:
+        """Copy the run folder (config, target, checkpoints, metrics, TensorBoard logs) to `path`, a new folder;
+        `FMax.load(path)` continues from it. The run itself is always saved: `learn` checkpoints it as it goes and
+        when it returns."""
+        path = Path(path)
+        if path.resolve() == self.run_dir.resolve():
+            return path
+        if path.exists():
+            raise UserError(f"cannot save to {str(path)!r}: it already exists")
+        with self._lock:
+            if self._trainer is not None:
+                raise UserError(f"run {str(self.run_dir)!r} is learning; save it when learn() has returned")
+            path.parent.mkdir(parents=True, exist_ok=True)
+            staging = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp"))
+            try:
+                shutil.copytree(self.run_dir, staging, dirs_exist_ok=True)
+                os.rename(staging, path)  # all or nothing: a crash leaves only the hidden staging folder
+            except BaseException:
+                shutil.rmtree(staging, ignore_errors=True)
+                raise
+        return path
+
+    @classmethod
+    def load(cls, run_dir: str | os.PathLike, policy: str = "latest") -> FMax:
+        """The agent of a run folder (made by FMax, `smm-studio train` or the studio): `policy="latest"` is its
+        newest good checkpoint, `"best"` the policy of its best-matching evaluation. `learn` on a loaded agent
+        continues the run from its newest checkpoint (with either policy)."""
+        if policy not in ("latest", "best"):
+            raise UserError(f"policy must be 'latest' or 'best', got {policy!r}")
+        run = Run(run_dir)
+        run.config()  # a clear error when this is not a run folder
+        self = cls.__new__(cls)
+        if policy == "latest" and not checkpoint_paths(run.checkpoints_dir):
+            self._attach(run, None)  # made but never trained: a fresh agent, as FMax(...) gives
+            return self
+        with torch_state_kept():
+            agent = load_agent(run.path, policy)
+        self._attach(run, agent)
+        return self

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -92,7 +93,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("run_dir", type=Path, help="a run folder")
     ev.add_argument("--episodes", type=_positive_int, default=50)
     ev.add_argument("--deterministic", action="store_true", help="mean actions (default: stochastic rollouts)")
-    ev.add_argument("--seed", type=int, default=12345, help="seed of the evaluation episodes")
+    ev.add_argument("--seed", type=int, default=12345,
+                    help="seeds the evaluation episodes' starts and the policy's action noise")
     ev.add_argument("--radius", type=_positive_float, default=None, help="precision/recall radius (default: run's)")
     ev.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     ev.add_argument("--policy", choices=("latest", "best"), default="latest",
@@ -108,19 +110,30 @@ def build_parser() -> argparse.ArgumentParser:
 
     targets = sub.add_parser("targets", help="list or generate scripted targets")
     tsub = targets.add_subparsers(dest="targets_command", required=True)
-    tsub.add_parser("list", help="list the scripted targets")
+    tlist = tsub.add_parser("list", help="list the scripted targets")
+    tlist.add_argument("--targets-dir", type=Path, default=None, help=TARGETS_DIR_HELP)
     make = tsub.add_parser("make", help="write a scripted target to a .npz file")
     make.add_argument("name", help="a scripted target (see `targets list`)")
+    make.add_argument("--targets-dir", type=Path, default=None, help=TARGETS_DIR_HELP)
     make.add_argument("--out", type=Path, required=True)
     make.add_argument("--n", type=_positive_int, default=None, help="sample count (default: the paper's)")
     make.add_argument("--seed", type=int, default=0, help="seed of the generator")
+
+    runs = sub.add_parser("runs", help="list or compare the runs in a run store")
+    rsub = runs.add_subparsers(dest="runs_command", required=True)
+    rlist = rsub.add_parser("list", help="every run: env, target, divergence, state, env steps, latest and best match")
+    rlist.add_argument("--runs-dir", type=Path, default=Path("runs"), help="the run store (default: runs/)")
+    compare = rsub.add_parser("compare", help="a side-by-side table of runs' settings and latest metrics")
+    compare.add_argument("runs", nargs="+", metavar="RUN", help="run folders, or run ids inside --runs-dir")
+    compare.add_argument("--runs-dir", type=Path, default=Path("runs"), help="where run ids are looked up")
 
     serve = sub.add_parser("serve", help="start the browser studio")
     serve.add_argument("--host", default="127.0.0.1", help="interface to bind (default: loopback only)")
     serve.add_argument("--port", type=int, default=8080, help="(default: 8080; a busy port moves to the next free one)")
     serve.add_argument("--runs-dir", type=Path, default=Path("runs"), help="the run store (default: runs/)")
     serve.add_argument("--targets-dir", type=Path, default=Path("user_targets"),
-                       help="where saved targets and their sketch specs go (default: user_targets/)")
+                       help="your targets folder: saved targets and their sketch specs go there, and generator "
+                            "modules (*.py) there are listed as scripted targets (default: user_targets/)")
     return parser
 
 
@@ -174,24 +187,20 @@ def cmd_train(args) -> int:
 def cmd_eval(args) -> int:
     import numpy as np
 
-    from smm_studio.fmax.trainer import load_agent, rollout_features
-    from smm_studio.metrics import match_metrics
+    from smm_studio.api import evaluate_agent
+    from smm_studio.fmax.trainer import load_agent
     from smm_studio.plots import save_marginal_png
-    from smm_studio.task_metrics import task_metrics
     from smm_studio.runs import Run
     from smm_studio.targets import atomic_write_bytes, npz_bytes
 
     run = Run(args.run_dir)
     run.config()  # a clear error when this is not a run folder
     agent = load_agent(run.path, args.policy)
-    rollouts = rollout_features(agent, args.episodes, args.deterministic, seed=args.seed)
-    features = rollouts.reshape(-1, rollouts.shape[-1])
     target = run.target()
-    radius = args.radius or agent.config.metric_radius
-    metrics = {"policy": args.policy, "env_steps": agent.counters["env_steps"], "episodes": args.episodes,
-               "deterministic": args.deterministic} | match_metrics(target.samples, features, radius,
-                                                                    agent.config.knn_k)
-    metrics |= task_metrics(agent.config.env, rollouts)
+    metrics, rollouts = evaluate_agent(agent, target, args.episodes, args.deterministic, seed=args.seed,
+                                       radius=args.radius)
+    metrics = {"policy": args.policy} | metrics
+    features = rollouts.reshape(-1, rollouts.shape[-1])
     atomic_write_bytes(run.eval_dir / "states.npz",
                        npz_bytes(features=features, feature_names=np.array(target.feature_names)))
     atomic_write_bytes(run.eval_dir / "metrics.json", json.dumps(metrics, indent=1).encode())
@@ -223,14 +232,17 @@ def cmd_render(args) -> int:
 
 
 def cmd_targets(args) -> int:
+    from smm_studio import data_dir
     from smm_studio.targets import make_scripted, scripted_targets
 
     if args.targets_command == "list":
-        for name, info in scripted_targets().items():
+        packaged = data_dir("targets")
+        for name, info in scripted_targets(args.targets_dir).items():
+            mine = "" if info["path"].parent == packaged else f" [{info['path']}]"
             print(f"{name:<18} env={info['env']:<12} horizon={info['horizon']:<4} n={info['default_n']:<6} "
-                  f"{info['description']}")
+                  f"{info['description']}{mine}")
         return 0
-    target = make_scripted(args.name, n=args.n, seed=args.seed)
+    target = make_scripted(args.name, n=args.n, seed=args.seed, targets_dir=args.targets_dir)
     if args.out.suffix != ".npz":
         raise UserError(f"--out must end in .npz, got {args.out.name!r}")
     target.save(args.out)
@@ -238,14 +250,80 @@ def cmd_targets(args) -> int:
     return 0
 
 
+def _table(header: list[str], rows: list[list[str]]) -> str:
+    widths = [max(len(str(cell)) for cell in column) for column in zip(header, *rows)]
+    lines = [header, ["-" * w for w in widths], *rows]
+    return "\n".join("  ".join(str(cell).ljust(w) for cell, w in zip(line, widths)).rstrip() for line in lines)
+
+
+def _pr(precision, recall) -> str:
+    return "-" if precision is None else f"{precision:.3f}/{recall:.3f}"
+
+
+def cmd_runs(args) -> int:
+    from smm_studio.runs import Run, RunStore
+
+    if args.runs_command == "list":
+        summaries = RunStore(args.runs_dir).summaries()
+        if not summaries:
+            print(f"no runs in {args.runs_dir}")
+            return 0
+        rows = []
+        for s in summaries:
+            last, best = s.last_metrics or {}, s.best or {}
+            rows.append([s.run_id, s.env, s.target, s.divergence, s.state, f"{s.env_steps:,}",
+                         _pr(last.get("precision"), last.get("recall")),
+                         _pr(best.get("precision"), best.get("recall"))
+                         + (f" @{best['env_steps']:,}" if best else "")])
+        print(_table(["run", "env", "target", "divergence", "state", "env steps", "latest P/R", "best P/R"], rows))
+        return 0
+    runs = []
+    for name in args.runs:
+        path = Path(name)
+        run = Run(path if path.is_dir() or os.sep in name else args.runs_dir / name)
+        run.config()  # a clear error when it is not a run folder
+        runs.append(run)
+    configs = [run.config() for run in runs]
+    lasts = [run.last_metrics() or {} for run in runs]
+    bests = [run.summary().best or {} for run in runs]
+    settings = ["env", "target_name", "divergence", "preset", "seed", "horizon", "minutes", "env_steps"]
+    # Settings that differ between the runs come next (what makes them differ), then the metrics.
+    differing = sorted(k for k in set().union(*configs) - set(settings)
+                       if len({json.dumps(c.get(k), sort_keys=True) for c in configs}) > 1)
+    metric_keys = [k for k in dict.fromkeys(k for last in lasts for k in last)
+                   if all(isinstance(last.get(k, 0), (int, float)) for last in lasts)]
+    rows = [[("budget " + k) if k in ("minutes", "env_steps") else k, *(_cell(c.get(k)) for c in configs)]
+            for k in settings + differing]
+    rows.append(["state", *(run.status().get("state", "created") for run in runs)])
+    rows += [[f"latest {k}", *(_cell(last.get(k)) for last in lasts)] for k in metric_keys]
+    rows += [[f"best {k}", *(_cell(best.get(k)) for best in bests)] for k in ("precision", "recall", "env_steps")]
+    print(_table(["", *(run.run_id for run in runs)], rows))
+    return 0
+
+
+def _cell(value) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    if isinstance(value, int) and not isinstance(value, bool):
+        return f"{value:,}"
+    return str(value)
+
+
 def cmd_serve(args) -> int:
     from smm_studio.studio.app import serve
+    from smm_studio.targets import TARGETS_DIR_ENV
+
+    if args.targets_dir.is_dir():  # the studio lists the generators there (a new folder has none yet)
+        os.environ[TARGETS_DIR_ENV] = str(args.targets_dir.resolve())
 
     serve(host=args.host, port=args.port, runs_dir=args.runs_dir, targets_dir=args.targets_dir)
     return 0
 
 
-COMMANDS = {"train": cmd_train, "eval": cmd_eval, "render": cmd_render, "targets": cmd_targets, "serve": cmd_serve}
+COMMANDS = {"train": cmd_train, "eval": cmd_eval, "render": cmd_render, "targets": cmd_targets, "runs": cmd_runs,
+            "serve": cmd_serve}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -188,6 +188,7 @@ class Trainer:
         self.stop_requested = False
         self.resumed_from = None
         self.best: dict | None = None  # env_steps, precision and recall of the best evaluation so far
+        self._tensorboard = None  # SummaryWriter, opened at the first evaluation
         if resume:
             found = load_latest_checkpoint(run.checkpoints_dir)
             if found is not None:
@@ -207,6 +208,7 @@ class Trainer:
                 best = None
             if best is not None:
                 self.best = {k: best[k] for k in ("env_steps", "precision", "recall")}
+        self._start_env_steps = self.agent.counters["env_steps"]
 
     def request_stop(self, *_) -> None:
         """Ask `train()` to checkpoint and return after its current iteration (safe from any thread; also the
@@ -291,12 +293,26 @@ class Trainer:
         row["temperature"] = float(agent.sac.log_alpha.exp())
         c["evals"] += 1
         self.run.append_metrics(row)
+        self._write_tensorboard(row)
         if self.best is None or match_score(row) > match_score(self.best):
             self.best = {"env_steps": c["env_steps"], "precision": row["precision"], "recall": row["recall"]}
             save_best_policy(self.run.checkpoints_dir, {"policy": agent.sac.policy.state_dict(), **self.best})
         self.run.save_marginal(c["env_steps"], features, rollouts,
                                keep_snapshot=c["evals"] % cfg.snapshot_every_evals == 0)
         return row
+
+    def _write_tensorboard(self, row: dict) -> None:
+        """The row's numbers as TensorBoard scalars at step env_steps, in RUN/tb/ (flushed: a viewer sees them now)."""
+        if self._tensorboard is None:
+            from torch.utils.tensorboard import SummaryWriter
+
+            # purge_step: a run resumed from an older checkpoint hides the events it is about to write again, as
+            # truncate_metrics drops those rows.
+            self._tensorboard = SummaryWriter(str(self.run.tb_dir), purge_step=self._start_env_steps + 1)
+        for key, value in row.items():
+            if key != "env_steps" and isinstance(value, (int, float)) and not isinstance(value, bool):
+                self._tensorboard.add_scalar(key, value, global_step=row["env_steps"])
+        self._tensorboard.flush()
 
     def train(self) -> dict | None:
         """The loop. Returns the last metrics row."""
@@ -344,3 +360,6 @@ class Trainer:
             for s, handler in previous.items():
                 signal.signal(s, handler)
             self.env.close()
+            if self._tensorboard is not None:
+                self._tensorboard.close()
+                self._tensorboard = None

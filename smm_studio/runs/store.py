@@ -7,6 +7,7 @@ runs/<run-id>/
   metrics.jsonl    one JSON object per evaluation (env_steps, sac_updates, disc_updates, wall_s, match metrics, ...)
   marginals/       latest.npz (+ step-numbered snapshots): features [N, d] of recent policy states, rollouts [E, T, d]
   checkpoints/     see smm_studio.runs.checkpoint
+  tb/              TensorBoard event files: every metrics row's numbers as scalars at step env_steps
   eval/            written by `smm-studio eval`
 """
 
@@ -138,6 +139,11 @@ class Run:
     @property
     def checkpoints_dir(self) -> Path:
         return self.path / "checkpoints"
+
+    @property
+    def tb_dir(self) -> Path:
+        """TensorBoard logs (`tensorboard --logdir runs` shows every run)."""
+        return self.path / "tb"
 
     @property
     def eval_dir(self) -> Path:

@@ -192,11 +192,28 @@ def test_divergence_dropdown_redraws_the_reward_shape(app):
     assert "forward KL" in app.runs.divergence_label.content
 
 
-def test_start_needs_a_budget(app):
+def test_start_without_a_budget_gets_the_clis_default_and_the_targets_horizon(app, monkeypatch):
+    """Start run creates its run through the CLI's path (create_training_run): no budget means DEFAULT_MINUTES
+    there too, and the horizon is the target's (the spiral's 480, not the env's 120)."""
+    from smm_studio.studio import runs_panel
+
+    started = []
+    monkeypatch.setattr(runs_panel, "start_training", lambda run, resume=False: started.append(run) or FakeProcess())
+    app.set_target(make_scripted("spiral", n=500))
     app.runs.minutes.value = 0
     app.runs.env_steps.value = 0
     press(app.runs.start_button)
-    assert "budget" in last_notice(app) and not app.store.runs()
+    (run,) = started
+    config = run.config()
+    assert (config["minutes"], config["env_steps"]) == (runs_panel.DEFAULT_MINUTES, None)
+    assert (config["target_name"], config["horizon"], config["preset"]) == ("spiral", 480, "fast")
+
+
+class FakeProcess:
+    """Stands in for a trainer process (Popen's poll) where a test only checks what Start run wrote."""
+
+    def poll(self) -> int:
+        return 0
 
 
 def fake_run(store: RunStore, state: str = "running"):

@@ -12,10 +12,10 @@ import viser
 
 from smm_studio import UserError
 from smm_studio.envs import renders_frames
-from smm_studio.fmax.config import PRESETS, preset_config
+from smm_studio.fmax.config import PRESETS
 from smm_studio.fmax.divergences import DIVERGENCES, get_divergence
 from smm_studio.runs import Run, RunSummary
-from smm_studio.runs.launch import create_run, start_training, stop_training
+from smm_studio.runs.launch import DEFAULT_MINUTES, create_training_run, start_training, stop_training
 from smm_studio.studio.context import StudioContext
 
 LOGITS = np.linspace(-4.0, 4.0, 161)
@@ -99,7 +99,8 @@ class RunsPanel:
         )
         self.preset = gui.add_dropdown("Preset", PRESETS, initial_value="fast")
         self.seed = gui.add_number("Seed", 0, min=0, step=1)
-        self.minutes = gui.add_number("Budget (minutes, 0: none)", 2.0, min=0.0, step=0.5)
+        self.minutes = gui.add_number("Budget (minutes, 0: none)", 2.0, min=0.0, step=0.5,
+                                      hint=f"Both budgets 0: {DEFAULT_MINUTES:g} minutes, as in the CLI")
         self.env_steps = gui.add_number("Budget (env steps, 0: none)", 0, min=0, step=1000)
         self.start_button = gui.add_button("Start run", icon=viser.Icon.PLAYER_PLAY, color="green")
         self.list_folder = gui.add_folder("Runs")
@@ -128,21 +129,14 @@ class RunsPanel:
         if target is None:
             ctx.notify(client, "No target", "load or draw a target first")
             return None
-        minutes = float(self.minutes.value) or None
-        env_steps = int(self.env_steps.value) or None
-        try:
-            config = preset_config(self.preset.value, target.env, divergence=self.divergence.value,
-                                   seed=int(self.seed.value), minutes=minutes, env_steps=env_steps,
-                                   target_name=target.name, horizon=target.horizon,
-                                   render_frames=renders_frames(target.env))
-            config.validate()
+        try:  # the CLI's path: the same preset, horizon (the target's) and default budget
+            run = create_training_run(ctx.store, target, divergence=self.divergence.value, preset=self.preset.value,
+                                      seed=int(self.seed.value), minutes=float(self.minutes.value) or None,
+                                      env_steps=int(self.env_steps.value) or None,
+                                      overrides={"render_frames": renders_frames(target.env)})
         except UserError as exc:
             ctx.notify(client, "Run not started", str(exc))
             return None
-        if minutes is None and env_steps is None:
-            ctx.notify(client, "Run not started", "give the run a budget in minutes or env steps")
-            return None
-        run = create_run(ctx.store, config.to_json(), target)
         self.processes[run.run_id] = start_training(run)
         ctx.notify(client, "Run started", run.run_id, error=False)
         self.show_run(run.run_id, True)

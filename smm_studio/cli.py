@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -43,6 +44,10 @@ def _override(text: str) -> tuple[str, object]:
     return key.replace("-", "_"), value
 
 
+TARGETS_DIR_HELP = ("a folder of your own target generators (*.py modules like those of `targets list`), listed "
+                    "beside the packaged ones (default: $SMM_STUDIO_TARGETS_DIR)")
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line naming the problem, like every other input error (no usage block)
         self.exit(2, f"{self.prog}: error: {message}\n")
@@ -52,6 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
     from smm_studio.envs import ENV_NAMES
     from smm_studio.fmax.config import PRESETS
     from smm_studio.fmax.divergences import DIVERGENCES
+    from smm_studio.runs.launch import DEFAULT_MINUTES
 
     parser = _Parser(prog="smm-studio", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -61,17 +67,24 @@ def build_parser() -> argparse.ArgumentParser:
                                   "cached in ~/.cache/smm-studio/kernels); SMM_STUDIO_KERNELS=0 runs the same update "
                                   "in plain torch calls.")
     train.add_argument("--env", choices=ENV_NAMES, default=None, help="environment (default: the target's env)")
-    train.add_argument("--target", default=None, help="scripted target name (see `targets list`) or a .npz file")
+    train.add_argument("--target", default=None,
+                       help="scripted target name (see `targets list`) or a .npz file (default: the env's default "
+                            "target; infinity without --env)")
+    train.add_argument("--targets-dir", type=Path, default=None, help=TARGETS_DIR_HELP)
     train.add_argument("--divergence", default="rkl",
                        help="; ".join(f"{k}: {d.label}" for k, d in DIVERGENCES.items()))
     train.add_argument("--preset", default="fast", choices=PRESETS, help="hyperparameter preset (default: fast)")
     train.add_argument("--seed", type=int, default=0, help="seeds torch, the envs and the scripted target")
     budget = train.add_mutually_exclusive_group()
-    budget.add_argument("--minutes", type=_positive_float, help="wall-clock budget")
+    budget.add_argument("--minutes", type=_positive_float,
+                        help=f"wall-clock budget (default without either budget: {DEFAULT_MINUTES:g} minutes)")
     budget.add_argument("--env-steps", type=_positive_int, help="env-step budget")
     train.add_argument("--run-dir", type=Path, help="run folder (default: a new folder under --runs-dir)")
     train.add_argument("--runs-dir", type=Path, default=Path("runs"), help="where new runs go (default: runs/)")
-    train.add_argument("--resume", action="store_true", help="continue the run in --run-dir from its last checkpoint")
+    train.add_argument("--resume", action="store_true",
+                       help="continue the run in --run-dir from its last checkpoint; there --minutes and --env-steps "
+                            "are the run's new TOTAL budget counted from its start (not more on top), without them "
+                            "the run's own budget; a budget already spent is an error (exit 2)")
     train.add_argument("--set", dest="overrides", type=_override, action="append", default=[], metavar="KEY=VALUE",
                        help="override any TrainConfig field, e.g. --set reward_scale=2 (repeatable)")
     train.add_argument("--no-progress", action="store_true", help="no progress bar (for logs)")
@@ -80,7 +93,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("run_dir", type=Path, help="a run folder")
     ev.add_argument("--episodes", type=_positive_int, default=50)
     ev.add_argument("--deterministic", action="store_true", help="mean actions (default: stochastic rollouts)")
-    ev.add_argument("--seed", type=int, default=12345, help="seed of the evaluation episodes")
+    ev.add_argument("--seed", type=int, default=12345,
+                    help="seeds the evaluation episodes' starts and the policy's action noise")
     ev.add_argument("--radius", type=_positive_float, default=None, help="precision/recall radius (default: run's)")
     ev.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     ev.add_argument("--policy", choices=("latest", "best"), default="latest",
@@ -96,67 +110,68 @@ def build_parser() -> argparse.ArgumentParser:
 
     targets = sub.add_parser("targets", help="list or generate scripted targets")
     tsub = targets.add_subparsers(dest="targets_command", required=True)
-    tsub.add_parser("list", help="list the scripted targets")
+    tlist = tsub.add_parser("list", help="list the scripted targets")
+    tlist.add_argument("--targets-dir", type=Path, default=None, help=TARGETS_DIR_HELP)
     make = tsub.add_parser("make", help="write a scripted target to a .npz file")
     make.add_argument("name", help="a scripted target (see `targets list`)")
+    make.add_argument("--targets-dir", type=Path, default=None, help=TARGETS_DIR_HELP)
     make.add_argument("--out", type=Path, required=True)
     make.add_argument("--n", type=_positive_int, default=None, help="sample count (default: the paper's)")
     make.add_argument("--seed", type=int, default=0, help="seed of the generator")
+
+    runs = sub.add_parser("runs", help="list or compare the runs in a run store")
+    rsub = runs.add_subparsers(dest="runs_command", required=True)
+    rlist = rsub.add_parser("list", help="every run: env, target, divergence, state, env steps, latest and best match")
+    rlist.add_argument("--runs-dir", type=Path, default=Path("runs"), help="the run store (default: runs/)")
+    compare = rsub.add_parser("compare", help="a side-by-side table of runs' settings and latest metrics")
+    compare.add_argument("runs", nargs="+", metavar="RUN", help="run folders, or run ids inside --runs-dir")
+    compare.add_argument("--runs-dir", type=Path, default=Path("runs"), help="where run ids are looked up")
 
     serve = sub.add_parser("serve", help="start the browser studio")
     serve.add_argument("--host", default="127.0.0.1", help="interface to bind (default: loopback only)")
     serve.add_argument("--port", type=int, default=8080, help="(default: 8080; a busy port moves to the next free one)")
     serve.add_argument("--runs-dir", type=Path, default=Path("runs"), help="the run store (default: runs/)")
     serve.add_argument("--targets-dir", type=Path, default=Path("user_targets"),
-                       help="where saved targets and their sketch specs go (default: user_targets/)")
+                       help="your targets folder: saved targets and their sketch specs go there, and generator "
+                            "modules (*.py) there are listed as scripted targets (default: user_targets/)")
     return parser
 
 
 def cmd_train(args) -> int:
-    from smm_studio.fmax.config import TrainConfig, preset_config
-    from smm_studio.fmax.divergences import get_divergence
-    from smm_studio.fmax.trainer import Trainer
+    from smm_studio.api import progress_bar
+    from smm_studio.fmax.config import TrainConfig
+    from smm_studio.fmax.trainer import BudgetSpentError, Trainer
     from smm_studio.runs import Run, RunStore
     from smm_studio.runs.checkpoint import checkpoint_paths
-    from smm_studio.runs.launch import create_run
-    from smm_studio.targets import load_target
+    from smm_studio.runs.launch import create_training_run
 
+    new_budget = None
     if args.run_dir is not None and Run(args.run_dir).exists():
         run = Run(args.run_dir)
         if checkpoint_paths(run.checkpoints_dir) and not args.resume:
             raise UserError(f"run {str(run.path)!r} already has checkpoints; pass --resume to continue it")
-        if args.overrides or args.target or args.env:
-            raise UserError(f"--set, --target and --env cannot change the existing run {str(run.path)!r}; "
-                            f"only --minutes or --env-steps extend it")
+        if args.overrides or args.target or args.env or args.targets_dir:
+            raise UserError(f"--set, --target, --env and --targets-dir cannot change the existing run "
+                            f"{str(run.path)!r}; only --minutes or --env-steps extend it")
         config = TrainConfig.from_json(run.config())
-        if args.minutes or args.env_steps:  # extend (or set) the budget of an existing run
-            config = dataclasses.replace(config, minutes=args.minutes, env_steps=args.env_steps)
-            run.write_config(config.to_json())
+        if args.minutes or args.env_steps:  # the run's new total budget, counted from its start
+            config = new_budget = dataclasses.replace(config, minutes=args.minutes, env_steps=args.env_steps)
     else:
         if args.resume:
             raise UserError(f"--resume needs an existing run folder; {str(args.run_dir)!r} is not one")
-        target_name = args.target or "infinity"
-        target = load_target(target_name, env=args.env, seed=args.seed)
-        fields = {f.name for f in dataclasses.fields(TrainConfig)}
-        overrides = dict(args.overrides)
-        for key in overrides:
-            if key not in fields:
-                raise UserError(f"--set: unknown config field {key!r}")
-            if key in ("env", "preset"):
-                raise UserError(f"--set {key}=...: use --{key}")
-        fields_from_args = dict(target_name=target_name, divergence=args.divergence, horizon=target.horizon,
-                                seed=args.seed, minutes=args.minutes, env_steps=args.env_steps)
-        config = preset_config(args.preset, target.env, **(fields_from_args | overrides))
-        if config.minutes is None and config.env_steps is None:
-            config.minutes = 5.0
-        config.validate()
-        get_divergence(config.divergence)  # whether it came from --divergence or --set
-        if args.run_dir is not None:
-            run = create_run(RunStore(args.run_dir.parent), config.to_json(), target, run_id=args.run_dir.name)
-        else:
-            run = create_run(RunStore(args.runs_dir), config.to_json(), target)
-    trainer = Trainer(run, resume=args.resume)  # may still refuse the run: nothing printed before it
-    trainer.on_progress = None if args.no_progress else _progress_bar(config)
+        store, run_id = (args.run_dir.parent, args.run_dir.name) if args.run_dir is not None else (args.runs_dir, None)
+        run = create_training_run(store, args.target, env=args.env, divergence=args.divergence, preset=args.preset,
+                                  seed=args.seed, minutes=args.minutes, env_steps=args.env_steps,
+                                  overrides=dict(args.overrides), run_id=run_id, targets_dir=args.targets_dir)
+        config = TrainConfig.from_json(run.config())
+    try:
+        trainer = Trainer(run, resume=args.resume, config=config)  # may still refuse the run: nothing printed yet
+    except BudgetSpentError as exc:
+        raise UserError(f"{exc}; with --resume, --minutes and --env-steps set the run's total budget, counted "
+                        f"from its start: give a larger one") from None
+    if new_budget is not None:
+        run.write_config(new_budget.to_json())
+    trainer.on_progress = None if args.no_progress else progress_bar(config)
     print(f"run folder: {run.path}", file=sys.stderr)
     if trainer.resumed_from is not None:
         print(f"resumed from {trainer.resumed_from.name} at {trainer.agent.counters['env_steps']} env steps",
@@ -169,43 +184,23 @@ def cmd_train(args) -> int:
     return 0
 
 
-def _progress_bar(config):
-    from tqdm import tqdm
-
-    by_steps = config.env_steps is not None
-    bar = tqdm(total=config.env_steps if by_steps else round(config.minutes * 60), unit="step" if by_steps else "s",
-               dynamic_ncols=True, file=sys.stderr)
-
-    def update(counters: dict, row: dict | None) -> None:
-        bar.n = counters["env_steps"] if by_steps else min(bar.total, round(counters["wall_s"]))
-        if row:
-            bar.set_postfix(precision=f"{row['precision']:.2f}", recall=f"{row['recall']:.2f}", refresh=False)
-        bar.refresh()
-
-    return update
-
-
 def cmd_eval(args) -> int:
     import numpy as np
 
-    from smm_studio.fmax.trainer import load_agent, rollout_features
-    from smm_studio.metrics import match_metrics
+    from smm_studio.api import evaluate_agent
+    from smm_studio.fmax.trainer import load_agent
     from smm_studio.plots import save_marginal_png
-    from smm_studio.task_metrics import task_metrics
     from smm_studio.runs import Run
     from smm_studio.targets import atomic_write_bytes, npz_bytes
 
     run = Run(args.run_dir)
     run.config()  # a clear error when this is not a run folder
     agent = load_agent(run.path, args.policy)
-    rollouts = rollout_features(agent, args.episodes, args.deterministic, seed=args.seed)
-    features = rollouts.reshape(-1, rollouts.shape[-1])
     target = run.target()
-    radius = args.radius or agent.config.metric_radius
-    metrics = {"policy": args.policy, "env_steps": agent.counters["env_steps"], "episodes": args.episodes,
-               "deterministic": args.deterministic} | match_metrics(target.samples, features, radius,
-                                                                    agent.config.knn_k)
-    metrics |= task_metrics(agent.config.env, rollouts)
+    metrics, rollouts = evaluate_agent(agent, target, args.episodes, args.deterministic, seed=args.seed,
+                                       radius=args.radius)
+    metrics = {"policy": args.policy} | metrics
+    features = rollouts.reshape(-1, rollouts.shape[-1])
     atomic_write_bytes(run.eval_dir / "states.npz",
                        npz_bytes(features=features, feature_names=np.array(target.feature_names)))
     atomic_write_bytes(run.eval_dir / "metrics.json", json.dumps(metrics, indent=1).encode())
@@ -237,14 +232,17 @@ def cmd_render(args) -> int:
 
 
 def cmd_targets(args) -> int:
+    from smm_studio import data_dir
     from smm_studio.targets import make_scripted, scripted_targets
 
     if args.targets_command == "list":
-        for name, info in scripted_targets().items():
+        packaged = data_dir("targets")
+        for name, info in scripted_targets(args.targets_dir).items():
+            mine = "" if info["path"].parent == packaged else f" [{info['path']}]"
             print(f"{name:<18} env={info['env']:<12} horizon={info['horizon']:<4} n={info['default_n']:<6} "
-                  f"{info['description']}")
+                  f"{info['description']}{mine}")
         return 0
-    target = make_scripted(args.name, n=args.n, seed=args.seed)
+    target = make_scripted(args.name, n=args.n, seed=args.seed, targets_dir=args.targets_dir)
     if args.out.suffix != ".npz":
         raise UserError(f"--out must end in .npz, got {args.out.name!r}")
     target.save(args.out)
@@ -252,14 +250,80 @@ def cmd_targets(args) -> int:
     return 0
 
 
+def _table(header: list[str], rows: list[list[str]]) -> str:
+    widths = [max(len(str(cell)) for cell in column) for column in zip(header, *rows)]
+    lines = [header, ["-" * w for w in widths], *rows]
+    return "\n".join("  ".join(str(cell).ljust(w) for cell, w in zip(line, widths)).rstrip() for line in lines)
+
+
+def _pr(precision, recall) -> str:
+    return "-" if precision is None else f"{precision:.3f}/{recall:.3f}"
+
+
+def cmd_runs(args) -> int:
+    from smm_studio.runs import Run, RunStore
+
+    if args.runs_command == "list":
+        summaries = RunStore(args.runs_dir).summaries()
+        if not summaries:
+            print(f"no runs in {args.runs_dir}")
+            return 0
+        rows = []
+        for s in summaries:
+            last, best = s.last_metrics or {}, s.best or {}
+            rows.append([s.run_id, s.env, s.target, s.divergence, s.state, f"{s.env_steps:,}",
+                         _pr(last.get("precision"), last.get("recall")),
+                         _pr(best.get("precision"), best.get("recall"))
+                         + (f" @{best['env_steps']:,}" if best else "")])
+        print(_table(["run", "env", "target", "divergence", "state", "env steps", "latest P/R", "best P/R"], rows))
+        return 0
+    runs = []
+    for name in args.runs:
+        path = Path(name)
+        run = Run(path if path.is_dir() or os.sep in name else args.runs_dir / name)
+        run.config()  # a clear error when it is not a run folder
+        runs.append(run)
+    configs = [run.config() for run in runs]
+    lasts = [run.last_metrics() or {} for run in runs]
+    bests = [run.summary().best or {} for run in runs]
+    settings = ["env", "target_name", "divergence", "preset", "seed", "horizon", "minutes", "env_steps"]
+    # Settings that differ between the runs come next (what makes them differ), then the metrics.
+    differing = sorted(k for k in set().union(*configs) - set(settings)
+                       if len({json.dumps(c.get(k), sort_keys=True) for c in configs}) > 1)
+    metric_keys = [k for k in dict.fromkeys(k for last in lasts for k in last)
+                   if all(isinstance(last.get(k, 0), (int, float)) for last in lasts)]
+    rows = [[("budget " + k) if k in ("minutes", "env_steps") else k, *(_cell(c.get(k)) for c in configs)]
+            for k in settings + differing]
+    rows.append(["state", *(run.status().get("state", "created") for run in runs)])
+    rows += [[f"latest {k}", *(_cell(last.get(k)) for last in lasts)] for k in metric_keys]
+    rows += [[f"best {k}", *(_cell(best.get(k)) for best in bests)] for k in ("precision", "recall", "env_steps")]
+    print(_table(["", *(run.run_id for run in runs)], rows))
+    return 0
+
+
+def _cell(value) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    if isinstance(value, int) and not isinstance(value, bool):
+        return f"{value:,}"
+    return str(value)
+
+
 def cmd_serve(args) -> int:
     from smm_studio.studio.app import serve
+    from smm_studio.targets import TARGETS_DIR_ENV
+
+    if args.targets_dir.is_dir():  # the studio lists the generators there (a new folder has none yet)
+        os.environ[TARGETS_DIR_ENV] = str(args.targets_dir.resolve())
 
     serve(host=args.host, port=args.port, runs_dir=args.runs_dir, targets_dir=args.targets_dir)
     return 0
 
 
-COMMANDS = {"train": cmd_train, "eval": cmd_eval, "render": cmd_render, "targets": cmd_targets, "serve": cmd_serve}
+COMMANDS = {"train": cmd_train, "eval": cmd_eval, "render": cmd_render, "targets": cmd_targets, "runs": cmd_runs,
+            "serve": cmd_serve}
 
 
 def main(argv: list[str] | None = None) -> int:

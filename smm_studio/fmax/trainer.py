@@ -13,6 +13,7 @@ import gc
 import os
 import signal
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Callable
@@ -177,12 +178,26 @@ def frozen_gc():
         gc.unfreeze()
 
 
-class Trainer:
-    """Runs one run folder's training until its budget is spent or it is asked to stop (SIGTERM/SIGINT)."""
+class BudgetSpentError(UserError):
+    """A run resumed with no budget left: training it would do nothing."""
 
-    def __init__(self, run: Run, resume: bool = False, on_progress: Callable[[dict, dict | None], None] | None = None):
+
+class Trainer:
+    """Runs one run folder's training until its budget is spent or it is asked to stop: `request_stop()` from any
+    thread, or SIGTERM/SIGINT when `train()` runs in the main thread (signal handlers can only be set there).
+
+    torch's global state: construction sets the intra-op thread count (config.threads) and seeds torch's global RNG
+    (config.seed, or the checkpoint's RNG state when resuming); `train()` freezes Python's garbage collector over
+    the loop's long-lived objects and unfreezes it on return. `smm_studio.FMax` restores the first two afterwards.
+
+    `config` replaces the run's stored config (a new budget for a resumed run; the caller writes it to the run);
+    a resumed run whose budget is already spent raises BudgetSpentError before anything in the run is changed.
+    """
+
+    def __init__(self, run: Run, resume: bool = False, on_progress: Callable[[dict, dict | None], None] | None = None,
+                 config: TrainConfig | None = None):
         self.run = run
-        self.config = TrainConfig.from_json(run.config())
+        self.config = config if config is not None else TrainConfig.from_json(run.config())
         self.config.validate()
         self.target = run.target()
         torch.set_num_threads(self.config.threads)
@@ -195,12 +210,18 @@ class Trainer:
         self.episodes_done = 0  # complete episodes collected by this process (f-IRL scores the newest ones)
         self.resumed_from = None
         self.best: dict | None = None  # env_steps, precision and recall of the best evaluation so far
+        self._tensorboard = None  # SummaryWriter, opened at the first evaluation
         if resume:
             found = load_latest_checkpoint(run.checkpoints_dir)
             if found is not None:
                 self.resumed_from, state = found
                 self.agent.load_state_dict(state)
                 self.rng.bit_generator.state = state["np_rng"]
+            if not self._budget_left():
+                c, cfg = self.agent.counters, self.config
+                budget = f"{cfg.env_steps} env steps" if cfg.env_steps is not None else f"{cfg.minutes:g} minutes"
+                raise BudgetSpentError(f"run {str(run.path)!r} has already spent its budget ({budget}): it has "
+                                       f"trained {c['env_steps']} env steps in {c['wall_s'] / 60:.2f} minutes")
             run.truncate_metrics(self.agent.counters["env_steps"])  # 0 when no checkpoint: starting over
             try:
                 best = load_best_policy(run.checkpoints_dir)
@@ -209,8 +230,11 @@ class Trainer:
                 best = None
             if best is not None:
                 self.best = {k: best[k] for k in ("env_steps", "precision", "recall")}
+        self._start_env_steps = self.agent.counters["env_steps"]
 
-    def _request_stop(self, *_) -> None:
+    def request_stop(self, *_) -> None:
+        """Ask `train()` to checkpoint and return after its current iteration (safe from any thread; also the
+        SIGTERM/SIGINT handler)."""
         self.stop_requested = True
 
     def _budget_left(self) -> bool:
@@ -304,6 +328,7 @@ class Trainer:
         row["temperature"] = float(agent.sac.log_alpha.exp())
         c["evals"] += 1
         self.run.append_metrics(row)
+        self._write_tensorboard(row)
         if self.best is None or match_score(row) > match_score(self.best):
             self.best = {"env_steps": c["env_steps"], "precision": row["precision"], "recall": row["recall"]}
             save_best_policy(self.run.checkpoints_dir, {"policy": agent.sac.policy.state_dict(), **self.best})
@@ -311,10 +336,26 @@ class Trainer:
                                keep_snapshot=c["evals"] % cfg.snapshot_every_evals == 0)
         return row
 
+    def _write_tensorboard(self, row: dict) -> None:
+        """The row's numbers as TensorBoard scalars at step env_steps, in RUN/tb/ (flushed: a viewer sees them now)."""
+        if self._tensorboard is None:
+            from torch.utils.tensorboard import SummaryWriter
+
+            # purge_step: a run resumed from an older checkpoint hides the events it is about to write again, as
+            # truncate_metrics drops those rows.
+            self._tensorboard = SummaryWriter(str(self.run.tb_dir), purge_step=self._start_env_steps + 1)
+        for key, value in row.items():
+            if key != "env_steps" and isinstance(value, (int, float)) and not isinstance(value, bool):
+                self._tensorboard.add_scalar(key, value, global_step=row["env_steps"])
+        self._tensorboard.flush()
+
     def train(self) -> dict | None:
         """The loop. Returns the last metrics row."""
         cfg, agent, c = self.config, self.agent, self.agent.counters
-        previous = {s: signal.signal(s, self._request_stop) for s in (signal.SIGTERM, signal.SIGINT)}
+        # Signals reach only the main thread; elsewhere (a notebook's worker, a server) request_stop() stops it.
+        in_main_thread = threading.current_thread() is threading.main_thread()
+        previous = ({s: signal.signal(s, self.request_stop) for s in (signal.SIGTERM, signal.SIGINT)}
+                    if in_main_thread else {})
         self._status("running")
         obs = self.env.reset(seed=int(self.rng.integers(2**31)))
         last_row, stats = None, {}
@@ -354,3 +395,6 @@ class Trainer:
             for s, handler in previous.items():
                 signal.signal(s, handler)
             self.env.close()
+            if self._tensorboard is not None:
+                self._tensorboard.close()
+                self._tensorboard = None

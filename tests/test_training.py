@@ -121,3 +121,35 @@ def test_configs_from_before_a_field_keep_their_behaviour():
     new = preset_config("fast", "point-mass")
     assert new.grad_pen_batch == 128 and TrainConfig.from_json(new.to_json()) == new
     assert preset_config("paper", "point-mass").grad_pen_batch is None
+
+
+def test_forward_kl_preset_rewards_off_support_states_with_the_support_term():
+    """fkl's preset: the logit capped at 2 (u <= e^2) on the target's support (within the match radius of a target
+    sample), off_support_reward elsewhere, whatever the discriminator extrapolates there."""
+    from smm_studio.fmax.trainer import FMaxAgent
+
+    config = preset_config("fast", "point-mass", divergence="fkl", horizon=40, target_name="blob")
+    assert (config.reward_logit_max, config.support_radius) == (2.0, config.metric_radius)
+    agent = FMaxAgent(config, blob_target())
+    with torch.no_grad():  # a discriminator that calls everything very target-like
+        agent.disc.head.bias.fill_(50.0)
+    rewards = agent.rewards(torch.tensor([[6.0, 0.0], [6.5, 0.3], [30.0, 30.0], [0.0, 0.0]]))
+    expected_on = config.reward_scale * float(np.exp(2.0))
+    torch.testing.assert_close(rewards, torch.tensor([expected_on, expected_on, -5.0 * config.reward_scale,
+                                                      -5.0 * config.reward_scale]), rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.slow
+def test_forward_kl_training_covers_the_infinity_target(tmp_path):
+    """The default preset for fkl on infinity, 48k env steps (about a minute on one core). Measured for seed 0:
+    first evaluation precision 0.97 / recall 0.48 (the policy starts on the curve's crossing), recall 0.78 and
+    KL(target || policy) 3.9 -> 1.7 at 48k."""
+    config = preset_config("fast", "point-mass", divergence="fkl", horizon=120, target_name="infinity",
+                           env_steps=48_000, checkpoint_every_s=1e9)
+    run = create_run(RunStore(tmp_path), config.to_json(), make_scripted("infinity"))
+    Trainer(run).train()
+    rows = run.metrics()
+    first, last = rows[0], rows[-1]
+    assert last["recall"] > first["recall"] + 0.15
+    assert last["kl_target_policy"] < first["kl_target_policy"] - 1.0
+    assert min(r["precision"] for r in rows[len(rows) // 2:]) > 0.8

@@ -42,13 +42,6 @@ class ReplayBuffer:
         idx = (self.pos - 1 - torch.randint(0, recent, (batch_size,))) % self.capacity
         return {key: value[idx] for key, value in self.data.items()}
 
-    def newest(self, n: int) -> dict[str, torch.Tensor]:
-        """The newest `n` transitions in the order they were added."""
-        if n > self.size:
-            raise ValueError(f"the buffer holds {self.size} transitions, not {n}")
-        idx = (self.pos - n + torch.arange(n)) % self.capacity
-        return {key: value[idx] for key, value in self.data.items()}
-
     def state_dict(self) -> dict:
         return {"data": {k: v[: self.size].clone() for k, v in self.data.items()}, "pos": self.pos, "size": self.size}
 

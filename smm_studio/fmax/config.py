@@ -9,7 +9,6 @@ from dataclasses import dataclass
 from smm_studio import UserError
 
 MATMUL_PRECISIONS = ("auto", "float32", "bfloat16")
-METHODS = ("fmax", "firl")
 
 
 @dataclass
@@ -21,9 +20,6 @@ class TrainConfig:
     """Scripted target name or the file it came from (the run keeps its own copy as target.npz)."""
     divergence: str = "rkl"
     """Divergence id (see smm_studio.fmax.divergences)."""
-    method: str = "fmax"
-    """"fmax": SAC's reward is the divergence's function of the discriminator logit (the paper). "firl": SAC's
-    reward is a learned network moved by f-IRL's gradient of the same divergence (smm_studio.fmax.firl)."""
     horizon: int = 120
     """Episode length; set from the target."""
     seed: int = 0
@@ -56,16 +52,19 @@ class TrainConfig:
     """The reward sees the logit clamped to at most this (None: only logit_clamp). Bounds the rewards that grow
     exponentially in l (fkl's u = e^l) where the policy has not reached target mass yet; the fixed point l = 0, where
     policy and target match, is unchanged. Set per divergence by the presets (DIVERGENCE_SETTINGS)."""
+    support_radius: float | None = None
+    """States farther than this from every target sample (outside the target's support, where p_target = 0) get
+    off_support_reward instead of the divergence's reward (None: no support term). Forward KL is blind to policy
+    mass where the target has none (its reward u = p/q is 0 there, and a discriminator that saw neither target nor
+    policy samples there only extrapolates); this adds -off_support_reward x the policy's mass outside the support
+    to the minimised quantity, which is 0 at the match, so the optimum is unchanged."""
+    off_support_reward: float = -5.0
+    """The reward outside the support (before reward_scale)."""
     disc_recent_episodes: int | None = 1
     """Discriminator negatives come from the newest this-many episodes of every env (None: the whole buffer), so
     the logit tracks the current policy's marginal even when SAC replays older data."""
     initial_disc_updates: int = 200
     """Discriminator-only updates before the first SAC update."""
-    # f-IRL's reward network (method="firl")
-    reward_hidden: tuple[int, ...] = (64, 64)
-    reward_lr: float = 1e-3
-    reward_updates_per_iter: int = 2
-    """Reward-network steps per training phase, each on the newest complete episode of every env."""
     # SAC
     sac_updates_per_iter: int = 60
     sac_batch: int = 256
@@ -124,12 +123,10 @@ class TrainConfig:
             if getattr(self, name) < 1:
                 raise UserError(f"{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
         for name in ("warmup_steps", "disc_updates_per_iter", "sac_updates_per_iter", "initial_disc_updates",
-                     "disc_blocks", "reward_updates_per_iter"):
+                     "disc_blocks"):
             if getattr(self, name) < 0:
                 raise UserError(f"{name.replace('_', '-')} must be >= 0, got {getattr(self, name)}")
-        if self.method not in METHODS:
-            raise UserError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
-        for name in ("lr", "disc_lr", "reward_lr", "reward_scale", "metric_radius", "checkpoint_every_s"):
+        for name in ("lr", "disc_lr", "reward_scale", "metric_radius", "checkpoint_every_s"):
             if not getattr(self, name) > 0:
                 raise UserError(f"{name.replace('_', '-')} must be > 0, got {getattr(self, name)}")
         if self.minutes is not None and not self.minutes > 0:
@@ -146,6 +143,8 @@ class TrainConfig:
             raise UserError(f"grad-pen-batch must be >= 1, got {self.grad_pen_batch}")
         if self.reward_logit_max is not None and not -self.logit_clamp < self.reward_logit_max <= self.logit_clamp:
             raise UserError(f"reward-logit-max must be in (-logit-clamp, logit-clamp], got {self.reward_logit_max}")
+        if self.support_radius is not None and not self.support_radius > 0:
+            raise UserError(f"support-radius must be > 0, got {self.support_radius}")
         if self.grad_pen_weight < 0:
             raise UserError(f"grad-pen-weight must be >= 0, got {self.grad_pen_weight}")
         if self.matmul_precision not in MATMUL_PRECISIONS:
@@ -167,9 +166,8 @@ class TrainConfig:
         data.setdefault("grad_pen_batch", None)  # configs written before the field penalised every interpolate
         if "reward_logit_max" not in data and data.get("divergence") == "fkl":
             data["divergence"] = "fairl"  # before the field existed, fkl meant FAIRL's reward: resume as trained
-        for name in ("hidden", "reward_hidden"):
-            if name in data:
-                data[name] = tuple(data[name])
+        if "hidden" in data:
+            data["hidden"] = tuple(data["hidden"])
         return cls(**data)
 
 
@@ -211,8 +209,18 @@ PRESETS = ("fast", "paper")
 METRIC_RADIUS = {"point-mass": 1.0, "pusher-draw": 0.05, "pusher-push": 0.05, "fetch-push": 0.02}
 
 
+# Per divergence, under both presets (they shape the estimator, not the schedule). Forward KL's reward u = e^l is
+# ~0 wherever the target has no mass, so nothing keeps the policy on the target (README "Divergences"): the support
+# term does, at the env's match radius, and the logit cap keeps e^l from swamping SAC where target mass is missing.
+# Measured on point-mass infinity (seed 0, env steps): cap 2 + support matched (0.96 / 0.96) at 115k env steps,
+# as fast as reverse KL; with neither, precision stayed below 0.8 at 240k.
+DIVERGENCE_SETTINGS: dict[str, dict] = {
+    "fkl": dict(reward_logit_max=2.0, support_radius="metric_radius"),
+}
+
+
 def preset_config(preset: str, env: str, **overrides) -> TrainConfig:
-    """A TrainConfig for `env` from a named preset, with explicit overrides on top."""
+    """A TrainConfig for `env` from a named preset, with the divergence's settings and explicit overrides on top."""
     if preset == "fast":
         base = FAST_SCHEDULES.get(env, {})
     elif preset == "paper":
@@ -220,4 +228,6 @@ def preset_config(preset: str, env: str, **overrides) -> TrainConfig:
     else:
         raise UserError(f"unknown preset {preset!r}; choose one of: {', '.join(PRESETS)}")
     base = {"metric_radius": METRIC_RADIUS.get(env, 1.0), **base}
+    for key, value in DIVERGENCE_SETTINGS.get(overrides.get("divergence", TrainConfig.divergence), {}).items():
+        base[key] = overrides.get(value, base[value]) if isinstance(value, str) else value  # a field's name: its value
     return TrainConfig(env=env, preset=preset, **{**base, **overrides})

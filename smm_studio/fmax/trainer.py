@@ -1,6 +1,5 @@
 """The f-MAX training loop, top to bottom: collect with the policy, fit the discriminator, update SAC on rewards
-recomputed from the current discriminator, evaluate, snapshot, checkpoint. With `method="firl"` the discriminator's
-rewards score the newest episodes and move f-IRL's reward network, and SAC trains on that network's reward.
+recomputed from the current discriminator, evaluate, snapshot, checkpoint.
 
 Only the run store connects this module to the outside: it reads config.json and target.npz from a run folder and
 writes status, metrics, marginal snapshots and checkpoints there.
@@ -27,7 +26,6 @@ from smm_studio.fmax.buffer import ReplayBuffer
 from smm_studio.fmax.config import TrainConfig
 from smm_studio.fmax.discriminator import Discriminator, DiscriminatorTrainer
 from smm_studio.fmax.divergences import get_divergence
-from smm_studio.fmax.firl import FIRLRewardTrainer, RewardNet
 from smm_studio.fmax.sac_fast import FastSAC, wide_dtype
 from smm_studio.metrics import match_metrics
 from smm_studio.runs.checkpoint import load_best_policy, load_latest_checkpoint, save_best_policy, save_checkpoint
@@ -53,10 +51,7 @@ class FMaxAgent:
                                   config.logit_clamp)
         self.disc_trainer = DiscriminatorTrainer(self.disc, config.disc_lr, config.grad_pen_weight,
                                                  config.grad_pen_batch)
-        self.reward_net = self.reward_trainer = None
-        if config.method == "firl":
-            self.reward_net = RewardNet(self.target_samples.mean(0), std, tuple(config.reward_hidden))
-            self.reward_trainer = FIRLRewardTrainer(self.reward_net, config.reward_lr)
+        self.support_tree = None
         self.buffer = ReplayBuffer(config.buffer_size, spec.obs_dim, spec.act_dim, spec.feature_dim)
         self.counters = {"env_steps": 0, "sac_updates": 0, "disc_updates": 0, "wall_s": 0.0, "evals": 0}
 
@@ -67,19 +62,25 @@ class FMaxAgent:
         """Batched actions [n, act_dim] for raw env observations [n, obs_dim]."""
         return self.sac.policy.act(self.scale_obs(obs), deterministic).numpy()
 
-    def divergence_rewards(self, features: torch.Tensor) -> torch.Tensor:
-        """The divergence's reward of the discriminator logit (f-MAX's SAC reward; f-IRL's trajectory score)."""
-        logits = self.disc.logits_eval(features)
+    def rewards(self, next_features: torch.Tensor) -> torch.Tensor:
+        """SAC's rewards for transitions into `next_features`: the divergence's reward of the discriminator logit."""
+        logits = self.disc.logits_eval(next_features)
         if self.config.reward_logit_max is not None:
             logits = logits.clamp(max=self.config.reward_logit_max)
-        return self.divergence.reward(logits)
+        rewards = self.divergence.reward(logits)
+        if self.config.support_radius is not None:
+            rewards[~self.on_target_support(next_features)] = self.config.off_support_reward
+        return self.config.reward_scale * rewards
 
-    def rewards(self, next_features: torch.Tensor) -> torch.Tensor:
-        """SAC's rewards for transitions into `next_features`."""
-        if self.reward_net is not None:
-            with torch.no_grad():
-                return self.config.reward_scale * self.reward_net(next_features)
-        return self.config.reward_scale * self.divergence_rewards(next_features)
+    def on_target_support(self, features: torch.Tensor) -> torch.Tensor:
+        """Whether each state lies within support_radius of a target sample (elsewhere p_target = 0)."""
+        if self.support_tree is None:
+            from scipy.spatial import cKDTree
+
+            self.support_tree = cKDTree(self.target_samples.numpy())
+        distance, _ = self.support_tree.query(features.numpy(), k=1, distance_upper_bound=self.config.support_radius,
+                                              workers=1)
+        return torch.from_numpy(distance <= self.config.support_radius)
 
     # -- checkpoint state ------------------------------------------------------------------------------------
     def state_dict(self) -> dict:
@@ -92,9 +93,6 @@ class FMaxAgent:
             "counters": dict(self.counters),
             "torch_rng": torch.get_rng_state(),
         }
-        if self.reward_net is not None:
-            state["reward_net"] = self.reward_net.state_dict()
-            state["optimizers"]["reward_net"] = self.reward_trainer.optim.state_dict()
         return state
 
     def load_state_dict(self, state: dict) -> None:
@@ -103,9 +101,6 @@ class FMaxAgent:
         for name, optim in self.sac.optimizers().items():
             optim.load_state_dict(state["optimizers"][name])
         self.disc_trainer.optim.load_state_dict(state["optimizers"]["disc"])
-        if self.reward_net is not None:
-            self.reward_net.load_state_dict(state["reward_net"])
-            self.reward_trainer.optim.load_state_dict(state["optimizers"]["reward_net"])
         self.buffer.load_state_dict(state["buffer"])
         self.counters = dict(state["counters"])
         torch.set_rng_state(state["torch_rng"])
@@ -207,7 +202,6 @@ class Trainer:
         self.rng = np.random.default_rng(self.config.seed)
         self.on_progress = on_progress
         self.stop_requested = False
-        self.episodes_done = 0  # complete episodes collected by this process (f-IRL scores the newest ones)
         self.resumed_from = None
         self.best: dict | None = None  # env_steps, precision and recall of the best evaluation so far
         self._tensorboard = None  # SummaryWriter, opened at the first evaluation
@@ -264,7 +258,6 @@ class Trainer:
             else:
                 action = agent.act(obs)
             next_obs, truncated = env.step(action)
-            self.episodes_done += truncated
             agent.buffer.add(obs=agent.scale_obs(obs), action=torch.from_numpy(action),
                              next_obs=agent.scale_obs(next_obs),
                              next_features=torch.from_numpy(env.features()).float())
@@ -283,11 +276,6 @@ class Trainer:
             target = targets[torch.randint(0, len(targets), (cfg.disc_batch,))]
             stats = agent.disc_trainer.update(target, policy)
         agent.counters["disc_updates"] += disc_updates
-        if agent.reward_trainer is not None and self.episodes_done > 0:
-            episodes = self.newest_episodes()
-            scores = agent.divergence_rewards(episodes.reshape(-1, episodes.shape[-1])).reshape(episodes.shape[:2])
-            for _ in range(cfg.reward_updates_per_iter):
-                stats |= agent.reward_trainer.update(episodes, scores)
         if cfg.sac_updates_per_iter == 0:
             return stats
         # All of this phase's minibatches at once: one discriminator pass for every reward (it is fixed here).
@@ -296,13 +284,6 @@ class Trainer:
         stats |= self.sac_updates(batch, rewards)
         stats["mean_reward"] = rewards.mean()
         return stats
-
-    def newest_episodes(self) -> torch.Tensor:
-        """Matched features of the newest complete episode of every env, [num_envs, horizon, d]. All envs step and
-        reset together, so those episodes are the buffer rows that end env.t steps before the newest."""
-        n, horizon = self.env.num_envs, self.config.horizon
-        rows = self.agent.buffer.newest(n * (self.env.t + horizon))["next_features"][: n * horizon]
-        return rows.reshape(horizon, n, -1).transpose(0, 1)
 
     def sac_updates(self, batch: dict[str, torch.Tensor], rewards: torch.Tensor) -> dict[str, torch.Tensor]:
         """One SAC update per `sac_batch` rows of a phase's replay sample; the last update's statistics."""

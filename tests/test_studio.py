@@ -189,7 +189,12 @@ def test_divergence_dropdown_redraws_the_reward_shape(app):
     x, y = app.runs.reward_plot.data
     np.testing.assert_allclose(x, LOGITS)
     np.testing.assert_allclose(y, reward_curve("fkl"))
-    assert "forward KL" in app.runs.divergence_label.content
+    assert "forward KL" in app.runs.divergence_label.content and "support term" in app.runs.divergence_label.content
+    # The reward a forward-KL run trains on: e^l, flat above its preset's cap of 2.
+    np.testing.assert_allclose(y, np.exp(np.minimum(LOGITS, 2.0)), rtol=1e-6)
+    app.runs.divergence.value = "rkl"
+    np.testing.assert_allclose(app.runs.reward_plot.data[1], LOGITS)
+    assert "support term" not in app.runs.divergence_label.content
 
 
 def test_start_without_a_budget_gets_the_clis_default_and_the_targets_horizon(app, monkeypatch):

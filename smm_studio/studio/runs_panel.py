@@ -12,7 +12,7 @@ import viser
 
 from smm_studio import UserError
 from smm_studio.envs import renders_frames
-from smm_studio.fmax.config import PRESETS
+from smm_studio.fmax.config import DIVERGENCE_SETTINGS, PRESETS
 from smm_studio.fmax.divergences import DIVERGENCES, get_divergence
 from smm_studio.runs import Run, RunSummary
 from smm_studio.runs.launch import DEFAULT_MINUTES, create_training_run, start_training, stop_training
@@ -23,9 +23,12 @@ RESUMABLE = ("stopped", "interrupted", "failed")
 
 
 def reward_curve(divergence: str) -> np.ndarray:
-    """r(l) on LOGITS, clipped so the steep ones still show the others' shape."""
+    """r(l) on LOGITS as a run trains on it (the logit capped where the divergence's preset caps it), clipped so
+    the steep ones still show the others' shape."""
+    cap = DIVERGENCE_SETTINGS.get(divergence, {}).get("reward_logit_max")
+    logits = torch.as_tensor(LOGITS) if cap is None else torch.as_tensor(LOGITS).clamp(max=cap)
     with torch.no_grad():
-        r = get_divergence(divergence).reward(torch.as_tensor(LOGITS)).numpy()
+        r = get_divergence(divergence).reward(logits).numpy()
     return np.clip(r, -10.0, 10.0)
 
 
@@ -118,7 +121,9 @@ class RunsPanel:
 
     def _show_divergence(self) -> None:
         d = get_divergence(self.divergence.value)
-        self.divergence_label.content = d.label
+        support = " Outside the target's support: the support term's reward." if "support_radius" in \
+            DIVERGENCE_SETTINGS.get(d.name, {}) else ""
+        self.divergence_label.content = d.label + support
         self.reward_plot.data = (LOGITS, reward_curve(d.name))
 
     # --- actions ----------------------------------------------------------------------------------------------

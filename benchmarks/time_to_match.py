@@ -4,7 +4,8 @@ For each divergence (default rkl; `--divergences all` for every entry of the REA
 spiral) and seed, one `Trainer` run with the default `fast` preset exactly as `smm-studio train --env point-mass
 --target NAME --divergence D --seed S` builds it (hyperparameters are read from the preset, never set here; only the
 radius the goal is defined at, 1.0, and the budget are given). A run stops at the first evaluation that meets the goal,
-or with `--full-budget` trains all of `--minutes` and also reports its last evaluation. Reports the trainer's own
+or with `--full-budget` trains its whole budget (`--minutes`, or `--env-steps`, which means the same on a busy
+machine) and also reports its last evaluation. Reports the trainer's own
 clock (`wall_s` of that metrics row: collection, updates and evaluations, not process start-up) and the env steps it
 took; the median over seeds. `--jobs N` trains N runs at once (one thread each, the preset's); the times need an
 otherwise idle core per job to mean much.
@@ -28,8 +29,8 @@ GOAL = 0.9
 RADIUS = 1.0
 
 
-def time_to_match(divergence: str, target_name: str, seed: int, minutes: float, runs_dir: str, smoke: bool,
-                  full_budget: bool) -> dict:
+def time_to_match(divergence: str, target_name: str, seed: int, minutes: float | None, env_steps: int | None,
+                  runs_dir: str, smoke: bool, full_budget: bool) -> dict:
     from smm_studio.fmax.config import preset_config
     from smm_studio.fmax.trainer import Trainer
     from smm_studio.runs import RunStore
@@ -37,7 +38,8 @@ def time_to_match(divergence: str, target_name: str, seed: int, minutes: float, 
     from smm_studio.targets import load_target
 
     target = load_target(target_name, env="point-mass", seed=seed)
-    overrides = dict(divergence=divergence, seed=seed, target_name=target_name, metric_radius=RADIUS, minutes=minutes)
+    overrides = dict(divergence=divergence, seed=seed, target_name=target_name, metric_radius=RADIUS, minutes=minutes,
+                     env_steps=env_steps)
     if target.horizon is not None:
         overrides["horizon"] = target.horizon
     if smoke:  # a budget, not hyperparameters: a few iterations and one evaluation
@@ -63,9 +65,13 @@ def time_to_match(divergence: str, target_name: str, seed: int, minutes: float, 
             "final_env_steps": last.get("env_steps"), "process_s": round(outside, 1)}
 
 
-def print_markdown(runs: list[dict], minutes: float) -> None:
+def budget_text(args) -> str:
+    return f"{args.minutes:g} min" if args.minutes is not None else f"{args.env_steps / 1000:g}k env steps"
+
+
+def print_markdown(runs: list[dict], budget: str) -> None:
     """The README's table: one row per divergence and target, seeds side by side."""
-    print(f"| divergence | target | first match (s; env steps), per seed | precision / recall after {minutes:g} min |")
+    print(f"| divergence | target | first match (s; env steps), per seed | precision / recall after {budget} |")
     print("|---|---|---|---|")
     keys = dict.fromkeys((r["divergence"], r["target"]) for r in runs)
     for divergence, target_name in keys:
@@ -83,13 +89,18 @@ def main() -> None:
     parser.add_argument("--divergences", nargs="+", default=["rkl"], help="divergence ids, or all")
     parser.add_argument("--targets", nargs="+", default=["infinity", "spiral"])
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
-    parser.add_argument("--minutes", type=float, default=4.0, help="give up on a run after this long")
-    parser.add_argument("--full-budget", action="store_true", help="train every run for all of --minutes")
+    budget = parser.add_mutually_exclusive_group()
+    budget.add_argument("--minutes", type=float, help="give up on a run after this long (default 4)")
+    budget.add_argument("--env-steps", type=int, help="give up on a run after this many env steps instead (a budget "
+                        "that means the same on a busy machine)")
+    parser.add_argument("--full-budget", action="store_true", help="train every run for its whole budget")
     parser.add_argument("--jobs", type=int, default=1, help="runs trained at once (one core each)")
     parser.add_argument("--markdown", action="store_true", help="end with the README's results table")
     parser.add_argument("--json", action="store_true", help="end with one JSON line of every figure")
     parser.add_argument("--smoke", action="store_true", help="a tiny env-step budget: only checks that it runs")
     args = parser.parse_args()
+    if args.minutes is None and args.env_steps is None:
+        args.minutes = 4.0
     if args.divergences == ["all"]:
         args.divergences = [d for d in DIVERGENCE_NAMES if d != "fairl"]
     if args.smoke:
@@ -103,7 +114,7 @@ def main() -> None:
           f"eval_every_steps {preset.eval_every_steps}, threads {preset.threads}", flush=True)
     out: dict = {"runs": []}
     with tempfile.TemporaryDirectory() as tmp, ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        jobs = [(d, t, s, args.minutes, tmp, args.smoke, args.full_budget)
+        jobs = [(d, t, s, args.minutes, args.env_steps, tmp, args.smoke, args.full_budget)
                 for d in args.divergences for t in args.targets for s in args.seeds]
         for result in pool.map(time_to_match, *zip(*jobs)):
             out["runs"].append(result)
@@ -120,11 +131,11 @@ def main() -> None:
             median = statistics.median(times)
             key = f"median_s_{target_name}" if divergence == "rkl" else f"median_s_{divergence}_{target_name}"
             out[key] = median if median != float("inf") else None
-            shown = f"{median:.1f} s" if median != float("inf") else f"> {args.minutes:g} min"
+            shown = f"{median:.1f} s" if median != float("inf") else f"> the budget ({budget_text(args)})"
             print(f"{divergence:<9} {target_name:<9} median time to precision and recall >= {GOAL} at radius "
                   f"{RADIUS}: {shown} over seeds {args.seeds}", flush=True)
     if args.markdown:
-        print_markdown(out["runs"], args.minutes)
+        print_markdown(out["runs"], budget_text(args))
     if args.json:
         print(json.dumps(out))
 

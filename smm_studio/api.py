@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from smm_studio import UserError
+from smm_studio.common import UserError
 from smm_studio.fmax.config import TrainConfig
 from smm_studio.fmax.trainer import FMaxAgent, Trainer, load_agent, rollout_features
 from smm_studio.metrics import match_metrics

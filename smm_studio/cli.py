@@ -9,7 +9,7 @@ import os
 import sys
 from pathlib import Path
 
-from smm_studio import UserError
+from smm_studio.common import UserError
 
 
 def _positive_int(text: str) -> int:
@@ -232,7 +232,7 @@ def cmd_render(args) -> int:
 
 
 def cmd_targets(args) -> int:
-    from smm_studio import data_dir
+    from smm_studio.common import data_dir
     from smm_studio.targets import make_scripted, scripted_targets
 
     if args.targets_command == "list":

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from smm_studio import UserError
+from smm_studio.common import UserError
 from smm_studio.envs import vector_env_class
 
 if TYPE_CHECKING:

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from smm_studio import UserError, data_dir
+from smm_studio.common import UserError, data_dir
 from smm_studio.envs import get_spec
 
 MIN_SAMPLES = 10

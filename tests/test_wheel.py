@@ -62,6 +62,7 @@ def test_the_installed_package_is_imported_and_finds_its_data_inside_itself(inst
     site = root / "venv" / "lib"
     assert site in package.parents and REPO_ROOT not in package.parents
     assert assets == package.parent / "_data" / "assets" and (assets / "pusher_draw.xml").is_file()
+    assert "MIT License" in (assets / "LICENSE-gymnasium").read_text()  # the models' licence travels with them
     assert targets == package.parent / "_data" / "targets" and (targets / "infinity.py").is_file()
 
 

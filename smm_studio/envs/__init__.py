@@ -9,7 +9,7 @@ import importlib
 
 import gymnasium as gym
 
-from smm_studio import UserError
+from smm_studio.common import UserError
 from smm_studio.envs.base import EnvSpec, VectorEnv
 
 # name -> (module, vector env class, gymnasium env class)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from smm_studio import data_dir
+from smm_studio.common import data_dir
 from smm_studio.envs._mujoco import (
     CameraView,
     MujocoGymEnv,

@@ -6,7 +6,7 @@ import dataclasses
 import typing
 from dataclasses import dataclass
 
-from smm_studio import UserError
+from smm_studio.common import UserError
 
 MATMUL_PRECISIONS = ("auto", "float32", "bfloat16")
 

@@ -27,7 +27,7 @@ from typing import Callable
 import torch
 import torch.nn.functional as F
 
-from smm_studio import UserError
+from smm_studio.common import UserError
 
 Fn = Callable[[torch.Tensor], torch.Tensor]
 

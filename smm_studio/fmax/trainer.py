@@ -20,7 +20,7 @@ from typing import Callable
 import numpy as np
 import torch
 
-from smm_studio import UserError
+from smm_studio.common import UserError
 from smm_studio.envs import get_spec, make_vector_env, renders_frames
 from smm_studio.fmax.buffer import ReplayBuffer
 from smm_studio.fmax.config import TrainConfig

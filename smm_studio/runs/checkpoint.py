@@ -15,7 +15,7 @@ from pathlib import Path
 
 import torch
 
-from smm_studio import UserError
+from smm_studio.common import UserError
 from smm_studio.targets import atomic_write_bytes
 
 KEEP = 2

@@ -9,7 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from smm_studio import UserError
+from smm_studio.common import UserError
 from smm_studio.runs.store import Run, RunStore, pid_alive, safe_name
 from smm_studio.targets import Target, load_target
 

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from smm_studio import UserError
+from smm_studio.common import UserError
 from smm_studio.targets import Target, atomic_write_bytes, load_target_file, npz_bytes
 
 STATES = ("created", "running", "finished", "stopped", "failed", "interrupted")

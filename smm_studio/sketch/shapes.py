@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from smm_studio import UserError
+from smm_studio.common import UserError
 from smm_studio.sketch.groups import AXES, FeatureGroup
 from smm_studio.sketch.spec import Curve, Region
 

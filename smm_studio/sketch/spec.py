@@ -16,7 +16,7 @@ from typing import Any, Union
 
 import numpy as np
 
-from smm_studio import UserError
+from smm_studio.common import UserError
 from smm_studio.targets import MAX_SAMPLES, MIN_SAMPLES
 
 SPEC_VERSION = 1

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import viser
 
-from smm_studio import UserError
+from smm_studio.common import UserError
 from smm_studio.runs import RunStore
 from smm_studio.sketch import SketchSpec
 from smm_studio.studio.context import StudioContext

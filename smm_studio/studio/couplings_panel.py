@@ -10,7 +10,7 @@ from typing import Callable
 
 import viser
 
-from smm_studio import UserError
+from smm_studio.common import UserError
 from smm_studio.sketch import Episode, Leg, Region, Ring, SketchSpec
 from smm_studio.sketch.spec import LEG_MODES
 from smm_studio.sketch.templates import TEMPLATES

@@ -11,7 +11,7 @@ from typing import Callable
 import numpy as np
 import viser
 
-from smm_studio import UserError
+from smm_studio.common import UserError
 from smm_studio.runs import Run, RunSummary
 from smm_studio.studio.context import StudioContext
 from smm_studio.studio.controls import NONE, set_options

@@ -10,7 +10,7 @@ import numpy as np
 import torch
 import viser
 
-from smm_studio import UserError
+from smm_studio.common import UserError
 from smm_studio.envs import renders_frames
 from smm_studio.fmax.config import PRESETS
 from smm_studio.fmax.divergences import DIVERGENCES, get_divergence

@@ -10,7 +10,7 @@ from typing import Callable
 import numpy as np
 import viser
 
-from smm_studio import UserError
+from smm_studio.common import UserError
 from smm_studio.sketch import Blob, Curve, Region, SketchSpec
 from smm_studio.sketch.spec import REGION_SHAPES
 from smm_studio.studio.context import StudioContext

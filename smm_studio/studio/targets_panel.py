@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import viser
 
-from smm_studio import UserError
+from smm_studio.common import UserError
 from smm_studio.runs import safe_name
 from smm_studio.sketch import SketchSpec
 from smm_studio.studio.context import StudioContext

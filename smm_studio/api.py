@@ -1,4 +1,5 @@
-"""The Python API: `FMax` trains, evaluates, runs, saves and loads an f-MAX run in the manner of stable-baselines3.
+"""The Python API: `FMax` trains, evaluates, runs, saves and loads an f-MAX run in the manner of stable-baselines3;
+`FMaxReward` gives any gymnasium env a trained run's reward.
 
 Every FMax is a run folder (the same as `smm-studio train` makes and the studio shows), created through
 `smm_studio.runs.launch.create_training_run`, the path the CLI and the studio use too.
@@ -15,6 +16,7 @@ import tempfile
 import threading
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import torch
 
@@ -233,6 +235,13 @@ class FMax:
         actions = self.agent.act(np.ascontiguousarray(obs.reshape(-1, obs_dim)), deterministic)
         return actions[0] if obs.ndim == 1 else actions
 
+    def make_env(self, **kwargs) -> gym.Env:
+        """A gymnasium env of this run's env with the target's horizon, e.g. `make_env(render_mode="rgb_array")`;
+        `predict` acts on its observations."""
+        from smm_studio.envs import gym_id
+
+        return gym.make(gym_id(self.config.env), horizon=self.config.horizon, **kwargs)
+
     # -- files -------------------------------------------------------------------------------------------------
     def save(self, path: str | os.PathLike) -> Path:
         """Copy the run folder (config, target, checkpoints, metrics, TensorBoard logs) to `path`, a new folder;
@@ -273,3 +282,44 @@ class FMax:
             agent = load_agent(run.path, policy)
         self._attach(run, agent)
         return self
+
+
+class FMaxReward(gym.Wrapper):
+    """Give any gymnasium env the reward of a trained run's discriminator, so another library's algorithm
+    (stable-baselines3, CleanRL, ...) can match the run's target with it.
+
+    ```python
+    env = FMaxReward(gym.make("smm_studio/PointMass-v0", horizon=120), "runs/demo")
+    stable_baselines3.SAC("MlpPolicy", env).learn(5000)
+    ```
+
+    The reward of a step is the run's f-MAX reward of the state it reaches, reward_scale * r(logit) with the
+    run's divergence, from the discriminator of its newest checkpoint (a fixed reward, the discriminator is not
+    trained further); the env's own reward is kept in info["env_reward"]. The matched features come from
+    info["features"] (every smm-studio env sets them) or from `features(env, obs, info) -> [d]` for other envs;
+    they must be the run's feature columns (`FMax.load(run_dir).target.feature_names`).
+    """
+
+    def __init__(self, env: gym.Env, run_dir: str | os.PathLike, features=None):
+        super().__init__(env)
+        with torch_state_kept():
+            self.agent = load_agent(run_dir, "latest")
+        self.feature_names = self.agent.spec.feature_names
+        self._features = features
+
+    def step(self, action):
+        obs, env_reward, terminated, truncated, info = self.env.step(action)
+        if self._features is not None:
+            features = self._features(self.env, obs, info)
+        elif "features" in info:
+            features = info["features"]
+        else:
+            raise UserError("FMaxReward needs the state's matched features: this env sets no info['features'], so "
+                            "pass features=callable(env, obs, info)")
+        features = np.asarray(features, np.float32).reshape(-1)
+        if features.shape != (len(self.feature_names),):
+            raise UserError(f"FMaxReward: the run matches {len(self.feature_names)} features "
+                            f"({', '.join(self.feature_names)}), got {features.shape[0]}")
+        with torch.no_grad():
+            reward = float(self.agent.rewards(torch.from_numpy(features)[None])[0])
+        return obs, reward, terminated, truncated, {**info, "env_reward": env_reward}

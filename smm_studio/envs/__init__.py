@@ -40,6 +40,12 @@ def vector_env_class(name: str) -> type[VectorEnv]:
     return getattr(importlib.import_module(module), cls)
 
 
+def gym_id(name: str) -> str:
+    """The gymnasium id of env `name`, e.g. "smm_studio/PusherDraw-v0" for pusher-draw."""
+    _check_name(name)
+    return _GYM_IDS[name]
+
+
 def get_spec(name: str) -> EnvSpec:
     return vector_env_class(name).spec
 

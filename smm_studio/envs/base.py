@@ -74,16 +74,24 @@ class VectorEnv(abc.ABC):
 
 
 class GymEnv(gym.Env):
-    """Single-env gymnasium view of a vector env; reward 0 (the trainer supplies the f-MAX reward).
+    """Single-env gymnasium view of a vector env; reward 0 (the trainer supplies the f-MAX reward; wrap the env in
+    `smm_studio.FMaxReward` for a trained run's).
 
-    Subclasses set `vector_class`. info["features"] holds the matched features of the current state.
+    Subclasses set `vector_class`. info["features"] holds the matched features of the current state. `horizon`
+    is the episode length (truncation); `render_mode` one of metadata["render_modes"] or None.
     """
 
     metadata = {"render_modes": []}
     vector_class: type[VectorEnv]
 
-    def __init__(self, horizon: int | None = None):
+    def __init__(self, horizon: int | None = None, render_mode: str | None = None):
         spec = self.vector_class.spec
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            from smm_studio import UserError
+
+            modes = ", ".join(self.metadata["render_modes"]) or "none"
+            raise UserError(f"{spec.name} cannot render with render_mode={render_mode!r} (supported: {modes})")
+        self.render_mode = render_mode
         self._vec = self.vector_class(num_envs=1, horizon=horizon or spec.default_horizon)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(spec.obs_dim,), dtype=np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(spec.act_dim,), dtype=np.float32)

@@ -178,4 +178,5 @@ class FetchPushVectorEnv(MujocoVectorEnv):
 class FetchPushEnv(MujocoGymEnv):
     """Single-env gymnasium view of Fetch Push."""
 
+    metadata = {"render_modes": ["rgb_array"], "render_fps": round(1 / (N_SUBSTEPS * 0.002))}
     vector_class = FetchPushVectorEnv

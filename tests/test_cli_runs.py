@@ -111,3 +111,26 @@ def test_targets_dir_errors_name_the_problem(tmp_path):
     (bad / "broken.py").write_text("raise RuntimeError('oops')\n")
     result = smm("targets", "make", "broken", "--out", tmp_path / "x.npz", "--targets-dir", bad)
     assert result.returncode == 2 and "failed to load (RuntimeError: oops)" in result.stderr
+
+
+def test_the_studio_lists_and_loads_generators_from_its_targets_folder(tmp_path, monkeypatch):
+    """`serve --targets-dir DIR` sets SMM_STUDIO_TARGETS_DIR to DIR; the studio's scripted-target list reads it."""
+    import viser
+
+    from smm_studio.studio import build_app
+    from smm_studio.targets import TARGETS_DIR_ENV
+
+    (tmp_path / "targets").mkdir()
+    (tmp_path / "targets" / "my_ring.py").write_text(GENERATOR)
+    monkeypatch.setenv(TARGETS_DIR_ENV, str(tmp_path / "targets"))
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        studio = build_app(server, tmp_path / "runs", tmp_path / "targets")
+        studio.monitor.close()
+        assert "my-ring" in studio.targets.scripted.options
+        studio.targets.scripted.value = "my-ring"
+        studio.targets.load_scripted.value = True  # a click
+        assert studio.ctx.target.name == "my-ring" and studio.ctx.target.horizon == 90
+        studio.close()
+    finally:
+        server.stop()

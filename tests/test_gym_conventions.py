@@ -73,19 +73,18 @@ def blob_run(tmp_path_factory):
     return agent.learn(env_steps=960, progress=False)
 
 
-def episode_scores(env: gym.Env, policy, episodes: int = 10) -> tuple[float, float]:
-    """(mean return, mean final distance to the blob) over seeded episodes."""
-    returns, distances = [], []
+def mean_return(env: gym.Env, policy, episodes: int = 10) -> float:
+    """Mean return over seeded episodes."""
+    returns = []
     for episode in range(episodes):
         obs, _ = env.reset(seed=episode)
         total, done = 0.0, False
         while not done:
-            obs, reward, terminated, truncated, info = env.step(policy(obs))
+            obs, reward, terminated, truncated, _ = env.step(policy(obs))
             total += reward
             done = terminated or truncated
         returns.append(total)
-        distances.append(np.linalg.norm(info["features"] - BLOB))
-    return float(np.mean(returns)), float(np.mean(distances))
+    return float(np.mean(returns))
 
 
 def test_fmax_reward_is_the_runs_discriminator_reward(blob_run):
@@ -109,7 +108,7 @@ def test_stable_baselines3_sac_trains_on_the_fmax_reward(blob_run):
     sb3 = pytest.importorskip("stable_baselines3", reason="stable-baselines3 (the dev extra) is not installed")
     env = FMaxReward(blob_run.make_env(), blob_run.run_dir)
     rng = np.random.default_rng(0)
-    random_return, _ = episode_scores(env, lambda obs: rng.uniform(-1, 1, 2).astype(np.float32))
+    random_return = mean_return(env, lambda obs: rng.uniform(-1, 1, 2).astype(np.float32))
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # small batches: more threads only contend for a busy machine's cores
     try:
@@ -117,7 +116,7 @@ def test_stable_baselines3_sac_trains_on_the_fmax_reward(blob_run):
         model.learn(total_timesteps=2000)
     finally:
         torch.set_num_threads(threads)
-    trained_return, _ = episode_scores(env, lambda obs: model.predict(obs, deterministic=True)[0])
+    trained_return = mean_return(env, lambda obs: model.predict(obs, deterministic=True)[0])
     # Measured: random actions return about -70 per 20-step episode, SB3's SAC after 2000 steps about +110. It
     # maximises this fixed reward, heading out past the blob (a discriminator trained for 960 steps only saw
     # states near the start, so its logit keeps growing that way): f-MAX's own loop retrains the discriminator

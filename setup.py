@@ -7,7 +7,8 @@ from pathlib import Path
 from setuptools import setup
 from setuptools.command.build_py import build_py
 
-DATA_FOLDERS = {"assets": "*.xml", "targets": "*.py"}
+# The models with their licence and notes; the generator modules.
+DATA_FOLDERS = {"assets": ("*.xml", "README.md", "LICENSE*"), "targets": ("*.py",)}
 
 
 class BuildPyWithData(build_py):
@@ -15,10 +16,10 @@ class BuildPyWithData(build_py):
         super().run()
         if self.editable_mode:  # an editable install reads the checkout's folders directly
             return
-        for folder, pattern in DATA_FOLDERS.items():
+        for folder, patterns in DATA_FOLDERS.items():
             out = Path(self.build_lib) / "smm_studio" / "_data" / folder
             self.mkpath(str(out))
-            for path in sorted(Path(folder).glob(pattern)):
+            for path in sorted(p for pattern in patterns for p in Path(folder).glob(pattern)):
                 self.copy_file(str(path), str(out / path.name))
 
 

@@ -62,6 +62,7 @@ def test_the_installed_package_is_imported_and_finds_its_data_inside_itself(inst
     site = root / "venv" / "lib"
     assert site in package.parents and REPO_ROOT not in package.parents
     assert assets == package.parent / "_data" / "assets" and (assets / "pusher_draw.xml").is_file()
+    assert (assets / "LICENSE-gymnasium").is_file()  # the models' licence ships with them
     assert targets == package.parent / "_data" / "targets" and (targets / "infinity.py").is_file()
 
 
@@ -72,8 +73,8 @@ def test_targets_list_train_eval_render_from_an_unrelated_folder(installed):
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     env.pop("SMM_STUDIO_TARGETS_DIR", None)
     listed = run([smm, "targets", "list"], cwd=work, env=env).stdout
-    assert {line.split()[0] for line in listed.splitlines()} == {"infinity", "spiral", "pusher-sin-trace",
-                                                                  "pusher-push", "fetch-box"}
+    in_checkout = {p.stem.replace("_", "-") for p in (REPO_ROOT / "targets").glob("*.py") if p.stem[0] != "_"}
+    assert {line.split()[0] for line in listed.splitlines()} == in_checkout >= {"infinity", "pusher-sin-trace"}
     tiny = ["--set", "horizon=50", "--set", "num_envs=4", "--set", "steps_per_iter=200", "--set", "warmup_steps=400",
             "--set", "eval_every_steps=400", "--set", "initial_disc_updates=5", "--set", "sac_updates_per_iter=5",
             "--set", "eval_episodes=4"]

@@ -7,8 +7,8 @@ from pathlib import Path
 from setuptools import setup
 from setuptools.command.build_py import build_py
 
-# The MJCF models travel with the licence they are derived under (assets/README.md).
-DATA_FOLDERS = {"assets": ("*.xml", "LICENSE-*"), "targets": ("*.py",)}
+# The models with their licence and notes; the generator modules.
+DATA_FOLDERS = {"assets": ("*.xml", "README.md", "LICENSE*"), "targets": ("*.py",)}
 
 
 class BuildPyWithData(build_py):

@@ -13,7 +13,7 @@ import torch
 from gymnasium.utils.env_checker import check_env
 
 from smm_studio import FMax, FMaxReward, UserError
-from smm_studio.render import FrameRenderer
+from smm_studio.envs.frames import FrameRenderer
 from smm_studio.targets import Target
 
 

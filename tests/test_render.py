@@ -10,7 +10,8 @@ import pytest
 
 from smm_studio import UserError
 from smm_studio.envs import make_vector_env
-from smm_studio.render import MAX_MARKERS, FrameRenderer, _select_gl_backend, render_rollouts, subsample
+from smm_studio.envs.frames import MAX_MARKERS, FrameRenderer, _select_gl_backend, subsample
+from smm_studio.render import render_rollouts
 
 W, H = 96, 72
 

@@ -248,7 +248,7 @@ class MujocoGymEnv(GymEnv):
             gym.logger.warn("render() without a render_mode: make the env with render_mode='rgb_array'")
             return None
         if self._renderer is None:
-            from smm_studio.render import FrameRenderer
+            from smm_studio.envs.frames import FrameRenderer
 
             self._renderer = FrameRenderer(self.vector_class.spec.name, self.width, self.height)
         return self._renderer.render(self._vec, 0)

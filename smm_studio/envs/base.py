@@ -87,7 +87,7 @@ class GymEnv(gym.Env):
     def __init__(self, horizon: int | None = None, render_mode: str | None = None):
         spec = self.vector_class.spec
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            from smm_studio import UserError
+            from smm_studio.common import UserError
 
             modes = ", ".join(self.metadata["render_modes"]) or "none"
             raise UserError(f"{spec.name} cannot render with render_mode={render_mode!r} (supported: {modes})")

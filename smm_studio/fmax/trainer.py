@@ -152,7 +152,7 @@ def rollout_features(agent: FMaxAgent, episodes: int, deterministic: bool, seed:
 def save_frame(env, path: Path) -> None:
     import imageio.v3 as iio
 
-    from smm_studio.render import FrameRenderer
+    from smm_studio.envs.frames import FrameRenderer
     from smm_studio.targets import atomic_write_bytes
 
     with FrameRenderer(env.spec.name, width=320, height=240) as renderer:

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
+from smm_studio.common import UserError
+
 
 @dataclass(frozen=True)
 class EnvSpec:
@@ -87,8 +89,6 @@ class GymEnv(gym.Env):
     def __init__(self, horizon: int | None = None, render_mode: str | None = None):
         spec = self.vector_class.spec
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            from smm_studio import UserError
-
             modes = ", ".join(self.metadata["render_modes"]) or "none"
             raise UserError(f"{spec.name} cannot render with render_mode={render_mode!r} (supported: {modes})")
         self.render_mode = render_mode

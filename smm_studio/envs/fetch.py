@@ -22,7 +22,6 @@ import numpy as np
 
 from smm_studio.envs._mujoco import (
     CameraView,
-    MujocoGymEnv,
     MujocoVectorEnv,
     PointGroup,
     joint_dof_address,
@@ -30,6 +29,7 @@ from smm_studio.envs._mujoco import (
     load_model,
 )
 from smm_studio.envs.base import EnvSpec
+from smm_studio.envs.mujoco_gym import MujocoGymEnv
 
 N_SUBSTEPS = 20
 ACTION_SCALE = 0.05  # metres of mocap displacement per unit action

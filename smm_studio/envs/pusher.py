@@ -13,7 +13,6 @@ import numpy as np
 from smm_studio.common import data_dir
 from smm_studio.envs._mujoco import (
     CameraView,
-    MujocoGymEnv,
     MujocoVectorEnv,
     PointGroup,
     joint_dof_address,
@@ -21,6 +20,7 @@ from smm_studio.envs._mujoco import (
     load_model,
 )
 from smm_studio.envs.base import EnvSpec
+from smm_studio.envs.mujoco_gym import MujocoGymEnv
 
 FRAME_SKIP = 5
 CTRL_SCALE = 2.0  # the model's ctrlrange is (-2, 2) for every joint

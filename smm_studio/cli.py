@@ -134,6 +134,7 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--targets-dir", type=Path, default=Path("user_targets"),
                        help="your targets folder: saved targets and their sketch specs go there, and generator "
                             "modules (*.py) there are listed as scripted targets (default: user_targets/)")
+    _add_sweep_parser(sub)
     return parser
 
 
@@ -322,8 +323,91 @@ def cmd_serve(args) -> int:
     return 0
 
 
+def _add_sweep_parser(sub) -> None:
+    from smm_studio.envs import ENV_NAMES
+    from smm_studio.fmax.config import PRESETS
+
+    sweep = sub.add_parser("sweep", help="many runs from one command (grids or a TOML search space) on Ray Tune",
+                           epilog="Every trial is a run folder under RUNS_DIR/sweeps/NAME/; results.csv, results.md "
+                                  "and score.png go beside them. See the README's Sweeps section for the TOML spec "
+                                  "and for running on a cluster.")
+    sweep.add_argument("spec", nargs="?", type=Path, help="a TOML sweep spec (instead of the grid flags)")
+    sweep.add_argument("--env", choices=ENV_NAMES, default=None, help="environment (default: the first target's)")
+    sweep.add_argument("--target", nargs="+", default=None, help="targets (a grid)")
+    sweep.add_argument("--divergence", nargs="+", default=None, help="divergences (a grid; default: rkl)")
+    sweep.add_argument("--seed", nargs="+", type=int, default=None, help="seeds (a grid; default: 0)")
+    sweep.add_argument("--preset", choices=PRESETS, default=None, help="hyperparameter preset (default: fast)")
+    budget = sweep.add_mutually_exclusive_group()
+    budget.add_argument("--minutes", type=_positive_float, help="wall-clock budget of each trial (default: 5)")
+    budget.add_argument("--env-steps", type=_positive_int, help="env-step budget of each trial")
+    sweep.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=V1,V2,...",
+                       help="a grid over any TrainConfig field (repeatable)")
+    sweep.add_argument("--samples", type=_positive_int, default=None,
+                       help="repeat the grid / draw the distributions this many times (default: 1)")
+    sweep.add_argument("--max-concurrent", type=_positive_int, default=None,
+                       help="at most this many trials at once (default: one per free core)")
+    sweep.add_argument("--name", default=None, help="sweep name (default: <time>-<env>)")
+    sweep.add_argument("--runs-dir", type=Path, default=Path("runs"), help="the run store (default: runs/)")
+    sweep.add_argument("--address", default=None, metavar="auto|HOST:PORT",
+                       help="join a running Ray cluster (default: a local Ray, one trial per core)")
+    sweep.add_argument("--storage", default=None, metavar="PATH_OR_URL",
+                       help="where Tune keeps its state (shared storage on a cluster; default: the sweep folder)")
+    action = sweep.add_mutually_exclusive_group()
+    action.add_argument("--resume", metavar="NAME", default=None, help="continue an interrupted sweep")
+    action.add_argument("--show", metavar="NAME", default=None, help="print a sweep's results, best first")
+
+
+def cmd_sweep(args) -> int:
+    import time
+
+    from smm_studio.sweeps.results import results_table, sweep_dir, table_text
+    from smm_studio.sweeps.spec import SweepSpec, load_spec_file, spec_from_flags, validate
+
+    grid_flags = [f for f in ("target", "divergence", "seed", "env", "preset", "minutes", "env_steps")
+                  if getattr(args, f) is not None] + (["set"] if args.sets else [])
+    if args.show or args.resume:
+        if args.spec or grid_flags:
+            raise UserError(f"--{'show' if args.show else 'resume'} takes a sweep name only, not "
+                            f"{'a spec' if args.spec else '--' + grid_flags[0].replace('_', '-')}")
+        path = sweep_dir(args.runs_dir, args.show or args.resume)
+        if args.show:
+            spec, rows = results_table(path)
+            print(table_text(rows))
+            return 0
+        from smm_studio.sweeps.results import read_sweep
+        from smm_studio.sweeps.tune_run import check_not_running, run_sweep
+
+        spec = SweepSpec.from_json(read_sweep(path)["spec"])
+        check_not_running(path)
+        rows = run_sweep(spec, path, address=args.address, resume=True)
+    else:
+        if args.spec is not None:
+            if grid_flags:
+                raise UserError(f"--{grid_flags[0].replace('_', '-')} cannot be combined with a spec file; "
+                                f"put it in {args.spec.name}")
+            spec = load_spec_file(args.spec)
+        else:
+            if not args.target:
+                raise UserError("give a TOML spec or at least --target")
+            spec = spec_from_flags(args.env, args.target, args.divergence or ["rkl"], args.seed or [0],
+                                   args.preset or "fast", args.minutes, args.env_steps, args.sets, None, 1, None)
+        spec.name = args.name or spec.name or f"{time.strftime('%Y%m%d-%H%M%S')}-{spec.env}"
+        spec.samples = args.samples or spec.samples
+        spec.max_concurrent = args.max_concurrent or spec.max_concurrent
+        validate(spec)
+        from smm_studio.sweeps.tune_run import import_tune, run_sweep
+
+        import_tune()  # before anything is written: without Ray, say what to install
+        path = sweep_dir(args.runs_dir, spec.name)
+        print(f"sweep {spec.name}: {spec.trial_count()} trial(s) in {path}", file=sys.stderr)
+        rows = run_sweep(spec, path, address=args.address, storage=args.storage)
+    print(table_text(rows))
+    print(f"results: {path / 'results.md'}, {path / 'results.csv'}, {path / 'score.png'}", file=sys.stderr)
+    return 0
+
+
 COMMANDS = {"train": cmd_train, "eval": cmd_eval, "render": cmd_render, "targets": cmd_targets, "runs": cmd_runs,
-            "serve": cmd_serve}
+            "serve": cmd_serve, "sweep": cmd_sweep}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -311,14 +311,16 @@ def validate(spec: SweepSpec) -> None:
     if spec.name is not None:
         sweep_name(spec.name)
     targets: dict = {}
-    defaults = {k: d.values[0] for k, d in spec.params.items()}
-    trial_config(spec, defaults, targets)
+    # Each value alone first (so the message names it), the other swept fields at their preset values.
+    base = {"target": spec.params["target"].values[0]} if "target" in spec.params else {}
     for key, domain in spec.params.items():
         for value in domain.candidates():
             try:
-                trial_config(spec, {**defaults, key: value}, targets)
+                trial_config(spec, {**base, key: value}, targets)
             except UserError as exc:
                 raise UserError(f"params.{key} = {json.dumps(value)}: {exc}") from None
+    if not spec.params:
+        trial_config(spec, {}, targets)
     combos = list(itertools.islice(itertools.product(*(d.candidates() for d in spec.params.values())),
                                    MAX_COMBINATIONS_CHECKED))
     for combo in combos:

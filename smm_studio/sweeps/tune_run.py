@@ -134,8 +134,8 @@ def _init_ray(address: str | None) -> None:
             ray.init(address=address, log_to_driver=True)
         except (ConnectionError, RuntimeError, ValueError) as exc:
             raise UserError(f"cannot join the Ray cluster at {address!r}: {exc}") from None
-    else:  # a private local Ray: one trial per core
-        ray.init(num_cpus=os.cpu_count(), include_dashboard=False, log_to_driver=True)
+    else:  # a private local Ray, one trial per core ("local": never a cluster that `ray start` left running)
+        ray.init(address="local", num_cpus=os.cpu_count(), include_dashboard=False, log_to_driver=True)
 
 
 def experiment_path(path: Path, name: str, storage: str | None) -> str:
@@ -148,7 +148,9 @@ def run_sweep(spec: SweepSpec, path: Path, address: str | None = None, storage: 
     tune = import_tune()
     path = Path(path).resolve()
     name = path.name
-    os.environ.setdefault("TUNE_WARN_EXCESSIVE_EXPERIMENT_CHECKPOINT_SYNC_THRESHOLD_S", "60")
+    # Tune saves its experiment state at most every 10 s by default; a driver killed in between would forget
+    # trials that had finished (their run folders would then only be re-opened, not re-trained). The state is small.
+    os.environ.setdefault("TUNE_GLOBAL_CHECKPOINT_S", "2")
     if resume:
         info = read_sweep(path)
         storage = info.get("storage")

@@ -88,6 +88,7 @@ def run_trial(params: dict, spec_json: dict, sweep_path: str) -> None:
             trainer.stop_requested = True
 
     trainer.on_progress = on_progress
+    finish_attempt(run, training_at=time.time())  # the first env step follows at once
     last = trainer.train()
     finish_attempt(run, ended=time.time(), state=run.status().get("state"))
     if not trainer.stop_requested:
@@ -143,9 +144,12 @@ def experiment_path(path: Path, name: str, storage: str | None) -> str:
 
 
 def run_sweep(spec: SweepSpec, path: Path, address: str | None = None, storage: str | None = None,
-              resume: bool = False) -> list[dict]:
-    """Run (or, with resume, continue) the sweep whose folder is `path`; write and return its results."""
+              resume: bool = False, callbacks: list | None = None) -> list[dict]:
+    """Run (or, with resume, continue) the sweep whose folder is `path`; write and return its results. Uses the
+    Ray this process is already connected to, if any (and then leaves it running); `callbacks`: Tune callbacks."""
     tune = import_tune()
+    import ray
+
     path = Path(path).resolve()
     name = path.name
     # Tune saves its experiment state at most every 10 s by default; a driver killed in between would forget
@@ -162,7 +166,9 @@ def run_sweep(spec: SweepSpec, path: Path, address: str | None = None, storage: 
         path.mkdir(parents=True, exist_ok=True)
         write_sweep(path, spec, storage=storage, address=address,
                     started=time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()))
-    _init_ray(address)
+    own_ray = not ray.is_initialized()
+    if own_ray:
+        _init_ray(address)
     try:
         trainable = tune.with_resources(
             tune.with_parameters(run_trial, spec_json=spec.to_json(), sweep_path=str(path)), {"cpu": 1})
@@ -175,7 +181,7 @@ def run_sweep(spec: SweepSpec, path: Path, address: str | None = None, storage: 
             run_config = tune.RunConfig(
                 name=TUNE_DIR if storage is None else name,
                 storage_path=str(path) if storage is None else storage,
-                failure_config=tune.FailureConfig(max_failures=spec.max_failures), verbose=1)
+                failure_config=tune.FailureConfig(max_failures=spec.max_failures), verbose=1, callbacks=callbacks)
             tuner = tune.Tuner(trainable, param_space=_param_space(spec), run_config=run_config,
                                tune_config=tune.TuneConfig(metric="score" if spec.metric == "score" else spec.metric,
                                                            mode=spec.mode, num_samples=spec.samples,
@@ -186,7 +192,6 @@ def run_sweep(spec: SweepSpec, path: Path, address: str | None = None, storage: 
         if failed:
             print(f"warning: {len(failed)} trial(s) failed after {spec.max_failures} retries", file=sys.stderr)
     finally:
-        import ray
-
-        ray.shutdown()
+        if own_ray:
+            ray.shutdown()
     return write_results(path)

@@ -258,9 +258,10 @@ class Run:
         """Latest rendered frame (JPEG) of a MuJoCo run, written by the trainer when frame rendering is on."""
         return self.marginals_dir / "frame.jpg"
 
-    def summary(self) -> RunSummary:
+    def summary(self, status: dict | None = None) -> RunSummary:
+        """What a run list shows (`status`: this run's `status()`, when the caller has just read it)."""
         config = self.config()
-        status = self.status()
+        status = self.status() if status is None else status
         last = self.last_metrics()
         return RunSummary(
             run_id=self.run_id,
@@ -278,14 +279,61 @@ class Run:
         )
 
 
+_SUMMARY_FILES = ("config.json", "status.json", "metrics.jsonl")
+
+
+def _file_stamps(folder: str) -> tuple | None:
+    """(mtime_ns, size) of a run folder's summary files; None when it has no config.json (not a run)."""
+    stamps = []
+    for name in _SUMMARY_FILES:
+        try:
+            st = os.stat(os.path.join(folder, name))
+        except OSError:
+            if name == "config.json":
+                return None
+            stamps.append(None)
+        else:
+            stamps.append((st.st_mtime_ns, st.st_size))
+    return tuple(stamps)
+
+
 class RunStore:
     """A folder of run folders."""
 
     def __init__(self, root: str | os.PathLike = "runs"):
         self.root = Path(root)
+        # run folder -> (stamps of config/status/metrics, summary, trainer pid): a run list refreshed every second
+        # re-reads only the runs whose files changed (three stat() calls for each of the others; plain strings,
+        # not Paths: pathlib's own overhead was most of a 500-run refresh).
+        self._summaries: dict[str, tuple[tuple, RunSummary, int | None]] = {}
 
     def run(self, run_id: str) -> Run:
-        return Run(self.root / safe_name(run_id, "run name"))
+        """A run by id: a folder name, or a path of folder names inside the store (a sweep's trial:
+        "sweeps/<sweep>/<trial>")."""
+        parts = run_id.split("/") if isinstance(run_id, str) else [run_id]
+        return Run(self.root.joinpath(*(safe_name(p, "run name") for p in parts)))
+
+    def summary(self, run_id: str) -> RunSummary | None:
+        """The summary of run `run_id` (see `run`), re-read only when one of its files changed; None when it is
+        not a run folder. A running run's process is checked every time: its death changes no file."""
+        return self._summary_at(os.fspath(self.run(run_id).path), run_id)
+
+    def _summary_at(self, folder: str, run_id: str) -> RunSummary | None:
+        stamps = _file_stamps(folder)
+        if stamps is None:
+            return None
+        cached = self._summaries.get(folder)
+        if cached is not None and cached[0] == stamps:
+            _, summary, pid = cached
+            if summary.state == "running" and not pid_alive(pid):
+                summary.state = "interrupted"
+            return summary
+        run = Run(folder)
+        status = run.status()
+        summary = run.summary(status)
+        summary.run_id = run_id
+        self._summaries[folder] = (stamps, summary, status.get("pid"))
+        return summary
 
     def new_run_id(self, env: str, divergence: str, target: str) -> str:
         stamp = time.strftime("%Y%m%d-%H%M%S")
@@ -302,10 +350,22 @@ class RunStore:
         return sorted((Run(p) for p in self.root.iterdir() if (p / "config.json").is_file()), key=lambda r: r.run_id)
 
     def summaries(self) -> list[RunSummary]:
+        """Every run folder's summary, by run id (sweep trials, one level down, are not listed)."""
+        try:
+            names = sorted(e.name for e in os.scandir(self.root) if e.is_dir() and _NAME_RE.fullmatch(e.name)
+                           and ".." not in e.name)
+        except OSError:
+            return []
         out = []
-        for run in self.runs():
+        root = os.fspath(self.root)
+        for name in names:
             try:
-                out.append(run.summary())
+                summary = self._summary_at(os.path.join(root, name), name)
             except (UserError, TypeError, ValueError):
                 continue  # a half-created or damaged folder; skip it rather than break the list
+            if summary is not None:
+                out.append(summary)
+        if len(self._summaries) > len(names):  # forget deleted runs (trials of sweeps are kept: not listed here)
+            keep = {os.path.join(root, n) for n in names}
+            self._summaries = {k: v for k, v in self._summaries.items() if k in keep or os.path.dirname(k) != root}
         return out

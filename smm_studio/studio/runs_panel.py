@@ -17,6 +17,7 @@ from smm_studio.fmax.divergences import DIVERGENCES, get_divergence
 from smm_studio.runs import Run, RunSummary
 from smm_studio.runs.launch import DEFAULT_MINUTES, create_training_run, start_training, stop_training
 from smm_studio.studio.context import StudioContext
+from smm_studio.studio.controls import assign
 
 LOGITS = np.linspace(-4.0, 4.0, 161)
 RESUMABLE = ("stopped", "interrupted", "failed")
@@ -45,6 +46,7 @@ class RunRow:
     def __init__(self, panel: "RunsPanel", summary: RunSummary):
         gui = panel.ctx.server.gui
         self.run_id = summary.run_id
+        self.seen: tuple[int, str] | None = None
         with panel.list_folder:
             self.folder = gui.add_folder(summary.run_id, expand_by_default=False)
         with self.folder:
@@ -67,6 +69,9 @@ class RunRow:
             panel.resume(event.client, self.run_id)
 
     def update(self, s: RunSummary) -> None:
+        if self.seen == (id(s), s.state):
+            return  # the store hands back the same summary until the run's files change
+        self.seen = (id(s), s.state)
         steps = f"{s.env_steps:,}" + (f" / {s.total_env_steps:,}" if s.total_env_steps else "")
         metrics = s.last_metrics or {}
         match = f" · precision {metrics['precision']:.2f}, recall {metrics['recall']:.2f}" \
@@ -74,11 +79,12 @@ class RunRow:
         if s.best is not None and s.best["env_steps"] != metrics.get("env_steps"):
             match += (f" · best {s.best['precision']:.2f} / {s.best['recall']:.2f} at {s.best['env_steps']:,} steps"
                       f" (`eval --policy best`)")
-        self.line.content = (f"**{s.state}** · {s.env} · {s.divergence} · {s.target} · {steps} steps · "
-                             f"ETA {format_eta(s.eta_s)}{match}")
-        self.progress.value = round(100.0 * s.progress, 1)
-        self.stop.disabled = s.state != "running"
-        self.resume.disabled = s.state not in RESUMABLE
+        # Only changes go out: with hundreds of runs, re-sending every row each second floods every browser.
+        assign(self.line, f"**{s.state}** · {s.env} · {s.divergence} · {s.target} · {steps} steps · "
+                          f"ETA {format_eta(s.eta_s)}{match}", "content")
+        assign(self.progress, round(100.0 * s.progress, 1))
+        assign(self.stop, s.state != "running", "disabled")
+        assign(self.resume, s.state not in RESUMABLE, "disabled")
 
 
 class RunsPanel:
@@ -192,6 +198,6 @@ class RunsPanel:
                     row = self.rows[s.run_id] = RunRow(self, s)
                     row.show.value = s.run_id in shown
                 row.update(s)
-            self.empty.visible = not self.rows
+            assign(self.empty, not self.rows, "visible")
             for process in self.processes.values():
                 process.poll()  # reap finished children so they do not linger as zombies

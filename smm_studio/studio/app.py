@@ -22,6 +22,7 @@ from smm_studio.studio.monitor import MonitorPanel
 from smm_studio.studio.runs_panel import RunsPanel
 from smm_studio.studio.scene import ScenePanel
 from smm_studio.studio.sketch_panel import SketchPanel
+from smm_studio.studio.sweeps_panel import SweepsPanel
 from smm_studio.studio.targets_panel import TargetsPanel
 from smm_studio.targets import Target, make_scripted
 
@@ -59,9 +60,11 @@ class StudioApp:
         with tabs.add_tab("Runs", viser.Icon.PLAYER_PLAY):
             self.runs = RunsPanel(ctx, show_run=lambda run_id, on: self.monitor.set_shown(run_id, on),
                                   focus_run=lambda run_id: self.monitor.focus(run_id))
+        with tabs.add_tab("Sweeps", viser.Icon.LAYOUT_GRID):
+            self.sweeps = SweepsPanel(ctx, show_run=lambda run_id, on: self.monitor.set_shown(run_id, on),
+                                      focus_run=lambda run_id: self.monitor.focus(run_id))
         with tabs.add_tab("Monitor", viser.Icon.CHART_LINE):
-            self.monitor = MonitorPanel(ctx, on_list=lambda summaries: self.runs.sync(summaries, self.monitor.shown),
-                                        on_shown=self.runs.mark_shown)
+            self.monitor = MonitorPanel(ctx, on_list=self._on_list, on_shown=self._on_shown)
         self.scene.click_listeners.append(self.sketch.on_scene_point)
 
         @self.env.on_update
@@ -75,6 +78,14 @@ class StudioApp:
 
         self.switch_env(None, DEFAULT_ENV)
         self.monitor.start()
+
+    def _on_list(self, summaries) -> None:
+        self.runs.sync(summaries, self.monitor.shown)
+        self.sweeps.refresh()
+
+    def _on_shown(self, run_id: str, on: bool) -> None:
+        self.runs.mark_shown(run_id, on)
+        self.sweeps.mark_shown(run_id, on)
 
     # The state tests and benchmarks read.
     @property

@@ -140,6 +140,8 @@ class MonitorPanel:
             self.summaries = self.ctx.store.summaries()
             self.on_list(self.summaries)
             ids = [s.run_id for s in self.summaries]
+            listed = set(ids)
+            ids += sorted(r for r in self.shown if r not in listed)  # shown runs the list does not hold (sweep trials)
             set_options(self.focus_run, ids, fallback=ids[-1] if ids else None)
             self._update_curves()
             self._update_table()
@@ -243,7 +245,15 @@ class MonitorPanel:
         self.frame.visible = True
 
     def _update_table(self) -> None:
-        shown = [s for s in self.summaries if s.run_id in self.shown]
+        listed = {s.run_id: s for s in self.summaries}
+        shown = []
+        for run_id in sorted(self.shown, key=lambda r: (r not in listed, r)):
+            try:
+                summary = listed.get(run_id) or self.ctx.store.summary(run_id)
+            except (UserError, TypeError, ValueError):
+                summary = None
+            if summary is not None:
+                shown.append(summary)
         if not shown:
             self.table.content = "none"
             return

@@ -226,3 +226,37 @@ def test_without_ray_sweep_names_the_package_and_exits_2(tmp_path):
     assert result.stderr.strip().splitlines() == [
         "smm-studio sweep: error: sweeps need Ray Tune: pip install 'ray[tune]==2.61.0' (or pip install -e '.[sweep]')"]
     assert not (tmp_path / "runs").exists()
+
+
+def test_spec_maps_onto_tune_search_space_and_asha(tmp_path):
+    pytest.importorskip("ray")
+    from ray.tune.schedulers import ASHAScheduler
+    from ray.tune.search.sample import Categorical, Float
+
+    from smm_studio.sweeps.spec import load_spec_file, validate
+    from smm_studio.sweeps.tune_run import _param_space, _scheduler
+
+    spec = load_spec_file(write_spec(tmp_path, """
+        env_steps = 96000
+        samples = 3
+        scheduler = "asha"
+        [asha]
+        grace_period = 9600
+        [params]
+        seed = [0, 1]
+        lr = {log_uniform = [1e-4, 1e-2]}
+        reward_scale = {uniform = [0.5, 2.0]}
+        temperature = {choice = [1.0, 2.0]}
+        gamma = 0.95
+        """))
+    validate(spec)
+    assert spec.trial_count() == 6 and spec.fixed["gamma"] == 0.95
+    space = _param_space(spec)
+    assert space["seed"] == {"grid_search": [0, 1]}
+    assert isinstance(space["lr"], Float) and (space["lr"].lower, space["lr"].upper) == (1e-4, 1e-2)
+    assert isinstance(space["lr"].get_sampler(), Float._LogUniform)
+    assert isinstance(space["temperature"], Categorical) and space["temperature"].categories == [1.0, 2.0]
+    asha = _scheduler(spec)
+    assert isinstance(asha, ASHAScheduler)
+    assert (asha._time_attr, asha._max_t) == ("env_steps", 96000)
+    assert [rung for rung, _ in asha._brackets[0]._rungs] == [76800, 38400, 19200, 9600]  # grace period 9600

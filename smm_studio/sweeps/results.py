@@ -2,7 +2,7 @@
 written as results.csv and results.md, plotted as score.png. Nothing here imports Ray.
 
 runs/sweeps/<name>/
-  sweep.json       the validated spec, where Tune keeps its state, when it started
+  sweep.json       the validated spec, where Tune keeps its state, when it started, each driver's end
   <trial>/         an ordinary run folder, plus trial.json: its index, parameters and attempts (node, pid, times)
   results.csv, results.md, score.png
   tune/            Ray Tune's experiment state (unless --storage put it elsewhere)
@@ -109,7 +109,7 @@ def trial_row(run: Run, spec: SweepSpec) -> dict:
         "node": attempts[-1].get("node", "") if attempts else "",
         "attempts": len(attempts),
         "env_steps": final["env_steps"] if final else int(status.get("env_steps", 0)),
-        "wall_s": round(float(status.get("wall_s", 0.0)), 1),
+        "wall_s": round(float(status.get("wall_s", 0.0))),
         "final_precision": final["precision"] if final else None,
         "final_recall": final["recall"] if final else None,
         "final_score": score_of(final) if final else None,

@@ -186,7 +186,10 @@ def run_sweep(spec: SweepSpec, path: Path, address: str | None = None, storage: 
                                tune_config=tune.TuneConfig(metric="score" if spec.metric == "score" else spec.metric,
                                                            mode=spec.mode, num_samples=spec.samples,
                                                            scheduler=_scheduler(spec),
-                                                           max_concurrent_trials=spec.max_concurrent))
+                                                           max_concurrent_trials=spec.max_concurrent,
+                                                           # A trial after the first in a worker skips its
+                                                           # imports (torch) and kernel loading.
+                                                           reuse_actors=True))
         grid = tuner.fit()
         failed = [r for r in grid if r.error is not None]
         if failed:
@@ -194,4 +197,8 @@ def run_sweep(spec: SweepSpec, path: Path, address: str | None = None, storage: 
     finally:
         if own_ray:
             ray.shutdown()
+    info = read_sweep(path)
+    info.setdefault("drivers", []).append({"ended": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()),
+                                        "resumed": resume, "address": address})
+    write_sweep(path, spec, **{k: v for k, v in info.items() if k != "spec"})
     return write_results(path)

@@ -53,3 +53,10 @@ def test_time_to_match_smoke():
     assert run["target"] == "infinity" and run["env_steps"] >= 1200 and run["wall_s"] > 0
     assert 0 <= run["precision"] <= 1 and 0 <= run["recall"] <= 1
     assert "median time to precision and recall" in out
+
+
+def test_studio_run_list_smoke():
+    out, figures = run_smoke("studio_run_list.py")
+    assert figures["runs"] == 50 and figures["ticks"] == 3
+    assert 0 < figures["tick_median_ms"] <= figures["tick_max_ms"]
+    assert figures["uncached_summaries_median_ms"] > 0 and "run-list tick" in out

@@ -131,6 +131,15 @@ def _init_ray(address: str | None) -> None:
     import ray
 
     if address:
+        host, sep, port = address.rpartition(":")
+        if address != "auto":  # Ray would retry an unreachable head for minutes
+            if not sep or not port.isdigit():
+                raise UserError(f"--address must be auto or HOST:PORT, got {address!r}")
+            try:
+                socket.create_connection((host, int(port)), timeout=5).close()
+            except OSError as exc:
+                raise UserError(f"no Ray head answers at {address} ({exc.strerror or exc}); "
+                                f"start one with `ray start --head`") from None
         try:
             ray.init(address=address, log_to_driver=True)
         except (ConnectionError, RuntimeError, ValueError) as exc:
@@ -159,17 +168,17 @@ def run_sweep(spec: SweepSpec, path: Path, address: str | None = None, storage: 
         info = read_sweep(path)
         storage = info.get("storage")
         address = address or info.get("address")
-    else:
-        if (path / "sweep.json").exists():
-            raise UserError(f"sweep {name!r} already exists in {str(path.parent)!r}; "
-                            f"continue it with --resume {name} or choose another --name")
-        path.mkdir(parents=True, exist_ok=True)
-        write_sweep(path, spec, storage=storage, address=address,
-                    started=time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()))
+    elif (path / "sweep.json").exists():
+        raise UserError(f"sweep {name!r} already exists in {str(path.parent)!r}; "
+                        f"continue it with --resume {name} or choose another --name")
     own_ray = not ray.is_initialized()
     if own_ray:
-        _init_ray(address)
+        _init_ray(address)  # before anything is written: an unreachable cluster leaves no sweep behind
     try:
+        if not resume:
+            path.mkdir(parents=True, exist_ok=True)
+            write_sweep(path, spec, storage=storage, address=address,
+                        started=time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()))
         trainable = tune.with_resources(
             tune.with_parameters(run_trial, spec_json=spec.to_json(), sweep_path=str(path)), {"cpu": 1})
         exp = experiment_path(path, name, storage)

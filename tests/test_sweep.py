@@ -260,3 +260,14 @@ def test_spec_maps_onto_tune_search_space_and_asha(tmp_path):
     assert isinstance(asha, ASHAScheduler)
     assert (asha._time_attr, asha._max_t) == ("env_steps", 96000)
     assert [rung for rung, _ in asha._brackets[0]._rungs] == [76800, 38400, 19200, 9600]  # grace period 9600
+
+
+def test_an_unreachable_cluster_fails_at_once_and_leaves_nothing(tmp_path, monkeypatch, capsys):
+    pytest.importorskip("ray")
+    monkeypatch.chdir(tmp_path)
+    start = time.monotonic()
+    assert main(["sweep", "--target", "infinity", "--env-steps", "1000", "--address", "127.0.0.1:1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["smm-studio sweep: error: no Ray head answers at 127.0.0.1:1 (Connection refused); "
+                   "start one with `ray start --head`"]
+    assert time.monotonic() - start < 30 and not (tmp_path / "runs").exists()

@@ -395,9 +395,11 @@ def cmd_sweep(args) -> int:
         spec.samples = args.samples or spec.samples
         spec.max_concurrent = args.max_concurrent or spec.max_concurrent
         validate(spec)
-        from smm_studio.sweeps.tune_run import import_tune, run_sweep
+        from smm_studio.sweeps.tune_run import check_address, import_tune, run_sweep
 
         import_tune()  # before anything is written: without Ray, say what to install
+        if args.address:
+            check_address(args.address)
         path = sweep_dir(args.runs_dir, spec.name)
         print(f"sweep {spec.name}: {spec.trial_count()} trial(s) in {path}", file=sys.stderr)
         rows = run_sweep(spec, path, address=args.address, storage=args.storage)

@@ -127,19 +127,25 @@ def _param_space(spec: SweepSpec) -> dict:
     return {key: make[d.kind](list(d.values)) for key, d in spec.params.items()}
 
 
+def check_address(address: str) -> None:
+    """A HOST:PORT that nothing answers fails at once (Ray itself would retry for minutes)."""
+    if address == "auto":
+        return
+    host, sep, port = address.rpartition(":")
+    if not sep or not port.isdigit():
+        raise UserError(f"--address must be auto or HOST:PORT, got {address!r}")
+    try:
+        socket.create_connection((host, int(port)), timeout=5).close()
+    except OSError as exc:
+        raise UserError(f"no Ray head answers at {address} ({exc.strerror or exc}); "
+                        f"start one with `ray start --head`") from None
+
+
 def _init_ray(address: str | None) -> None:
     import ray
 
     if address:
-        host, sep, port = address.rpartition(":")
-        if address != "auto":  # Ray would retry an unreachable head for minutes
-            if not sep or not port.isdigit():
-                raise UserError(f"--address must be auto or HOST:PORT, got {address!r}")
-            try:
-                socket.create_connection((host, int(port)), timeout=5).close()
-            except OSError as exc:
-                raise UserError(f"no Ray head answers at {address} ({exc.strerror or exc}); "
-                                f"start one with `ray start --head`") from None
+        check_address(address)
         try:
             ray.init(address=address, log_to_driver=True)
         except (ConnectionError, RuntimeError, ValueError) as exc:

@@ -11,10 +11,10 @@ import pytest
 import viser
 
 from smm_studio.runs import RunStore
-from smm_studio.runs.launch import create_run
+from smm_studio.runs.launch import create_training_run
 from smm_studio.studio import build_app
 from smm_studio.sweeps.results import write_sweep
-from smm_studio.sweeps.spec import spec_from_dict, trial_config, trial_name
+from smm_studio.sweeps.spec import spec_from_dict, trial_arguments, trial_name
 from smm_studio.studio.sweeps_panel import trial_run_id
 
 SCORES = {"infinity": [(0.3, 0.4), (0.6, 0.5)], "spiral": [(0.9, 0.8), (0.2, 0.95)]}  # final scores 0.5 and 0.2
@@ -36,8 +36,9 @@ def make_sweep(runs_dir, name="demo"):
     path.mkdir(parents=True)
     write_sweep(path, spec)
     for index, target in enumerate(["infinity", "spiral"]):
-        config, tgt = trial_config(spec, {"target": target})
-        run = create_run(RunStore(path), config.to_json(), tgt, run_id=trial_name(index, {"target": target}, spec))
+        run = create_training_run(RunStore(path), run_id=trial_name(index, {"target": target}, spec),
+                                  **trial_arguments(spec, {"target": target}))
+        tgt = run.target()
         for k, (p, r) in enumerate(SCORES[target]):
             run.append_metrics({"env_steps": 9600 * (k + 1), "precision": p, "recall": r})
         run.write_status("finished", env_steps=19200, wall_s=10.0)

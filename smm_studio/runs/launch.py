@@ -17,35 +17,15 @@ DEFAULT_MINUTES = 5.0
 """The budget of a run given neither minutes nor env steps (CLI `train`, the studio's Start run, `FMax.learn`)."""
 
 
-def create_training_run(store: RunStore | str | os.PathLike, target: Target | str | None = None, *,
-                        env: str | None = None, divergence: str = "rkl", preset: str = "fast", seed: int = 0,
-                        minutes: float | None = None, env_steps: int | None = None,
-                        overrides: dict | None = None, run_id: str | None = None,
-                        targets_dir: str | os.PathLike | None = None) -> Run:
-    """Make a new training run: the one place that turns a user's choices into a run folder.
-
-    Every new run is made here (`smm-studio train`, the studio's Start run, `smm_studio.FMax`, sweeps), so all of
-    them agree on the preset, the horizon and the default budget:
-    - `target`: a Target, a scripted target's name (packaged, or in `targets_dir` / $SMM_STUDIO_TARGETS_DIR) or a
-      `.npz` path; None: the env's default target (point-mass's infinity when `env` is None too). A scripted
-      target is generated with `seed`.
-    - `env`: None takes the target's env; otherwise it must be the target's.
-    - The horizon is the target's (a scripted spiral trains at its 480 steps, not the env's 120) unless
-      `overrides` sets `horizon`.
-    - Budget: `minutes` or `env_steps` (or both: whichever comes first); neither means DEFAULT_MINUTES.
-    - `overrides`: any other TrainConfig fields on top of the preset (type-checked; `env` and `preset` are
-      arguments of their own).
-    - `run_id`: the folder name inside `store` (default: time, env, target and divergence).
-
-    Nothing is started: train it with `Trainer(run).train()` in this process or `start_training(run)` in its own.
-    Bad input raises UserError before anything is written.
-    """
+def training_config(target: Target | str | None = None, *, env: str | None = None, divergence: str = "rkl",
+                    preset: str = "fast", seed: int = 0, minutes: float | None = None, env_steps: int | None = None,
+                    overrides: dict | None = None, targets_dir: str | os.PathLike | None = None):
+    """The validated TrainConfig and the Target that `create_training_run` (same arguments) would write; nothing
+    is written (sweeps check every trial's values with it before starting any)."""
     from smm_studio.envs import get_spec
     from smm_studio.fmax.config import TrainConfig, preset_config
     from smm_studio.fmax.divergences import get_divergence
 
-    if not isinstance(store, RunStore):
-        store = RunStore(store)
     if target is None:
         target = get_spec(env or "point-mass").default_target
     if isinstance(target, Target):
@@ -69,6 +49,37 @@ def create_training_run(store: RunStore | str | os.PathLike, target: Target | st
         config.minutes = DEFAULT_MINUTES
     config.validate()
     get_divergence(config.divergence)  # whether it came from `divergence` or `overrides`
+    return config, target
+
+
+def create_training_run(store: RunStore | str | os.PathLike, target: Target | str | None = None, *,
+                        env: str | None = None, divergence: str = "rkl", preset: str = "fast", seed: int = 0,
+                        minutes: float | None = None, env_steps: int | None = None,
+                        overrides: dict | None = None, run_id: str | None = None,
+                        targets_dir: str | os.PathLike | None = None) -> Run:
+    """Make a new training run: the one place that turns a user's choices into a run folder.
+
+    Every new run is made here (`smm-studio train`, the studio's Start run, `smm_studio.FMax`, sweeps), so all of
+    them agree on the preset, the horizon and the default budget:
+    - `target`: a Target, a scripted target's name (packaged, or in `targets_dir` / $SMM_STUDIO_TARGETS_DIR) or a
+      `.npz` path; None: the env's default target (point-mass's infinity when `env` is None too). A scripted
+      target is generated with `seed`.
+    - `env`: None takes the target's env; otherwise it must be the target's.
+    - The horizon is the target's (a scripted spiral trains at its 480 steps, not the env's 120) unless
+      `overrides` sets `horizon`.
+    - Budget: `minutes` or `env_steps` (or both: whichever comes first); neither means DEFAULT_MINUTES.
+    - `overrides`: any other TrainConfig fields on top of the preset (type-checked; `env` and `preset` are
+      arguments of their own).
+    - `run_id`: the folder name inside `store` (default: time, env, target and divergence).
+
+    Nothing is started: train it with `Trainer(run).train()` in this process or `start_training(run)` in its own.
+    Bad input raises UserError before anything is written.
+    """
+    config, target = training_config(target, env=env, divergence=divergence, preset=preset, seed=seed,
+                                     minutes=minutes, env_steps=env_steps, overrides=overrides,
+                                     targets_dir=targets_dir)
+    if not isinstance(store, RunStore):
+        store = RunStore(store)
     return create_run(store, config.to_json(), target, run_id=run_id)
 
 

@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from smm_studio import UserError
-from smm_studio.fmax.config import PRESETS, TrainConfig, preset_config
+from smm_studio.fmax.config import PRESETS, TrainConfig
 from smm_studio.targets import Target, load_target
 
 KINDS = ("grid", "choice", "uniform", "log_uniform")
@@ -276,29 +276,33 @@ def resolve_target_files(spec: SweepSpec, base: Path) -> None:
         spec.fixed["target"] = resolve(spec.fixed["target"])
 
 
-def trial_config(spec: SweepSpec, params: dict, targets: dict | None = None) -> tuple[TrainConfig, Target]:
-    """The validated TrainConfig and the target of one trial (`params`: the sampled values of the swept fields).
-    `targets` caches loaded targets by (name, seed)."""
+def trial_arguments(spec: SweepSpec, params: dict) -> dict:
+    """`create_training_run`'s arguments for one trial (`params`: the sampled values of the swept fields)."""
     fields = {**spec.fixed, **params}
-    target_name = fields.pop("target")
-    if not isinstance(target_name, str):
-        raise UserError(f"target must be a name or a .npz path, got {target_name!r}")
+    args = {"target": fields.pop("target"), "env": spec.env, "preset": spec.preset}
+    if not isinstance(args["target"], str):
+        raise UserError(f"target must be a name or a .npz path, got {args['target']!r}")
     seed = fields.get("seed", 0)
-    key = (target_name, seed if isinstance(seed, int) else 0)
-    if targets is None or key not in targets:
-        target = load_target(target_name, env=spec.env, seed=key[1])
-        if targets is not None:
-            targets[key] = target
-    target = targets[key] if targets is not None else target
-    fields.setdefault("horizon", target.horizon)
-    if "hidden" in fields and isinstance(fields["hidden"], list):
-        fields["hidden"] = tuple(fields["hidden"])
-    config = preset_config(spec.preset, spec.env, target_name=target_name, **fields)
-    config.validate()
-    from smm_studio.fmax.divergences import get_divergence
+    if not isinstance(seed, int) or isinstance(seed, bool):
+        raise UserError(f"seed must be an integer, got {seed!r}")
+    for key in ("divergence", "seed", "minutes", "env_steps"):
+        if key in fields:
+            args[key] = fields.pop(key)
+    return args | {"overrides": fields}
 
-    get_divergence(config.divergence)
-    return config, target
+
+def trial_config(spec: SweepSpec, params: dict, targets: dict | None = None) -> tuple[TrainConfig, Target]:
+    """The validated TrainConfig and the target one trial's run would get, without writing it. `targets` caches
+    loaded targets by (name, seed) across calls."""
+    from smm_studio.runs.launch import training_config
+
+    args = trial_arguments(spec, params)
+    if targets is not None:
+        key = (args["target"], args.get("seed", 0))
+        if key not in targets:
+            targets[key] = load_target(key[0], env=spec.env, seed=key[1])
+        args["target"] = targets[key]
+    return training_config(**args)
 
 
 def validate(spec: SweepSpec) -> None:

@@ -12,7 +12,7 @@ from pathlib import Path
 from smm_studio import UserError
 from smm_studio.sweeps.results import (finish_attempt, read_sweep, record_attempt, score_of, write_results,
                                        write_sweep)
-from smm_studio.sweeps.spec import SweepSpec, trial_config, trial_name
+from smm_studio.sweeps.spec import SweepSpec, trial_arguments, trial_name
 
 RAY_REQUIREMENT = "ray[tune]==2.61.0"
 TUNE_DIR = "tune"
@@ -26,14 +26,6 @@ def import_tune():
         raise UserError(f"sweeps need Ray Tune: pip install '{RAY_REQUIREMENT}' "
                         f"(or pip install -e '.[sweep]')") from None
     return tune
-
-
-def create_trial_run(path: Path, config, target):
-    """The trial's run folder, made the way every run is made."""
-    from smm_studio.runs import RunStore
-    from smm_studio.runs.launch import create_run
-
-    return create_run(RunStore(path.parent), config.to_json(), target, run_id=path.name)
 
 
 def _node_label() -> str:
@@ -62,17 +54,23 @@ def run_trial(params: dict, spec_json: dict, sweep_path: str) -> None:
     """Tune's trainable: train (or continue) this trial's run folder, reporting each evaluation."""
     from ray import tune
 
-    from smm_studio.fmax.trainer import Trainer
-    from smm_studio.runs import Run
+    from smm_studio.fmax.trainer import BudgetSpentError, Trainer
+    from smm_studio.runs import Run, RunStore
+    from smm_studio.runs.launch import create_training_run
 
     spec = SweepSpec.from_json(spec_json)
     index = int(tune.get_context().get_trial_id().rsplit("_", 1)[-1])
     run = Run(Path(sweep_path) / trial_name(index, params, spec))
     resume = run.exists()  # a retry after a crash, or the trial of a resumed sweep: continue the run folder
-    if not resume:
-        config, target = trial_config(spec, params)
-        run = create_trial_run(run.path, config, target)
-    trainer = Trainer(run, resume=resume)
+    if not resume:  # made the way every run is made
+        run = create_training_run(RunStore(run.path.parent), run_id=run.path.name, **trial_arguments(spec, params))
+    try:
+        trainer = Trainer(run, resume=resume)
+    except BudgetSpentError:  # finished before (Tune had not saved that when its driver died): report, no training
+        last = run.last_metrics()
+        if last is not None:
+            tune.report(report_row(run, last))
+        return
     record_attempt(run, index, params, {"node": _node_label(), "pid": os.getpid(), "started": time.time(),
                                         "resumed_from_env_steps": trainer.agent.counters["env_steps"]
                                         if trainer.resumed_from else None})
@@ -85,7 +83,7 @@ def run_trial(params: dict, spec_json: dict, sweep_path: str) -> None:
         try:
             tune.report(report_row(run, row))
         except SystemExit:  # Tune stopping the trial (ASHA): checkpoint and stop like SIGTERM would
-            trainer.stop_requested = True
+            trainer.request_stop()
 
     trainer.on_progress = on_progress
     finish_attempt(run, training_at=time.time())  # the first env step follows at once

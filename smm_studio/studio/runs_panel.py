@@ -46,7 +46,7 @@ class RunRow:
     def __init__(self, panel: "RunsPanel", summary: RunSummary):
         gui = panel.ctx.server.gui
         self.run_id = summary.run_id
-        self.seen: tuple[int, str] | None = None
+        self.seen: tuple[RunSummary, str] | None = None
         with panel.list_folder:
             self.folder = gui.add_folder(summary.run_id, expand_by_default=False)
         with self.folder:
@@ -69,9 +69,9 @@ class RunRow:
             panel.resume(event.client, self.run_id)
 
     def update(self, s: RunSummary) -> None:
-        if self.seen == (id(s), s.state):
+        if self.seen is not None and self.seen[0] is s and self.seen[1] == s.state:
             return  # the store hands back the same summary until the run's files change
-        self.seen = (id(s), s.state)
+        self.seen = (s, s.state)  # the object itself, not its id: a freed summary's id can be reused
         steps = f"{s.env_steps:,}" + (f" / {s.total_env_steps:,}" if s.total_env_steps else "")
         metrics = s.last_metrics or {}
         match = f" · precision {metrics['precision']:.2f}, recall {metrics['recall']:.2f}" \

@@ -83,7 +83,7 @@ def test_run_list_rereads_a_run_only_when_its_files_change(tmp_path):
     run_id = trial_run_id("demo", "001-spiral")
     first = store.summary(run_id)
     assert store.summary(run_id) is first  # unchanged files: the cached summary
-    run = store.run(run_id)
+    run = store.find(run_id)
     run.append_metrics({"env_steps": 28800, "precision": 0.7, "recall": 0.7})
     again = store.summary(run_id)
     assert again is not first and again.last_metrics["env_steps"] == 28800
@@ -101,3 +101,11 @@ def test_run_list_rereads_a_run_only_when_its_files_change(tmp_path):
         os.waitpid(child, 0)
     assert store.summary(run_id) is running and running.state == "interrupted"
     assert store.summaries() == [] and path.is_dir()  # sweep trials are not top-level runs
+
+
+@pytest.mark.parametrize("run_id", ["sweeps/../x", "sweeps/a/..", "other/a/b", "sweeps/a/b/c", "a/b"])
+def test_trial_ids_cannot_escape_the_store(tmp_path, run_id):
+    from smm_studio import UserError
+
+    with pytest.raises(UserError, match="invalid"):
+        RunStore(tmp_path / "runs").find(run_id)

@@ -308,15 +308,19 @@ class RunStore:
         self._summaries: dict[str, tuple[tuple, RunSummary, int | None]] = {}
 
     def run(self, run_id: str) -> Run:
-        """A run by id: a folder name, or a path of folder names inside the store (a sweep's trial:
-        "sweeps/<sweep>/<trial>")."""
-        parts = run_id.split("/") if isinstance(run_id, str) else [run_id]
-        return Run(self.root.joinpath(*(safe_name(p, "run name") for p in parts)))
+        return Run(self.root / safe_name(run_id, "run name"))
+
+    def find(self, run_id: str) -> Run:
+        """A run by the id the studio shows: a run's folder name, or a sweep trial's "sweeps/<sweep>/<trial>"."""
+        parts = run_id.split("/") if isinstance(run_id, str) else []
+        if len(parts) == 3 and parts[0] == "sweeps":
+            return Run(self.root / "sweeps" / safe_name(parts[1], "sweep name") / safe_name(parts[2], "run name"))
+        return self.run(run_id)
 
     def summary(self, run_id: str) -> RunSummary | None:
-        """The summary of run `run_id` (see `run`), re-read only when one of its files changed; None when it is
+        """The summary of run `run_id` (see `find`), re-read only when one of its files changed; None when it is
         not a run folder. A running run's process is checked every time: its death changes no file."""
-        return self._summary_at(os.fspath(self.run(run_id).path), run_id)
+        return self._summary_at(os.fspath(self.find(run_id).path), run_id)
 
     def _summary_at(self, folder: str, run_id: str) -> RunSummary | None:
         stamps = _file_stamps(folder)

@@ -150,7 +150,7 @@ class MonitorPanel:
         self._update_frame()
 
     def _update_overlay(self, run_id: str) -> None:
-        run = self.ctx.store.run(run_id)
+        run = self.ctx.store.find(run_id)
         try:
             stamp = (run.marginals_dir / "latest.npz").stat().st_mtime_ns
         except OSError:
@@ -203,7 +203,7 @@ class MonitorPanel:
 
     def _focused(self) -> Run | None:
         value = self.focus_run.value
-        return None if value == NONE else self.ctx.store.run(value)
+        return None if value == NONE else self.ctx.store.find(value)
 
     def _update_curves(self) -> None:
         run = self._focused()

@@ -22,7 +22,7 @@ def _fmt(value, digits: int = 2) -> str:
 
 
 def trial_run_id(sweep: str, trial: str) -> str:
-    """A trial's run id in the store (what the monitor and `RunStore.run` take)."""
+    """A trial's run id in the store (what the monitor and `RunStore.find` take)."""
     return f"sweeps/{sweep}/{trial}"
 
 

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from smm_studio.fmax.config import TrainConfig, preset_config
-from smm_studio.fmax.trainer import Trainer, load_agent, rollout_features
+from smm_studio.fmax.trainer import BudgetSpentError, Trainer, load_agent, rollout_features
 from smm_studio.runs import RunStore
 from smm_studio.runs.checkpoint import load_best_policy
 from smm_studio.runs.launch import create_run
@@ -94,8 +94,11 @@ def test_the_best_matching_evaluation_keeps_its_policy(tmp_path):
     assert agent.counters["env_steps"] == best["env_steps"]
     for name, value in agent.sac.policy.state_dict().items():
         assert torch.equal(value, best["policy"][name]), name
-    # A resumed run keeps the best so far: a worse evaluation later does not replace it.
-    trainer = Trainer(run, resume=True)
+    # A resumed run keeps the best so far: a worse evaluation later does not replace it. (Resuming needs budget
+    # left: a spent one is refused.)
+    with pytest.raises(BudgetSpentError, match="already spent its budget"):
+        Trainer(run, resume=True)
+    trainer = Trainer(run, resume=True, config=TrainConfig.from_json(run.config() | {"env_steps": 19_200}))
     assert trainer.best == {k: best[k] for k in ("env_steps", "precision", "recall")}
     assert run.summary().best == trainer.best  # the run list shows it (status.json)
 

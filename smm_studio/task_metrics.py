@@ -12,10 +12,16 @@ FETCH_HOLE_RADIUS = 0.08
 FETCH_CELL = 0.02
 
 
-def pusher_push(rollouts: np.ndarray, success_radius: float = 0.1) -> dict[str, float]:
-    """Fraction of episodes ending with the object within `success_radius` of the goal (features 3:5)."""
+PUSH_SUCCESS_RADIUS = 0.1  # this project's goal
+RELEASED_SUCCESS_RADIUS = 0.08  # the released code's success test
+
+
+def pusher_push(rollouts: np.ndarray) -> dict[str, float]:
+    """Fractions of episodes ending with the object (features 3:5) within 0.1 and 0.08 of the goal, and the median
+    final object-goal distance."""
     final_distance = np.linalg.norm(rollouts[:, -1, 3:5] - PUSHER_GOAL, axis=1)
-    return {"push_success": float(np.mean(final_distance <= success_radius)),
+    return {"push_success": float(np.mean(final_distance <= PUSH_SUCCESS_RADIUS)),
+            "push_success_8cm": float(np.mean(final_distance <= RELEASED_SUCCESS_RADIUS)),
             "final_object_goal_distance": float(np.median(final_distance))}
 
 
@@ -39,4 +45,5 @@ TASK_METRICS = {"pusher-push": pusher_push, "fetch-push": fetch_push}
 
 
 def task_metrics(env: str, rollouts: np.ndarray) -> dict[str, float]:
+    """The env's task measures of rollouts [episodes, horizon, features]; {} for envs without an object."""
     return TASK_METRICS[env](rollouts) if env in TASK_METRICS else {}

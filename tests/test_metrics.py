@@ -51,12 +51,52 @@ def test_knn_kl_refuses_too_few_samples():
         knn_kl(np.zeros((3, 2)), np.zeros((10, 2)), k=5)
 
 
-def test_pusher_push_success_counts_final_object_positions_near_the_goal():
+def _push_rollout(object_end: np.ndarray, steps: int = 200) -> np.ndarray:
+    """One hand-built Pusher Push episode [steps, 5]: the tip reaches the object at (0.5, -0.3), then pushes it in
+    a straight line to `object_end` (the tip just behind it)."""
+    object_start = np.array([0.5, -0.3])
+    rollout = np.zeros((steps, 5))
+    w = np.linspace(0, 1, steps // 2)[:, None]
+    rollout[: steps // 2, :3] = (1 - w) * np.array([0.821, -0.6, 0.0]) + w * [*object_start, -0.275]
+    rollout[: steps // 2, 3:5] = object_start
+    obj = (1 - w) * object_start + w * object_end
+    rollout[steps // 2 :, 3:5] = obj
+    rollout[steps // 2 :, :2] = obj - 0.03 * (object_end - object_start) / np.linalg.norm(object_end - object_start)
+    rollout[steps // 2 :, 2] = -0.275
+    return rollout
+
+
+def test_pusher_push_success_of_hand_built_pushes():
     from smm_studio.task_metrics import PUSHER_GOAL, pusher_push
 
-    rollouts = np.zeros((4, 10, 5))
-    rollouts[:, -1, 3:5] = PUSHER_GOAL + np.array([[0.0, 0.0], [0.05, 0.0], [0.2, 0.0], [0.0, -0.5]])
-    assert pusher_push(rollouts)["push_success"] == 0.5
+    at_goal = _push_rollout(PUSHER_GOAL)
+    short = _push_rollout(PUSHER_GOAL + [0.0, -0.09])  # within 0.1 but not the released code's 0.08
+    halfway = _push_rollout((PUSHER_GOAL + [0.5, -0.3]) / 2)
+    assert pusher_push(at_goal[None]) == {"push_success": 1.0, "push_success_8cm": 1.0,
+                                          "final_object_goal_distance": pytest.approx(0.0, abs=1e-12)}
+    assert pusher_push(halfway[None]) == {"push_success": 0.0, "push_success_8cm": 0.0,
+                                          "final_object_goal_distance": pytest.approx(np.hypot(0.05, 0.25) / 2)}
+    both = pusher_push(np.stack([at_goal, short, halfway, halfway]))
+    assert both["push_success"] == 0.5 and both["push_success_8cm"] == 0.25
+    # Only where the object ends counts: passing the goal and leaving it again is not a push.
+    overshoot = _push_rollout(PUSHER_GOAL + [-0.05, 0.25])
+    assert np.min(np.linalg.norm(overshoot[:, 3:5] - PUSHER_GOAL, axis=1)) < 0.01
+    assert pusher_push(overshoot[None])["push_success"] == 0.0
+
+
+def test_fetch_block_inside_and_outside_the_box():
+    from smm_studio.task_metrics import FETCH_BOX_LOW, FETCH_CELL, FETCH_TABLE_CENTRE, fetch_push
+
+    episode = np.zeros((1, 200, 4))
+    # 150 states on a line inside the box through 15 cells (outside the hole), then 50 states off the table edge.
+    inside = FETCH_BOX_LOW + FETCH_CELL * (np.array([0.5, 0.5]) + np.c_[np.repeat(np.arange(15), 10), np.zeros(150)])
+    episode[0, :150, :2] = inside
+    episode[0, 150:, :2] = FETCH_TABLE_CENTRE + [0.5, 0.0]
+    episode[..., 2:] = episode[..., :2] + [0.05, 0.0]
+    m = fetch_push(episode)
+    assert m["block_in_box"] == 0.75
+    support_cells = 18 * 25 - np.pi * 0.08**2 / FETCH_CELL**2  # the box's cells less the hole's area in cells
+    assert m["box_cells_visited"] == pytest.approx(15 / support_cells, rel=0.03)
 
 
 def test_fetch_coverage_counts_cells_of_the_box_minus_the_hole():

@@ -31,6 +31,7 @@ from smm_studio.metrics import match_metrics
 from smm_studio.runs.checkpoint import load_best_policy, load_latest_checkpoint, save_best_policy, save_checkpoint
 from smm_studio.runs.store import Run
 from smm_studio.targets import Target
+from smm_studio.task_metrics import task_metrics
 
 
 class FMaxAgent:
@@ -305,6 +306,7 @@ class Trainer:
         row = {"env_steps": c["env_steps"], "sac_updates": c["sac_updates"], "disc_updates": c["disc_updates"],
                "wall_s": round(c["wall_s"], 3)}
         row |= match_metrics(self.target.samples, features, cfg.metric_radius, cfg.knn_k)
+        row |= task_metrics(cfg.env, rollouts)
         row |= {k: float(v) for k, v in stats.items()}
         row["temperature"] = float(agent.sac.log_alpha.exp())
         c["evals"] += 1

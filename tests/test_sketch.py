@@ -106,6 +106,22 @@ def test_pusher_push_episodes_approach_then_dwell():
     assert np.abs(s[:, 50:, 3:] - [0.45, -0.05]).max() < 0.15
 
 
+def test_guided_pusher_push_template_has_a_push_leg():
+    from smm_studio.sketch.templates import pusher_push_guided
+
+    spec = pusher_push_guided()
+    spec.samples = 20 * 140
+    s = samples(spec, PUSHER).reshape(20, 140, 5)
+    start, goal = s[:, 49, 3:], s[:, 89, 3:]
+    np.testing.assert_allclose(s[:, 50:, :2], s[:, 50:, 3:])  # the tip stays with the object from here on
+    assert (s[:, :50, 3:] == s[:, :1, 3:]).all()  # the object waits during the approach
+    # During the push the object goes in a straight line, evenly, from where it was to a point of C.
+    w = np.linspace(0, 1, 40)[None, :, None]
+    np.testing.assert_allclose(s[:, 50:90, 3:], start[:, None] + w * (goal - start)[:, None], atol=1e-9)
+    assert np.linalg.norm(goal - [0.45, -0.05], axis=1).max() < 0.1
+    assert np.linalg.norm(start - [0.45, -0.05], axis=1).min() > 0.17
+
+
 def test_spec_round_trips_through_json():
     spec = pusher_push_spec()
     assert SketchSpec.from_json(spec.to_json()) == spec

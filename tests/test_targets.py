@@ -44,6 +44,21 @@ def test_paper_generators_have_the_paper_sizes_and_shapes():
     assert np.linalg.norm(spiral.samples, axis=1).max() == pytest.approx(16, abs=1.5)
 
 
+def test_guided_pusher_push_pushes_between_approach_and_dwell():
+    paper = make_scripted("pusher-push", seed=3).samples.reshape(200, 100, 5)
+    guided = make_scripted("pusher-push-guided", seed=3).samples.reshape(200, 140, 5)
+    goal = np.array([0.45, -0.05])
+    np.testing.assert_allclose(guided[:, :50], paper[:, :50])  # the same approach leg from the same object starts
+    push = guided[:, 50:90]
+    np.testing.assert_allclose(push[..., :2], push[..., 3:])  # tip and object move together
+    np.testing.assert_allclose(push[..., 2], -0.275)
+    distance = np.linalg.norm(push[..., 3:] - goal, axis=2)
+    assert (np.diff(distance, axis=1) < 0).all() and np.allclose(distance[:, -1], 0)  # straight to the goal
+    dwell = guided[:, 90:]
+    np.testing.assert_allclose(dwell[..., :2], dwell[..., 3:])
+    assert np.abs(dwell[..., 3:] - goal).max() < 0.12
+
+
 def test_generators_are_seeded():
     np.testing.assert_array_equal(make_scripted("infinity", seed=3).samples, make_scripted("infinity", seed=3).samples)
     assert not np.array_equal(make_scripted("infinity", seed=3).samples, make_scripted("infinity", seed=4).samples)

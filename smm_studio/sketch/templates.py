@@ -21,6 +21,16 @@ def pusher_push() -> SketchSpec:
     ])])
 
 
+def pusher_push_guided() -> SketchSpec:
+    """The paper's Pusher Push episode with a push leg between approach and dwell: tip and object move together from
+    the object's start to the goal C (targets/pusher_push_guided.py as strokes)."""
+    spec = pusher_push()
+    spec.samples = 28_000
+    episode = spec.couplings[0]
+    episode.legs.insert(1, Leg(40, "move", {"object": "C", "tip": "@object"}))
+    return spec
+
+
 def fetch_push() -> SketchSpec:
     """The block anywhere in a box on the table minus a disc around its start; the gripper 4-6 cm from the block
     (targets/fetch_box.py as strokes)."""
@@ -32,3 +42,6 @@ def fetch_push() -> SketchSpec:
 
 
 TEMPLATES: dict[str, Callable[[], SketchSpec]] = {"pusher-push": pusher_push, "fetch-push": fetch_push}
+"""The studio's starting sketch per env."""
+VARIANTS: dict[str, Callable[[], SketchSpec]] = {"pusher-push-guided": pusher_push_guided}
+"""Further templates by the scripted target they reproduce."""

@@ -53,3 +53,13 @@ def test_time_to_match_smoke():
     assert run["target"] == "infinity" and run["env_steps"] >= 1200 and run["wall_s"] > 0
     assert 0 <= run["precision"] <= 1 and 0 <= run["recall"] <= 1
     assert "median time to precision and recall" in out
+
+
+def test_match_quality_smoke():
+    out, figures = run_smoke("match_quality.py", "--tasks", "pusher-push-guided", "fetch-push")
+    push, fetch = figures["runs"]
+    assert push["target"] == "pusher-push-guided" and push["env_steps"] >= 800 and len(push["curve"]) >= 2
+    assert 0 <= push["eval"]["push_success_8cm"] <= push["eval"]["push_success"] <= 1
+    assert all("push_success" in row for row in push["curve"]) and "block_in_box" in fetch["curve"][-1]
+    assert 0 <= fetch["eval"]["box_cells_visited"] <= 1
+    assert "| pusher-push-guided, seed 0, 800 env steps |" in out

@@ -153,3 +153,21 @@ def test_forward_kl_training_covers_the_infinity_target(tmp_path):
     assert last["recall"] > first["recall"] + 0.15
     assert last["kl_target_policy"] < first["kl_target_policy"] - 1.0
     assert min(r["precision"] for r in rows[len(rows) // 2:]) > 0.8
+
+
+def test_pusher_draw_tip_moves_onto_a_blob(tmp_path):
+    """A MuJoCo task: the default Pusher Draw preset brings the arm's tip onto a 3 cm blob 0.3-0.4 m from where the
+    random-action tip goes, in 30k env steps (~30 s of CPU). Over seeds 0-2 the lowest chamfer of the second half was
+    0.31-0.51 of the first evaluation's and the best recall 0.52-0.79 (a tip that never arrives has recall 0)."""
+    samples = np.random.default_rng(0).normal((0.5, -0.1, -0.1), 0.03, size=(2000, 3))
+    target = Target(samples=samples, feature_names=("tip_x", "tip_y", "tip_z"), env="pusher-draw", horizon=50,
+                    name="blob")
+    config = preset_config("fast", "pusher-draw", horizon=50, target_name="blob", env_steps=30_000,
+                           warmup_steps=2000, eval_every_steps=4000, initial_disc_updates=50, eval_episodes=8,
+                           checkpoint_every_s=1e9)
+    run = create_run(RunStore(tmp_path), config.to_json(), target)
+    Trainer(run).train()
+    rows = run.metrics()
+    second_half = rows[len(rows) // 2:]
+    assert min(r["chamfer"] for r in second_half) < 0.65 * rows[0]["chamfer"]
+    assert max(r["recall"] for r in second_half) > 0.3

@@ -47,3 +47,13 @@ TASK_METRICS = {"pusher-push": pusher_push, "fetch-push": fetch_push}
 def task_metrics(env: str, rollouts: np.ndarray) -> dict[str, float]:
     """The env's task measures of rollouts [episodes, horizon, features]; {} for envs without an object."""
     return TASK_METRICS[env](rollouts) if env in TASK_METRICS else {}
+
+
+def describe(row: dict) -> str:
+    """The task measures of a metrics row in words ("" when the row has none): the run list shows this."""
+    if "push_success" in row:
+        return (f"push {row['push_success']:.0%} within 0.1 m ({row['push_success_8cm']:.0%} within 0.08), "
+                f"final distance {row['final_object_goal_distance']:.3f} m")
+    if "block_in_box" in row:
+        return f"block in box {row['block_in_box']:.0%}, cells {row['box_cells_visited']:.0%}"
+    return ""

@@ -266,6 +266,35 @@ def test_run_list_monitor_overlay_and_compare_table(app):
     assert run.run_id not in app.monitor.overlays
 
 
+def test_task_metrics_of_a_push_run_are_plotted_and_listed(app):
+    target = make_scripted("pusher-push", n=1000)
+    run = create_run(app.store, preset_config("fast", "pusher-push", env_steps=100_000).to_json(), target)
+    run.write_status("running", env_steps=20_000, wall_s=30.0, pid=None)
+    for steps, success, close, distance in ((10_000, 0.0, 0.0, 0.24), (20_000, 0.5, 0.25, 0.1)):
+        run.append_metrics({"env_steps": steps, "precision": 0.5, "recall": 0.4, "chamfer": 0.1, "disc_loss": 1.0,
+                            "mean_reward": -1.0, "push_success": success, "push_success_8cm": close,
+                            "final_object_goal_distance": distance})
+    point_mass = fake_run(app.store, "finished")
+    app.monitor.poll()
+    assert "push 50% within 0.1 m (25% within 0.08), final distance 0.100 m" in app.runs.rows[run.run_id].line.content
+    assert "push" not in app.runs.rows[point_mass.run_id].line.content
+    app.monitor.focus(run.run_id)
+    app.monitor.poll()
+    push_plot = app.monitor.plots["push task"]
+    assert push_plot.visible and not app.monitor.plots["box task"].visible
+    x, success, close, distance = push_plot.data
+    np.testing.assert_allclose(x, [10_000, 20_000])
+    np.testing.assert_allclose(success, [0.0, 0.5])
+    np.testing.assert_allclose(distance, [0.24, 0.1])
+    app.runs.rows[run.run_id].show.value = True
+    app.monitor.poll()
+    assert "| push_success | block_in_box |" in app.monitor.table.content
+    assert app.monitor.table.content.splitlines()[-1].endswith("| 0.5 | – |")
+    app.monitor.focus(point_mass.run_id)
+    app.monitor.poll()
+    assert not push_plot.visible  # a point-mass run has no task measures
+
+
 def test_unavailable_env_is_left_out_of_the_dropdown(tmp_path, monkeypatch):
     import smm_studio.studio.app as studio_app
 

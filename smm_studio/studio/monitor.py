@@ -30,7 +30,15 @@ PLOTS = {
     "distance": (("chamfer", "#f59f00"), ("kl_policy_target", "#ae3ec9"), ("kl_target_policy", "#e8590c")),
     "training": (("disc_loss", "#495057"), ("mean_reward", "#d6336c")),
 }
-TABLE = ("precision", "recall", "chamfer", "kl_policy_target", "kl_target_policy", "mean_reward")
+# The task measures of envs with an object (smm_studio/task_metrics.py): a plot each, shown for a focused run that
+# has them.
+TASK_PLOTS = {
+    "push task": (("push_success", "#0b7285"), ("push_success_8cm", "#66a80f"),
+                  ("final_object_goal_distance", "#c92a2a")),
+    "box task": (("block_in_box", "#0b7285"), ("box_cells_visited", "#66a80f")),
+}
+TABLE = ("precision", "recall", "chamfer", "kl_policy_target", "kl_target_policy", "mean_reward", "push_success",
+         "block_in_box")
 
 
 def _number(value) -> float:
@@ -79,8 +87,10 @@ class MonitorPanel:
                 series=({"label": "env steps"},) + tuple({"label": k, "stroke": c, "width": 2} for k, c in series),
                 scales={"x": {"time": False}}, title=name, aspect=2.0,
             )
-            for name, series in PLOTS.items()
+            for name, series in (PLOTS | TASK_PLOTS).items()
         }
+        for name in TASK_PLOTS:
+            self.plots[name].visible = False
         self.frame = gui.add_image(np.zeros((8, 8, 3), np.uint8), label="rendered frame", visible=False)
         gui.add_markdown("**Shown runs** (tick *Show on the scene* in the run list):")
         self.table = gui.add_markdown("none")
@@ -211,7 +221,9 @@ class MonitorPanel:
         if self._metrics_seen == (run.run_id, len(rows)):
             return
         self._metrics_seen = (run.run_id, len(rows))
-        for name, series in PLOTS.items():
+        for name, series in TASK_PLOTS.items():
+            self.plots[name].visible = any(series[0][0] in r for r in rows)
+        for name, series in (PLOTS | TASK_PLOTS).items():
             # uPlot's shared y scale breaks on NaN or inf: plot only rows where every series has a finite value.
             keys = ["env_steps"] + [k for k, _ in series]
             table = np.array([[_number(r.get(k)) for k in keys] for r in rows]).reshape(-1, len(keys))

@@ -17,6 +17,7 @@ from smm_studio.fmax.divergences import DIVERGENCES, get_divergence
 from smm_studio.runs import Run, RunSummary
 from smm_studio.runs.launch import DEFAULT_MINUTES, create_training_run, start_training, stop_training
 from smm_studio.studio.context import StudioContext
+from smm_studio.task_metrics import describe as describe_task
 
 LOGITS = np.linspace(-4.0, 4.0, 161)
 RESUMABLE = ("stopped", "interrupted", "failed")
@@ -71,6 +72,8 @@ class RunRow:
         metrics = s.last_metrics or {}
         match = f" · precision {metrics['precision']:.2f}, recall {metrics['recall']:.2f}" \
             if "precision" in metrics and "recall" in metrics else ""
+        task = describe_task(metrics)
+        match += f" · {task}" if task else ""
         if s.best is not None and s.best["env_steps"] != metrics.get("env_steps"):
             match += (f" · best {s.best['precision']:.2f} / {s.best['recall']:.2f} at {s.best['env_steps']:,} steps"
                       f" (`eval --policy best`)")

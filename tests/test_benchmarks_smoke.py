@@ -60,3 +60,13 @@ def test_studio_run_list_smoke():
     assert figures["runs"] == 50 and figures["ticks"] == 3
     assert 0 < figures["tick_median_ms"] <= figures["tick_max_ms"]
     assert figures["uncached_summaries_median_ms"] > 0 and "run-list tick" in out
+
+
+def test_match_quality_smoke():
+    out, figures = run_smoke("match_quality.py", "--tasks", "pusher-push-guided", "fetch-push")
+    push, fetch = figures["runs"]
+    assert push["target"] == "pusher-push-guided" and push["env_steps"] >= 800 and len(push["curve"]) >= 2
+    assert 0 <= push["eval"]["push_success_8cm"] <= push["eval"]["push_success"] <= 1
+    assert all("push_success" in row for row in push["curve"]) and "block_in_box" in fetch["curve"][-1]
+    assert 0 <= fetch["eval"]["box_cells_visited"] <= 1
+    assert "| pusher-push-guided, seed 0, 800 env steps |" in out

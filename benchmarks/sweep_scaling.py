@@ -8,7 +8,7 @@ measured from Tune's on_trial_start callback (driver) to the moment the trial's 
 its trial.json): actor process start, imports, building the envs and networks. The same start without Ray
 (`python -m smm_studio train`: process start to its first env step) is printed beside it. Needs both cores free:
 
-    /work/bin/cpu-slot -n 2 python benchmarks/sweep_scaling.py [--env-steps 150000] [--json]
+    python benchmarks/sweep_scaling.py [--env-steps 150000] [--json]
     python benchmarks/sweep_scaling.py --smoke           # seconds of training: checks that it runs
 """
 

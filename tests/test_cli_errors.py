@@ -197,6 +197,9 @@ CLI_CASES = [
     case("--set env=mars-rover", ["train", "--set", "env=mars-rover"], "env"),
     case("--set divergence=kl-ish", ["train", "--set", "divergence=kl-ish"], "unknown divergence 'kl-ish'"),
     case("--set grad_pen_batch=0", ["train", "--set", "grad_pen_batch=0"], "grad-pen-batch must be >= 1, got 0"),
+    case("--set support_radius=0", ["train", "--set", "support_radius=0"], "support-radius must be > 0, got 0"),
+    case("--set reward_logit_max=20", ["train", "--set", "reward_logit_max=20"],
+         "reward-logit-max must be in (-logit-clamp, logit-clamp], got 20"),
     case("--set matmul_precision=float16", ["train", "--set", "matmul_precision=float16"],
          "matmul-precision must be one of auto, float32, bfloat16, got 'float16'"),
     # run folders given to train

@@ -124,6 +124,12 @@ def test_configs_from_before_a_field_keep_their_behaviour():
     new = preset_config("fast", "point-mass")
     assert new.grad_pen_batch == 128 and TrainConfig.from_json(new.to_json()) == new
     assert preset_config("paper", "point-mass").grad_pen_batch is None
+    # Before reward_logit_max existed, "fkl" meant FAIRL's reward: such a run resumes as fairl; a new fkl stays fkl.
+    old_fkl = preset_config("fast", "point-mass", divergence="fkl").to_json()
+    del old_fkl["reward_logit_max"]
+    assert TrainConfig.from_json(old_fkl).divergence == "fairl"
+    new_fkl = preset_config("fast", "point-mass", divergence="fkl")
+    assert TrainConfig.from_json(new_fkl.to_json()).divergence == "fkl"
 
 
 def test_forward_kl_preset_rewards_off_support_states_with_the_support_term():

@@ -213,7 +213,7 @@ METRIC_RADIUS = {"point-mass": 1.0, "pusher-draw": 0.05, "pusher-push": 0.05, "f
 # ~0 wherever the target has no mass, so nothing keeps the policy on the target (README "Divergences"): the support
 # term does, at the env's match radius, and the logit cap keeps e^l from swamping SAC where target mass is missing.
 # Measured on point-mass infinity (seed 0, env steps): cap 2 + support matched (0.96 / 0.96) at 115k env steps,
-# as fast as reverse KL; with neither, precision stayed below 0.8 at 240k.
+# as fast as reverse KL; without the support term (caps 1-3, reward scale 1-15) precision stayed below 0.8.
 DIVERGENCE_SETTINGS: dict[str, dict] = {
     "fkl": dict(reward_logit_max=2.0, support_radius="metric_radius"),
 }

@@ -140,12 +140,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 def cmd_train(args) -> int:
     from smm_studio.api import progress_bar
+    from smm_studio.fmax.adam import skip_dynamo_import
     from smm_studio.fmax.config import TrainConfig
     from smm_studio.fmax.trainer import BudgetSpentError, Trainer
     from smm_studio.runs import Run, RunStore
     from smm_studio.runs.checkpoint import checkpoint_paths
     from smm_studio.runs.launch import create_training_run
 
+    skip_dynamo_import()  # this process never compiles
     new_budget = None
     if args.run_dir is not None and Run(args.run_dir).exists():
         run = Run(args.run_dir)

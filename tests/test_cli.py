@@ -79,3 +79,15 @@ def test_help_lists_exactly_the_commands():
 
 def test_train_help_names_the_kernel_switch():
     assert "SMM_STUDIO_KERNELS=0" in smm("train", "--help").stdout
+
+
+def test_a_training_process_starts_without_importing_torch_dynamo(tmp_path):
+    # torch.optim imports torch._dynamo on first use (~2 s of every run's start); the trainer never needs it.
+    script = ("import sys; from smm_studio.cli import main; "
+              f"code = main(['train', '--target', 'infinity', '--env-steps', '1920', '--run-dir', {str(tmp_path)!r}, "
+              f"'--no-progress', *{TINY!r}]); "
+              "assert code == 0; print('torch._dynamo' in sys.modules)")
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == "False"
+    assert json.loads((tmp_path / "status.json").read_text())["state"] == "finished"

@@ -11,7 +11,8 @@ import torch.nn.functional as F
 from smm_studio.fmax.buffer import ReplayBuffer
 from smm_studio.fmax.discriminator import Discriminator, DiscriminatorTrainer
 from smm_studio.fmax.sac import SAC, Policy, TwinQ
-from smm_studio.fmax.sac_fast import FastSAC, adam_step, make_adam_state
+from smm_studio.fmax.adam import adam_step, make_adam_state
+from smm_studio.fmax.sac_fast import FastSAC
 
 SETTINGS = [((64, 64, 64, 64), 3, 2), ((32, 32), 18, 7)]
 
@@ -73,13 +74,14 @@ def test_update_returns_finite_detached_stats_and_moves_every_parameter():
         assert not torch.equal(value, before[key]), key
 
 
-def test_adam_step_equals_optimizer_step_after_a_checkpoint_round_trip():
+@pytest.mark.parametrize("betas", [(0.9, 0.999), (0.0, 0.999)])  # SAC's, the discriminator's
+def test_adam_step_equals_optimizer_step_after_a_checkpoint_round_trip(betas):
     torch.manual_seed(0)
     params = [torch.nn.Parameter(torch.randn(5, 3)), torch.nn.Parameter(torch.randn(3))]
     twins = [torch.nn.Parameter(p.detach().clone()) for p in params]
-    ours = torch.optim.Adam(params, lr=1e-2, fused=True)
+    ours = torch.optim.Adam(params, lr=1e-2, betas=betas, fused=True)
     make_adam_state(ours)  # at once, as step() would at the first step
-    reference = torch.optim.Adam(twins, lr=1e-2, fused=True)
+    reference = torch.optim.Adam(twins, lr=1e-2, betas=betas, fused=True)
     for step in range(5):
         grads = [torch.randn_like(p) for p in params]
         if step == 2:  # a reload replaces the state tensors: the direct step must pick the new ones up

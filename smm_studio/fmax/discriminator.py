@@ -11,6 +11,8 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from smm_studio.fmax.adam import adam_step, make_adam_state
+
 
 EVAL_CHUNK = 1024  # rows per pass in logits_eval: [1024, 128] float32 is 512 KB, an L2's worth
 
@@ -81,6 +83,7 @@ class DiscriminatorTrainer:
         self.grad_pen_weight = grad_pen_weight
         self.grad_pen_batch = grad_pen_batch  # interpolates per penalty estimate (None: the whole batch)
         self.optim = torch.optim.Adam(disc.parameters(), lr=lr, betas=(0.0, 0.999), fused=True)
+        make_adam_state(self.optim)
 
     def update(self, target: torch.Tensor, policy: torch.Tensor) -> dict[str, torch.Tensor]:
         """One step on equal-sized target and policy batches; returns detached statistics."""
@@ -101,7 +104,7 @@ class DiscriminatorTrainer:
             loss = loss + self.grad_pen_weight * grad_pen
         self.optim.zero_grad(set_to_none=True)
         loss.backward()
-        self.optim.step()
+        adam_step(self.optim, [p.grad for p in self.optim.param_groups[0]["params"]])
         with torch.no_grad():
             accuracy = ((logits > 0).float() == labels).float().mean()
         return {"disc_loss": bce.detach(), "grad_pen": grad_pen.detach(), "disc_accuracy": accuracy}

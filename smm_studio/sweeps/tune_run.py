@@ -54,10 +54,12 @@ def run_trial(params: dict, spec_json: dict, sweep_path: str) -> None:
     """Tune's trainable: train (or continue) this trial's run folder, reporting each evaluation."""
     from ray import tune
 
+    from smm_studio.fmax.adam import skip_dynamo_import
     from smm_studio.fmax.trainer import BudgetSpentError, Trainer
     from smm_studio.runs import Run, RunStore
     from smm_studio.runs.launch import create_training_run
 
+    skip_dynamo_import()  # a trial's process never compiles
     spec = SweepSpec.from_json(spec_json)
     index = int(tune.get_context().get_trial_id().rsplit("_", 1)[-1])
     run = Run(Path(sweep_path) / trial_name(index, params, spec))

@@ -330,6 +330,26 @@ def test_fetch_push_template_builds_the_paper_target_in_the_ui(app):
     assert gap.min() >= 0.04 - 1e-9 and gap.max() <= 0.06 + 1e-9
 
 
+def test_pusher_push_templates_offer_the_paper_target_and_the_guided_push(app):
+    pytest.importorskip("mujoco")
+    assert app.switch_env(None, "pusher-push")
+    choice = app.sketch.couplings.template_choice
+    assert choice.visible and tuple(choice.options) == ("paper's target", "guided (push leg)")
+    sizes = {}
+    for label in choice.options:
+        choice.value = label
+        press(app.sketch.couplings.template)
+        press(app.sketch.use_button)
+        sizes[label] = app.target.samples.shape
+        tip, obj = app.target.samples[:, :2], app.target.samples[:, 3:]
+        # Tip on the object away from C: only the approach's last point in the paper's target (one per imagined
+        # episode), the whole push leg too in the guided one.
+        pushing = (np.linalg.norm(tip - obj, axis=1) < 1e-9) & (np.linalg.norm(obj - [0.45, -0.05], axis=1) > 0.1)
+        sizes[label + " pushing"] = int(pushing.sum())
+    assert sizes["paper's target"] == (20_000, 5) and sizes["guided (push leg)"] == (28_000, 5)
+    assert sizes["paper's target pushing"] == 200 and sizes["guided (push leg) pushing"] > 2000
+
+
 def test_rendered_frames_of_the_focused_run_show_in_the_monitor(app):
     from PIL import Image
 

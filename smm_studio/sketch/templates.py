@@ -1,4 +1,5 @@
-"""The paper's joint targets as editable sketches (the studio's starting points for Pusher Push and Fetch Push)."""
+"""The paper's joint targets as editable sketches (the studio's starting points for Pusher Push and Fetch Push), and
+the guided Pusher Push target."""
 
 from __future__ import annotations
 
@@ -41,7 +42,8 @@ def fetch_push() -> SketchSpec:
     ], couplings=[Ring("gripper", "object", 0.04, 0.06)])
 
 
-TEMPLATES: dict[str, Callable[[], SketchSpec]] = {"pusher-push": pusher_push, "fetch-push": fetch_push}
-"""The studio's starting sketch per env."""
-VARIANTS: dict[str, Callable[[], SketchSpec]] = {"pusher-push-guided": pusher_push_guided}
-"""Further templates by the scripted target they reproduce."""
+TEMPLATES: dict[str, dict[str, Callable[[], SketchSpec]]] = {
+    "pusher-push": {"paper's target": pusher_push, "guided (push leg)": pusher_push_guided},
+    "fetch-push": {"paper's target": fetch_push},
+}
+"""The studio's starting sketches per env, by label: the paper's first."""

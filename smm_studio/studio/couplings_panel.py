@@ -1,6 +1,6 @@
 """Couplings panel: joint targets over several feature groups. A ring (one group around another), an imagined
 episode built leg by leg from the drawn strokes (e.g. Pusher Push: tip from A to the object, then both dwell at
-C), the paper's sketches as starting points, and the couplings as editable JSON."""
+C), the paper's sketches (and the guided push) as starting points, and the couplings as editable JSON."""
 
 from __future__ import annotations
 
@@ -34,7 +34,8 @@ class CouplingsPanel:
         gui = ctx.server.gui
         self.folder = gui.add_folder("Couple groups", expand_by_default=False)
         with self.folder:
-            self.template = gui.add_button("Load the paper's sketch", visible=False)
+            self.template_choice = gui.add_dropdown("Template", ("paper's target",), visible=False)
+            self.template = gui.add_button("Load template", visible=False)
             with gui.add_folder("Ring"):
                 self.ring_group = gui.add_dropdown("Group", ("position",))
                 self.ring_anchor = gui.add_dropdown("Around", ("position",))
@@ -61,7 +62,7 @@ class CouplingsPanel:
 
         @self.template.on_click
         def _(_) -> None:
-            template = TEMPLATES.get(editor.spec.env)
+            template = TEMPLATES.get(editor.spec.env, {}).get(self.template_choice.value)
             if template is not None:
                 edit(lambda: editor.load(template()))
 
@@ -120,7 +121,8 @@ class CouplingsPanel:
         for handle in (self.ring_group, self.ring_anchor):
             handle.options = labels
         self.ring_group.value, self.ring_anchor.value = labels[-1], labels[0]
-        self.template.visible = view.name in TEMPLATES
+        self.template.visible = self.template_choice.visible = view.name in TEMPLATES
+        set_options(self.template_choice, tuple(TEMPLATES.get(view.name, {})))
         self.folder.visible = len(view.groups) > 1
         for handle in self._per_group:
             handle.remove()

@@ -200,6 +200,11 @@ CLI_CASES = [
     case("--set support_radius=0", ["train", "--set", "support_radius=0"], "support-radius must be > 0, got 0"),
     case("--set reward_logit_max=20", ["train", "--set", "reward_logit_max=20"],
          "reward-logit-max must be in (-logit-clamp, logit-clamp], got 20"),
+    case("--set reward_logit_min=-11", ["train", "--set", "reward_logit_min=-11"],
+         "reward-logit-min must be in [-logit-clamp, logit-clamp), got -11"),
+    case("--set reward_logit_min=1 reward_logit_max=0.5",
+         ["train", "--set", "reward_logit_min=1", "--set", "reward_logit_max=0.5"],
+         "reward-logit-min (1) must be below reward-logit-max (0.5)"),
     case("--set matmul_precision=float16", ["train", "--set", "matmul_precision=float16"],
          "matmul-precision must be one of auto, float32, bfloat16, got 'float16'"),
     # run folders given to train

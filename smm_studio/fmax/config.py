@@ -52,6 +52,10 @@ class TrainConfig:
     """The reward sees the logit clamped to at most this (None: only logit_clamp). Bounds the rewards that grow
     exponentially in l (fkl's u = e^l) where the policy has not reached target mass yet; the fixed point l = 0, where
     policy and target match, is unchanged. Set per divergence by the presets (DIVERGENCE_SETTINGS)."""
+    reward_logit_min: float | None = None
+    """The reward sees the logit clamped to at least this (None: only logit_clamp). Bounds the rewards that fall
+    exponentially in -l (neyman's 2 - 2e^{-l}, -4.4e4 at the clamp) where the policy has mass the target lacks;
+    l = 0 is unchanged. Set per divergence by the presets."""
     support_radius: float | None = None
     """States farther than this from every target sample (outside the target's support, where p_target = 0) get
     off_support_reward instead of the divergence's reward (None: no support term). Forward KL is blind to policy
@@ -143,6 +147,12 @@ class TrainConfig:
             raise UserError(f"grad-pen-batch must be >= 1, got {self.grad_pen_batch}")
         if self.reward_logit_max is not None and not -self.logit_clamp < self.reward_logit_max <= self.logit_clamp:
             raise UserError(f"reward-logit-max must be in (-logit-clamp, logit-clamp], got {self.reward_logit_max}")
+        if self.reward_logit_min is not None and not -self.logit_clamp <= self.reward_logit_min < self.logit_clamp:
+            raise UserError(f"reward-logit-min must be in [-logit-clamp, logit-clamp), got {self.reward_logit_min}")
+        if (self.reward_logit_min is not None and self.reward_logit_max is not None
+                and not self.reward_logit_min < self.reward_logit_max):
+            raise UserError(f"reward-logit-min ({self.reward_logit_min}) must be below reward-logit-max "
+                            f"({self.reward_logit_max})")
         if self.support_radius is not None and not self.support_radius > 0:
             raise UserError(f"support-radius must be > 0, got {self.support_radius}")
         if self.grad_pen_weight < 0:

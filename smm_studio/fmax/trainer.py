@@ -66,8 +66,9 @@ class FMaxAgent:
     def rewards(self, next_features: torch.Tensor) -> torch.Tensor:
         """SAC's rewards for transitions into `next_features`: the divergence's reward of the discriminator logit."""
         logits = self.disc.logits_eval(next_features)
-        if self.config.reward_logit_max is not None:
-            logits = logits.clamp(max=self.config.reward_logit_max)
+        low, high = self.config.reward_logit_min, self.config.reward_logit_max
+        if low is not None or high is not None:
+            logits = logits.clamp(min=low, max=high)
         rewards = self.divergence.reward(logits)
         if self.config.support_radius is not None:
             rewards[~self.on_target_support(next_features)] = self.config.off_support_reward

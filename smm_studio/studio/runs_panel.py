@@ -27,8 +27,11 @@ RESUMABLE = ("stopped", "interrupted", "failed")
 def reward_curve(divergence: str) -> np.ndarray:
     """r(l) on LOGITS as a run trains on it (the logit capped where the divergence's preset caps it), clipped so
     the steep ones still show the others' shape."""
-    cap = DIVERGENCE_SETTINGS.get(divergence, {}).get("reward_logit_max")
-    logits = torch.as_tensor(LOGITS) if cap is None else torch.as_tensor(LOGITS).clamp(max=cap)
+    settings = DIVERGENCE_SETTINGS.get(divergence, {})
+    low, high = settings.get("reward_logit_min"), settings.get("reward_logit_max")
+    logits = torch.as_tensor(LOGITS)
+    if low is not None or high is not None:
+        logits = logits.clamp(min=low, max=high)
     with torch.no_grad():
         r = get_divergence(divergence).reward(logits).numpy()
     return np.clip(r, -10.0, 10.0)

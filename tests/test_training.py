@@ -148,6 +148,27 @@ def test_forward_kl_preset_rewards_off_support_states_with_the_support_term():
                                                       -5.0 * config.reward_scale]), rtol=1e-5, atol=1e-5)
 
 
+def test_chi2_and_neyman_presets_bound_their_exponential_rewards():
+    """chi2 (e^{2l} - 1) gets forward KL's treatment, capped at l = 1 and the support term; neyman (2 - 2e^{-l})
+    sees the logit floored at -1, so a discriminator at its clamp costs 2 - 2e a step, not 2 - 2e^10."""
+    from smm_studio.fmax.trainer import FMaxAgent
+
+    states = torch.tensor([[6.0, 0.0], [30.0, 30.0]])  # on the blob, far off it
+    chi2 = preset_config("fast", "point-mass", divergence="chi2", horizon=40, target_name="blob")
+    agent = FMaxAgent(chi2, blob_target())
+    with torch.no_grad():
+        agent.disc.head.bias.fill_(50.0)
+    torch.testing.assert_close(agent.rewards(states), chi2.reward_scale * torch.tensor([np.exp(2.0) - 1, -5.0], dtype=torch.float32),
+                               rtol=1e-5, atol=1e-5)
+    neyman = preset_config("fast", "point-mass", divergence="neyman", horizon=40, target_name="blob")
+    assert (neyman.reward_logit_min, neyman.support_radius) == (-1.0, None)
+    agent = FMaxAgent(neyman, blob_target())
+    with torch.no_grad():  # everything very policy-like
+        agent.disc.head.bias.fill_(-50.0)
+    torch.testing.assert_close(agent.rewards(states), neyman.reward_scale * torch.full((2,), 2 - 2 * np.e, dtype=torch.float32),
+                               rtol=1e-5, atol=1e-5)
+
+
 @pytest.mark.slow
 def test_forward_kl_training_covers_the_infinity_target(tmp_path):
     """The default preset for fkl on infinity, 48k env steps (about a minute on one core). Measured for seed 0:

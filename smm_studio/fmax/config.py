@@ -229,8 +229,14 @@ METRIC_RADIUS = {"point-mass": 1.0, "pusher-draw": 0.05, "pusher-push": 0.05, "f
 # term does, at the env's match radius, and the logit cap keeps e^l from swamping SAC where target mass is missing.
 # Measured on point-mass infinity (seed 0, env steps): cap 2 + support matched (0.96 / 0.96) at 115k env steps,
 # as fast as reverse KL; without the support term (caps 1-3, reward scale 1-15) precision stayed below 0.8.
+# chi2's reward e^{2l} - 1 is forward KL's kind (mass-covering, -1 wherever the target has none): the same cure,
+# capped at e^2 - 1. neyman's 2 - 2e^{-l} falls to -4.4e4 at the logit clamp: floored at 2 - 2e. Measured on
+# point-mass (seed 0, 150k env steps): chi2 0.06 / 0.11 -> 0.97 / 0.77 on infinity; neyman infinity 0.89 / 0.87
+# -> 0.85 / 0.98 (floor -2: 0.81 / 0.95); README "Results".
 DIVERGENCE_SETTINGS: dict[str, dict] = {
     "fkl": dict(reward_logit_max=2.0, support_radius="metric_radius"),
+    "chi2": dict(reward_logit_max=1.0, support_radius="metric_radius"),
+    "neyman": dict(reward_logit_min=-1.0),
 }
 
 

@@ -145,3 +145,10 @@ def get_divergence(name: str) -> Divergence:
     if name not in DIVERGENCES:
         raise UserError(f"unknown divergence {name!r}; choose one of: {', '.join(DIVERGENCE_NAMES)}")
     return DIVERGENCES[name]
+
+
+def bound_logits(logits: torch.Tensor, low: float | None, high: float | None) -> torch.Tensor:
+    """The logit a reward sees: clamped to [low, high] where given (reward_logit_min / reward_logit_max)."""
+    if low is None and high is None:
+        return logits
+    return logits.clamp(min=low, max=high)

@@ -25,7 +25,7 @@ from smm_studio.envs import get_spec, make_vector_env, renders_frames
 from smm_studio.fmax.buffer import ReplayBuffer
 from smm_studio.fmax.config import TrainConfig
 from smm_studio.fmax.discriminator import Discriminator, DiscriminatorTrainer
-from smm_studio.fmax.divergences import get_divergence
+from smm_studio.fmax.divergences import bound_logits, get_divergence
 from smm_studio.fmax.sac_fast import FastSAC, wide_dtype
 from smm_studio.metrics import match_metrics
 from smm_studio.runs.checkpoint import load_best_policy, load_latest_checkpoint, save_best_policy, save_checkpoint
@@ -66,10 +66,8 @@ class FMaxAgent:
     def rewards(self, next_features: torch.Tensor) -> torch.Tensor:
         """SAC's rewards for transitions into `next_features`: the divergence's reward of the discriminator logit."""
         logits = self.disc.logits_eval(next_features)
-        low, high = self.config.reward_logit_min, self.config.reward_logit_max
-        if low is not None or high is not None:
-            logits = logits.clamp(min=low, max=high)
-        rewards = self.divergence.reward(logits)
+        rewards = self.divergence.reward(bound_logits(logits, self.config.reward_logit_min,
+                                                      self.config.reward_logit_max))
         if self.config.support_radius is not None:
             rewards[~self.on_target_support(next_features)] = self.config.off_support_reward
         return self.config.reward_scale * rewards

@@ -13,7 +13,7 @@ import viser
 from smm_studio.common import UserError
 from smm_studio.envs import renders_frames
 from smm_studio.fmax.config import DIVERGENCE_SETTINGS, PRESETS
-from smm_studio.fmax.divergences import DIVERGENCES, get_divergence
+from smm_studio.fmax.divergences import DIVERGENCES, bound_logits, get_divergence
 from smm_studio.runs import Run, RunSummary
 from smm_studio.runs.launch import DEFAULT_MINUTES, create_training_run, start_training, stop_training
 from smm_studio.studio.context import StudioContext
@@ -25,13 +25,10 @@ RESUMABLE = ("stopped", "interrupted", "failed")
 
 
 def reward_curve(divergence: str) -> np.ndarray:
-    """r(l) on LOGITS as a run trains on it (the logit capped where the divergence's preset caps it), clipped so
+    """r(l) on LOGITS as a run trains on it (the logit bounded where the divergence's preset bounds it), clipped so
     the steep ones still show the others' shape."""
     settings = DIVERGENCE_SETTINGS.get(divergence, {})
-    low, high = settings.get("reward_logit_min"), settings.get("reward_logit_max")
-    logits = torch.as_tensor(LOGITS)
-    if low is not None or high is not None:
-        logits = logits.clamp(min=low, max=high)
+    logits = bound_logits(torch.as_tensor(LOGITS), settings.get("reward_logit_min"), settings.get("reward_logit_max"))
     with torch.no_grad():
         r = get_divergence(divergence).reward(logits).numpy()
     return np.clip(r, -10.0, 10.0)

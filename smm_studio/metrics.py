@@ -1,52 +1,71 @@
-"""Sample-based match metrics between a target cloud and the policy's visited states (scipy KD-trees)."""
+"""Sample-based match metrics between a target cloud and the policy's visited states (scipy KD-trees).
+
+A training run measures the same target at every evaluation, so `TargetIndex` builds the target's KD-tree and its
+samples' own kNN radii once; each evaluation then builds one tree (the policy's) and makes three queries, each
+serving several metrics.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 from scipy.spatial import cKDTree
 
+DISTANCE_FLOOR = 1e-12  # duplicate samples give zero kNN distances; a floor keeps their logs finite
 
-def _kth_distance(tree: cKDTree, points: np.ndarray, k: int) -> np.ndarray:
-    dist, _ = tree.query(points, k=[k], workers=1)
-    return dist[:, 0]
+
+def _kl_from_distances(rho: np.ndarray, nu: np.ndarray, d: int, n: int, m: int) -> float:
+    """The Wang-Kulkarni-Verdu estimate of KL(p || q) from each p sample's k-th neighbour distance within p (rho)
+    and within q (nu); n and m are the sizes of p and q."""
+    ratio = np.maximum(nu, DISTANCE_FLOOR) / np.maximum(rho, DISTANCE_FLOOR)
+    return float(d * np.mean(np.log(ratio)) + np.log(m / (n - 1)))
+
+
+def _check_sizes(n: int, m: int, k: int) -> None:
+    if n <= k or m < k:
+        raise ValueError(f"kNN KL needs more than k={k} samples on each side, got {n} and {m}")
 
 
 def knn_kl(p: np.ndarray, q: np.ndarray, k: int = 5) -> float:
     """KL(p || q) by the Wang-Kulkarni-Verdu k-nearest-neighbour estimator (nats)."""
-    n, d = p.shape
-    m = len(q)
-    if n <= k or m < k:
-        raise ValueError(f"kNN KL needs more than k={k} samples on each side, got {n} and {m}")
-    rho = _kth_distance(cKDTree(p), p, k + 1)  # +1: the nearest point of p to itself is itself
-    nu = _kth_distance(cKDTree(q), p, k)
-    # Duplicates give zero distances; a floor keeps the log finite.
-    floor = 1e-12
-    return float(d * np.mean(np.log(np.maximum(nu, floor) / np.maximum(rho, floor))) + np.log(m / (n - 1)))
+    _check_sizes(len(p), len(q), k)
+    rho = cKDTree(p).query(p, k=[k + 1], workers=1)[0][:, 0]  # +1: the nearest point of p to itself is itself
+    nu = cKDTree(q).query(p, k=[k], workers=1)[0][:, 0]
+    return _kl_from_distances(rho, nu, p.shape[1], len(p), len(q))
 
 
-def precision_recall(target: np.ndarray, policy: np.ndarray, radius: float) -> tuple[float, float]:
-    """Precision: fraction of policy states within `radius` of a target sample; recall: fraction of target samples
-    within `radius` of a policy state."""
-    to_target, _ = cKDTree(target).query(policy, k=1, distance_upper_bound=radius, workers=1)
-    to_policy, _ = cKDTree(policy).query(target, k=1, distance_upper_bound=radius, workers=1)
-    return float(np.mean(to_target <= radius)), float(np.mean(to_policy <= radius))
+class TargetIndex:
+    """A target cloud ready to be compared with many policy clouds: its KD-tree and each sample's k-th neighbour
+    distance among the other samples, computed once."""
 
+    def __init__(self, target: np.ndarray, k: int = 5):
+        self.target = np.asarray(target, np.float64)
+        self.k = k
+        self.tree = cKDTree(self.target)
+        self.self_kth = self.tree.query(self.target, k=[k + 1], workers=1)[0][:, 0]
 
-def chamfer(target: np.ndarray, policy: np.ndarray) -> float:
-    """Mean nearest-neighbour distance, averaged over both directions."""
-    to_target, _ = cKDTree(target).query(policy, k=1, workers=1)
-    to_policy, _ = cKDTree(policy).query(target, k=1, workers=1)
-    return float(0.5 * (to_target.mean() + to_policy.mean()))
+    def metrics(self, policy: np.ndarray, radius: float) -> dict[str, float]:
+        """Every metric of a policy cloud [N, d], keyed as they appear in metrics.jsonl:
+        precision (fraction of policy states within `radius` of a target sample), recall (fraction of target samples
+        within `radius` of a policy state), kNN KL both ways (nats) and Chamfer (mean nearest-neighbour distance,
+        averaged over both directions)."""
+        policy = np.asarray(policy, np.float64)
+        n, m, k, d = len(policy), len(self.target), self.k, self.target.shape[1]
+        _check_sizes(n, m, k)
+        _check_sizes(m, n, k)
+        policy_tree = cKDTree(policy)
+        to_target = self.tree.query(policy, k=[1, k], workers=1)[0]  # [N, 2]: nearest and k-th target sample
+        to_policy = policy_tree.query(self.target, k=[1, k], workers=1)[0]  # [M, 2]
+        policy_kth = policy_tree.query(policy, k=[k + 1], workers=1)[0][:, 0]
+        return {
+            "precision": float(np.mean(to_target[:, 0] <= radius)),
+            "recall": float(np.mean(to_policy[:, 0] <= radius)),
+            "radius": radius,
+            "kl_policy_target": _kl_from_distances(policy_kth, to_target[:, 1], d, n, m),
+            "kl_target_policy": _kl_from_distances(self.self_kth, to_policy[:, 1], d, m, n),
+            "chamfer": float(0.5 * (to_target[:, 0].mean() + to_policy[:, 0].mean())),
+        }
 
 
 def match_metrics(target: np.ndarray, policy: np.ndarray, radius: float, k: int = 5) -> dict[str, float]:
-    """Every metric at once, keyed as they appear in metrics.jsonl."""
-    precision, recall = precision_recall(target, policy, radius)
-    return {
-        "precision": precision,
-        "recall": recall,
-        "radius": radius,
-        "kl_policy_target": knn_kl(policy, target, k),
-        "kl_target_policy": knn_kl(target, policy, k),
-        "chamfer": chamfer(target, policy),
-    }
+    """Every metric at once for a single comparison (see `TargetIndex.metrics`)."""
+    return TargetIndex(target, k).metrics(policy, radius)

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from smm_studio.metrics import chamfer, knn_kl, match_metrics, precision_recall
+from smm_studio.metrics import TargetIndex, knn_kl, match_metrics
 
 
 def gaussian_kl(m1, s1, m2, s2):
@@ -28,7 +28,8 @@ def test_knn_kl_of_a_distribution_with_itself_is_near_zero():
 def test_precision_and_recall_count_points_within_the_radius():
     target = np.array([[0.0, 0.0], [10.0, 0.0]])
     policy = np.array([[0.5, 0.0], [0.0, 0.9], [5.0, 5.0], [0.2, 0.2]])
-    precision, recall = precision_recall(target, policy, radius=1.0)
+    m = match_metrics(target, policy, radius=1.0, k=1)
+    precision, recall = m["precision"], m["recall"]
     assert precision == pytest.approx(3 / 4)  # (5, 5) is far from both targets
     assert recall == pytest.approx(1 / 2)  # nobody visits (10, 0)
 
@@ -36,8 +37,30 @@ def test_precision_and_recall_count_points_within_the_radius():
 def test_chamfer_is_zero_for_identical_clouds_and_grows_with_offset():
     rng = np.random.default_rng(2)
     a = rng.normal(size=(500, 2))
-    assert chamfer(a, a) == 0.0
-    assert chamfer(a, a + [3.0, 0.0]) > chamfer(a, a + [1.0, 0.0]) > 0.0
+    index = TargetIndex(a)
+    chamfer = {shift: index.metrics(a + [shift, 0.0], radius=0.1)["chamfer"] for shift in (0.0, 1.0, 3.0)}
+    assert chamfer[0.0] == 0.0
+    assert chamfer[3.0] > chamfer[1.0] > 0.0
+
+
+def test_a_target_index_gives_the_brute_force_metrics_at_every_evaluation():
+    rng = np.random.default_rng(4)
+    target = rng.normal(size=(400, 3))
+    index = TargetIndex(target, k=4)
+    for shift in (0.0, 0.7):  # one index, two policy clouds
+        policy = rng.normal(size=(250, 3)) * 1.3 + shift
+        distances = np.linalg.norm(policy[:, None] - target[None], axis=-1)  # [policy, target]
+        m = index.metrics(policy, radius=0.3)
+        assert m["precision"] == pytest.approx(np.mean(distances.min(1) <= 0.3))
+        assert m["recall"] == pytest.approx(np.mean(distances.min(0) <= 0.3))
+        assert m["chamfer"] == pytest.approx(0.5 * (distances.min(1).mean() + distances.min(0).mean()))
+        within_policy = np.linalg.norm(policy[:, None] - policy[None], axis=-1)
+        within_target = np.linalg.norm(target[:, None] - target[None], axis=-1)
+        # 4th neighbour: index 4 within a cloud (index 0 is the point itself), index 3 in the other cloud.
+        kl_pt = 3 * np.mean(np.log(np.sort(distances, 1)[:, 3] / np.sort(within_policy, 1)[:, 4])) + np.log(400 / 249)
+        kl_tp = 3 * np.mean(np.log(np.sort(distances, 0)[3] / np.sort(within_target, 1)[:, 4])) + np.log(250 / 399)
+        assert m["kl_policy_target"] == pytest.approx(kl_pt)
+        assert m["kl_target_policy"] == pytest.approx(kl_tp)
 
 
 def test_match_metrics_keys():

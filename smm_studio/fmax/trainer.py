@@ -27,7 +27,7 @@ from smm_studio.fmax.config import TrainConfig
 from smm_studio.fmax.discriminator import Discriminator, DiscriminatorTrainer
 from smm_studio.fmax.divergences import bound_logits, get_divergence
 from smm_studio.fmax.sac_fast import FastSAC, wide_dtype
-from smm_studio.metrics import match_metrics
+from smm_studio.metrics import TargetIndex
 from smm_studio.runs.checkpoint import load_best_policy, load_latest_checkpoint, save_best_policy, save_checkpoint
 from smm_studio.runs.store import Run
 from smm_studio.targets import Target
@@ -195,6 +195,7 @@ class Trainer:
         self.config = config if config is not None else TrainConfig.from_json(run.config())
         self.config.validate()
         self.target = run.target()
+        self.target_index = TargetIndex(self.target.samples, self.config.knn_k)  # reused by every evaluation
         torch.set_num_threads(self.config.threads)
         torch.manual_seed(self.config.seed)
         self.agent = FMaxAgent(self.config, self.target)
@@ -304,7 +305,7 @@ class Trainer:
         c = agent.counters
         row = {"env_steps": c["env_steps"], "sac_updates": c["sac_updates"], "disc_updates": c["disc_updates"],
                "wall_s": round(c["wall_s"], 3)}
-        row |= match_metrics(self.target.samples, features, cfg.metric_radius, cfg.knn_k)
+        row |= self.target_index.metrics(features, cfg.metric_radius)
         row |= task_metrics(cfg.env, rollouts)
         row |= {k: float(v) for k, v in stats.items()}
         row["temperature"] = float(agent.sac.log_alpha.exp())

@@ -6,6 +6,8 @@ import sys
 
 import numpy as np
 
+from smm_studio.fmax.trainer import match_score
+
 TINY = ["--set", "warmup_steps=960", "--set", "eval_every_steps=960", "--set", "initial_disc_updates=5",
         "--set", "num_envs=8", "--set", "steps_per_iter=480", "--set", "sac_updates_per_iter=10"]
 
@@ -43,7 +45,7 @@ def test_train_then_eval_writes_states_metrics_and_plot(tmp_path):
     assert again == deterministic  # same default seed, same rollouts
 
     best = json.loads(smm("eval", run_dir, "--episodes", "3", "--policy", "best", "--json").stdout)
-    scores = {r["env_steps"]: min(r["precision"], r["recall"]) for r in rows}
+    scores = {r["env_steps"]: match_score(r) for r in rows}
     assert best["policy"] == "best" and metrics["policy"] == "latest"
     assert scores[best["env_steps"]] == max(scores.values())
 

@@ -7,9 +7,10 @@ import pytest
 import torch
 
 from smm_studio.fmax.config import TrainConfig, preset_config
-from smm_studio.fmax.trainer import BudgetSpentError, Trainer, load_agent, rollout_features
+from smm_studio.fmax.trainer import (BEST_KEYS, BudgetSpentError, Trainer, load_agent, match_score,
+                                     rollout_features)
 from smm_studio.runs import RunStore
-from smm_studio.runs.checkpoint import load_best_policy
+from smm_studio.runs.checkpoint import load_best_policy, save_best_policy
 from smm_studio.runs.launch import create_run
 from smm_studio.targets import Target, make_scripted
 
@@ -84,10 +85,10 @@ def test_run_folder_has_everything_and_reloads(tmp_path):
 def test_the_best_matching_evaluation_keeps_its_policy(tmp_path):
     run = train_blob(tmp_path, "rkl", env_steps=9600)
     rows = run.metrics()
-    scores = [min(r["precision"], r["recall"]) for r in rows]
+    scores = [-(r["kl_target_policy"] + r["kl_policy_target"]) for r in rows]
     best = load_best_policy(run.checkpoints_dir)
     assert best["env_steps"] == rows[scores.index(max(scores))]["env_steps"]
-    assert min(best["precision"], best["recall"]) == max(scores)
+    assert match_score(best) == max(scores)
     agent = load_agent(run.path, "best")
     with pytest.raises(ValueError, match="'newest'"):
         load_agent(run.path, "newest")
@@ -99,8 +100,13 @@ def test_the_best_matching_evaluation_keeps_its_policy(tmp_path):
     with pytest.raises(BudgetSpentError, match="already spent its budget"):
         Trainer(run, resume=True)
     trainer = Trainer(run, resume=True, config=TrainConfig.from_json(run.config() | {"env_steps": 19_200}))
-    assert trainer.best == {k: best[k] for k in ("env_steps", "precision", "recall")}
+    assert trainer.best == {k: best[k] for k in BEST_KEYS}
     assert run.summary().best == trainer.best  # the run list shows it (status.json)
+    # A best policy saved before the score used the KLs: they are read back from its evaluation's metrics row.
+    save_best_policy(run.checkpoints_dir, {"policy": best["policy"], "env_steps": best["env_steps"],
+                                           "precision": best["precision"], "recall": best["recall"]})
+    trainer = Trainer(run, resume=True, config=TrainConfig.from_json(run.config() | {"env_steps": 19_200}))
+    assert trainer.best == {k: best[k] for k in BEST_KEYS}
 
 
 def test_rewards_are_recomputed_from_the_current_discriminator(tmp_path):

@@ -106,9 +106,16 @@ class FMaxAgent:
         torch.set_rng_state(state["torch_rng"])
 
 
+BEST_KEYS = ("env_steps", "precision", "recall", "kl_target_policy", "kl_policy_target")
+
+
 def match_score(row: dict) -> float:
-    """How well an evaluation matched: the lower of precision and recall (both must be high)."""
-    return min(row["precision"], row["recall"])
+    """How well an evaluation matched, higher is better: minus the kNN KL divergences both ways, so the mass of the
+    policy's marginal counts, not only where it reaches. Precision and recall at a radius see support alone: a
+    Pusher Push policy that ends at the goal in a quarter of its episodes covers the goal's dwell samples as well as
+    one that always does (over two 30-minute runs, success correlates 0.81 and 0.76 with this score, 0.71 and 0.64
+    with min(precision, recall); README "Object manipulation")."""
+    return -(row["kl_target_policy"] + row["kl_policy_target"])
 
 
 def load_agent(run_dir: str | Path, policy: str = "latest") -> FMaxAgent:
@@ -224,8 +231,16 @@ class Trainer:
                 print(f"warning: {exc}", file=sys.stderr)
                 best = None
             if best is not None:
-                self.best = {k: best[k] for k in ("env_steps", "precision", "recall")}
+                self.best = self._best_record(best)
         self._start_env_steps = self.agent.counters["env_steps"]
+
+    def _best_record(self, best: dict) -> dict | None:
+        """The scored record of a stored best policy. Runs from before the score used the KLs stored only
+        precision and recall: their KLs come from the metrics row of that evaluation, when it is still there."""
+        if all(k in best for k in BEST_KEYS):
+            return {k: best[k] for k in BEST_KEYS}
+        row = next((r for r in self.run.metrics() if r["env_steps"] == best["env_steps"]), None)
+        return None if row is None else {k: row[k] for k in BEST_KEYS}
 
     def request_stop(self, *_) -> None:
         """Ask `train()` to checkpoint and return after its current iteration (safe from any thread; also the
@@ -313,7 +328,7 @@ class Trainer:
         self.run.append_metrics(row)
         self._write_tensorboard(row)
         if self.best is None or match_score(row) > match_score(self.best):
-            self.best = {"env_steps": c["env_steps"], "precision": row["precision"], "recall": row["recall"]}
+            self.best = {k: row[k] for k in BEST_KEYS}
             save_best_policy(self.run.checkpoints_dir, {"policy": agent.sac.policy.state_dict(), **self.best})
         self.run.save_marginal(c["env_steps"], features, rollouts,
                                keep_snapshot=c["evals"] % cfg.snapshot_every_evals == 0)

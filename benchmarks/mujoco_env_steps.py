@@ -3,9 +3,10 @@
 Raw: one MjData from a reset env, advanced with `mj_step(model, data, nstep=substeps)` (one env step's worth
 of physics) under fixed controls, nothing else. Vector: `VectorEnv.step` with random actions for `--num-envs`
 envs, including action clipping, control or mocap writes, observations and features. Their ratio is the price
-of the env wrapper. Single-threaded; run it on an otherwise idle core.
+of the env wrapper. Threaded: the same vector env stepping its MjData on `--threads` threads (one per core is what
+a run that has the machine to itself can use). Run it on an otherwise idle machine.
 
-    python benchmarks/mujoco_env_steps.py            # about 15 s
+    python benchmarks/mujoco_env_steps.py            # about 20 s
     python benchmarks/mujoco_env_steps.py --smoke    # a second, checks that it runs
 """
 
@@ -37,35 +38,42 @@ def raw_rate(env_name: str, steps: int) -> float:
     return steps / (time.perf_counter() - start)
 
 
-def vector_rate(env_name: str, num_envs: int, steps: int) -> float:
+def vector_rate(env_name: str, num_envs: int, steps: int, threads: int = 1) -> float:
     """Env steps per second (summed over envs) of the vector env's step, observations and features."""
-    env = make_vector_env(env_name, num_envs, horizon=steps + 1)
+    env = make_vector_env(env_name, num_envs, horizon=steps + 1, threads=threads)
     env.reset(seed=0)
     actions = np.random.default_rng(0).uniform(-1.0, 1.0, (steps // num_envs + 1, num_envs, env.spec.act_dim))
     start = time.perf_counter()
     for action in actions:
         env.step(action)
         env.features()
-    return len(actions) * num_envs / (time.perf_counter() - start)
+    rate = len(actions) * num_envs / (time.perf_counter() - start)
+    env.close()
+    return rate
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--num-envs", type=int, default=16, help="envs in the vector env")
+    parser.add_argument("--threads", type=int, default=2, help="threads of the threaded vector env")
     parser.add_argument("--repeats", type=int, default=3, help="measurements of each, alternating; the best is shown")
     parser.add_argument("--smoke", action="store_true", help="a tiny run that only checks the script works")
     args = parser.parse_args()
     repeats = 1 if args.smoke else args.repeats
-    print(f"{'env':<12} {'substeps':>8} {'raw mj_step env-steps/s':>24} {'vector env steps/s':>19} {'vector/raw':>10}")
+    threaded_label = f"{args.threads} threads steps/s"
+    print(f"{'env':<12} {'substeps':>8} {'raw mj_step env-steps/s':>24} {'vector env steps/s':>19} {'vector/raw':>10}"
+          f" {threaded_label:>20} {'threaded/vector':>15}")
     for env_name, steps in DEFAULT_STEPS.items():
         if args.smoke:
             steps = 20
         # Best of alternating runs: on a shared machine the slow outliers are other processes, not the code.
-        raw, vec = 0.0, 0.0
+        raw, vec, threaded = 0.0, 0.0, 0.0
         for _ in range(repeats):
             raw = max(raw, raw_rate(env_name, steps))
             vec = max(vec, vector_rate(env_name, args.num_envs, steps))
-        print(f"{env_name:<12} {SUBSTEPS[env_name]:>8} {raw:>24.0f} {vec:>19.0f} {vec / raw:>10.2f}")
+            threaded = max(threaded, vector_rate(env_name, args.num_envs, steps, args.threads))
+        print(f"{env_name:<12} {SUBSTEPS[env_name]:>8} {raw:>24.0f} {vec:>19.0f} {vec / raw:>10.2f}"
+              f" {threaded:>20.0f} {threaded / vec:>15.2f}")
 
 
 if __name__ == "__main__":

@@ -80,6 +80,22 @@ def test_features_shape_and_bounds(name):
     assert np.all(features >= low) and np.all(features <= high)
 
 
+@pytest.mark.parametrize("name", ["pusher-push", "fetch-push"])
+def test_stepping_on_threads_gives_the_same_trajectories(name):
+    """Each thread steps its own group of MjData: the thread count changes nothing but the speed."""
+    act_dim = get_spec(name).act_dim
+    actions = np.random.default_rng(2).uniform(-1.0, 1.0, (20, 5, act_dim))
+    serial, threaded = make_vector_env(name, 5), make_vector_env(name, 5, threads=2)
+    assert threaded.threads == 2 and make_vector_env(name, 1, threads=4).threads == 1
+    np.testing.assert_array_equal(serial.reset(seed=3), threaded.reset(seed=3))
+    for action in actions:
+        np.testing.assert_array_equal(serial.step(action)[0], threaded.step(action)[0])
+        np.testing.assert_array_equal(serial.features(), threaded.features())
+    threaded.close()
+    with pytest.raises(ValueError, match="threads must be >= 1"):
+        make_vector_env(name, 2, threads=0)
+
+
 @pytest.mark.parametrize("name", ENV_NAMES)
 def test_vector_env_equals_single_env(name):
     """Env 0 of a vector env follows the same trajectory as a one-env vector env and the gymnasium env."""

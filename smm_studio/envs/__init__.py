@@ -56,9 +56,10 @@ def renders_frames(name: str) -> bool:
     return getattr(vector_env_class(name), "camera", None) is not None
 
 
-def make_vector_env(name: str, num_envs: int, horizon: int | None = None) -> VectorEnv:
+def make_vector_env(name: str, num_envs: int, horizon: int | None = None, threads: int = 1) -> VectorEnv:
+    """`num_envs` copies of env `name`; `threads` > 1 steps the MuJoCo envs' MjData on that many threads."""
     cls = vector_env_class(name)
-    return cls(num_envs=num_envs, horizon=horizon or cls.spec.default_horizon)
+    return cls(num_envs=num_envs, horizon=horizon or cls.spec.default_horizon, threads=threads)
 
 
 for _name, (_module, _, _gym_cls) in _ENVS.items():

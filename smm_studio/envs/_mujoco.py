@@ -2,12 +2,16 @@
 
 Stepping each MjData with `mj_step(model, data, nstep)` is one C call per env and step; the per-env Python work
 around it is a few array copies (see benchmarks/mujoco_env_steps.py for what this costs against raw mj_step).
+MuJoCo's bindings release the GIL inside mj_step, so with `threads` > 1 the MjData are split into that many
+contiguous groups, each stepped on its own thread: a run that has the machine to itself uses every core while it
+collects. Each MjData is only ever touched by one thread, so results do not depend on the thread count.
 """
 
 from __future__ import annotations
 
 import abc
 import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 # MUJOCO_GL is read once, when mujoco is first imported: default to EGL so headless rendering works on servers.
@@ -53,11 +57,14 @@ class MujocoVectorEnv(VectorEnv):
     camera: CameraView
     point_groups: tuple[PointGroup, ...]
 
-    def __init__(self, num_envs: int, horizon: int):
-        super().__init__(num_envs, horizon)
+    def __init__(self, num_envs: int, horizon: int, threads: int = 1):
+        super().__init__(num_envs, horizon, threads)
         self.model = self._load_model()
         self.datas = [mujoco.MjData(self.model) for _ in range(num_envs)]
         self.rng = np.random.default_rng()
+        bounds = np.linspace(0, num_envs, self.threads + 1).round().astype(int)
+        self._groups = [range(a, b) for a, b in zip(bounds[:-1], bounds[1:])]
+        self._pool = ThreadPoolExecutor(self.threads, "mjstep") if self.threads > 1 else None
 
     # -- subclass hooks ------------------------------------------------------------------------------------------
     @abc.abstractmethod
@@ -100,10 +107,22 @@ class MujocoVectorEnv(VectorEnv):
         if actions.shape != expected:
             raise ValueError(f"actions must have shape {expected}, got {actions.shape}")
         actions = np.clip(actions, -1.0, 1.0)
-        for data, action in zip(self.datas, actions):
-            self._step_data(data, action)
+        if self._pool is None:
+            self._step_group(range(self.num_envs), actions)
+        else:
+            for done in [self._pool.submit(self._step_group, group, actions) for group in self._groups]:
+                done.result()  # re-raises a step's exception here
         self.t += 1
         return self._obs(), self.t >= self.horizon
+
+    def _step_group(self, group: range, actions: np.ndarray) -> None:
+        for i in group:
+            self._step_data(self.datas[i], actions[i])
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
 
     def features(self) -> np.ndarray:
         out = np.empty((self.num_envs, self.spec.feature_dim), np.float64)

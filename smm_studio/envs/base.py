@@ -42,13 +42,16 @@ class VectorEnv(abc.ABC):
 
     spec: EnvSpec
 
-    def __init__(self, num_envs: int, horizon: int):
+    def __init__(self, num_envs: int, horizon: int, threads: int = 1):
         if num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
         if horizon < 1:
             raise ValueError(f"horizon must be >= 1, got {horizon}")
+        if threads < 1:
+            raise ValueError(f"threads must be >= 1, got {threads}")
         self.num_envs = num_envs
         self.horizon = horizon
+        self.threads = min(threads, num_envs)  # a step may use this many threads (MuJoCo envs; point-mass uses one)
         self.t = 0
 
     @abc.abstractmethod

@@ -89,8 +89,8 @@ class FetchPushVectorEnv(MujocoVectorEnv):
         PointGroup("gripper", (2, 3), z=0.435, rgba=(1.0, 0.6, 0.1, 0.8), radius=0.005),
     )
 
-    def __init__(self, num_envs: int = 1, horizon: int = SPEC.default_horizon):
-        super().__init__(num_envs, horizon)
+    def __init__(self, num_envs: int = 1, horizon: int = SPEC.default_horizon, threads: int = 1):
+        super().__init__(num_envs, horizon, threads)
         model = self.model
         self._grip = model.site("robot0:grip").id
         self._gripper_body = model.body("robot0:gripper_link").id

@@ -27,8 +27,8 @@ class PointMassVectorEnv(VectorEnv):
 
     spec = SPEC
 
-    def __init__(self, num_envs: int = 1, horizon: int = SPEC.default_horizon):
-        super().__init__(num_envs, horizon)
+    def __init__(self, num_envs: int = 1, horizon: int = SPEC.default_horizon, threads: int = 1):
+        super().__init__(num_envs, horizon, threads)
         self.rng = np.random.default_rng()
         self.pos = np.zeros((num_envs, 2))
 

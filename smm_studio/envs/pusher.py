@@ -78,8 +78,8 @@ class _PusherVectorEnv(MujocoVectorEnv):
 
     xml_name: str
 
-    def __init__(self, num_envs: int, horizon: int):
-        super().__init__(num_envs, horizon)
+    def __init__(self, num_envs: int, horizon: int, threads: int = 1):
+        super().__init__(num_envs, horizon, threads)
         self._tip = self.model.body("tips_arm").id
 
     def _load_model(self) -> mujoco.MjModel:
@@ -114,8 +114,8 @@ class PusherDrawVectorEnv(_PusherVectorEnv):
     camera = DRAW_CAMERA
     point_groups = (PointGroup("tip", (0, 1, 2), rgba=TIP_RGBA),)
 
-    def __init__(self, num_envs: int = 1, horizon: int = DRAW_SPEC.default_horizon):
-        super().__init__(num_envs, horizon)
+    def __init__(self, num_envs: int = 1, horizon: int = DRAW_SPEC.default_horizon, threads: int = 1):
+        super().__init__(num_envs, horizon, threads)
 
     def _reset_data(self, data: mujoco.MjData, rng: np.random.Generator) -> None:
         self._reset_arm(data, rng)
@@ -141,8 +141,8 @@ class PusherPushVectorEnv(_PusherVectorEnv):
         PointGroup("object", (3, 4), z=OBJECT_Z, rgba=(0.2, 0.5, 1.0, 0.8)),
     )
 
-    def __init__(self, num_envs: int = 1, horizon: int = PUSH_SPEC.default_horizon):
-        super().__init__(num_envs, horizon)
+    def __init__(self, num_envs: int = 1, horizon: int = PUSH_SPEC.default_horizon, threads: int = 1):
+        super().__init__(num_envs, horizon, threads)
         self._obj_qpos = (joint_qpos_address(self.model, "obj_slidex"), joint_qpos_address(self.model, "obj_slidey"))
         self._obj_dof = (joint_dof_address(self.model, "obj_slidex"), joint_dof_address(self.model, "obj_slidey"))
         self._object = self.model.body("object").id

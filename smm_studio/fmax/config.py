@@ -97,6 +97,9 @@ class TrainConfig:
     """Write a rendered frame per evaluation (MuJoCo envs; for the studio's monitor)."""
     threads: int = 1
     """torch intra-op threads: one keeps a core free for the studio and survives a busy machine."""
+    env_threads: int = 1
+    """Threads that step the MuJoCo envs' MjData (training and evaluation). Physics is most of Fetch Push's time: a
+    run that has the machine to itself trains faster with one per core; two runs side by side gain nothing."""
 
     def _check_types(self) -> None:
         """Every field holds its annotated type (values from --set or config.json are untyped JSON)."""
@@ -123,7 +126,7 @@ class TrainConfig:
     def validate(self) -> None:
         self._check_types()
         for name in ("horizon", "num_envs", "steps_per_iter", "buffer_size", "disc_batch", "sac_batch",
-                     "disc_hidden", "eval_every_steps", "eval_episodes", "threads"):
+                     "disc_hidden", "eval_every_steps", "eval_episodes", "threads", "env_threads"):
             if getattr(self, name) < 1:
                 raise UserError(f"{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
         for name in ("warmup_steps", "disc_updates_per_iter", "sac_updates_per_iter", "initial_disc_updates",

@@ -143,7 +143,7 @@ def rollout_features(agent: FMaxAgent, episodes: int, deterministic: bool, seed:
                      frame_path: Path | None = None) -> np.ndarray:
     """Matched features of full episodes, [episodes, horizon, d], all episodes stepped as one batch.
     With frame_path (MuJoCo envs), the first episode's final state is rendered there as a JPEG."""
-    env = make_vector_env(agent.config.env, episodes, agent.config.horizon)
+    env = make_vector_env(agent.config.env, episodes, agent.config.horizon, agent.config.env_threads)
     obs = env.reset(seed=seed)
     states = []
     done = False
@@ -206,7 +206,8 @@ class Trainer:
         torch.set_num_threads(self.config.threads)
         torch.manual_seed(self.config.seed)
         self.agent = FMaxAgent(self.config, self.target)
-        self.env = make_vector_env(self.config.env, self.config.num_envs, self.config.horizon)
+        self.env = make_vector_env(self.config.env, self.config.num_envs, self.config.horizon,
+                                   self.config.env_threads)
         self.rng = np.random.default_rng(self.config.seed)
         self.on_progress = on_progress
         self.stop_requested = False

@@ -212,10 +212,12 @@ FAST_SCHEDULES: dict[str, dict] = {
                         reward_scale=2.0),
     # The push pays off only at the dwell, 50-150 steps later: the paper's discount 0.99 (0.9 never pushed), and
     # temperature 0.25, whose steadier tip reaches the object (2.0: 0 of 50 pushes in 1.84M env steps; 0.25 with
-    # 0.99: 30% (paper's target) and 54% (guided) of 50 within 0.1 m, README "Object manipulation").
+    # 0.99: 30% (paper's target) and 54% (guided) of 50 within 0.1 m, README "Object manipulation"). The paper's
+    # target has no samples of the push itself, so every state on the way is off target: a logit floor of -2 makes
+    # that valley shallow enough to cross (pushes from ~600k env steps instead of ~1M).
     "pusher-push": dict(hidden=(128, 128, 128), buffer_size=50_000, num_envs=10,
                         steps_per_iter=1000, warmup_steps=5000, sac_updates_per_iter=50, eval_every_steps=10_000,
-                        reward_scale=1.0, gamma=0.99, temperature=0.25),
+                        reward_scale=1.0, gamma=0.99, temperature=0.25, reward_logit_min=-2.0),
     # The support term (off_support_reward 3 cm from every target sample; rkl's log-ratio is -inf there) keeps the
     # block in the box: 30 min, 50 episodes: 87% of block states in the box (71% without), 94% of cells (89%).
     "fetch-push": dict(hidden=(256, 256), buffer_size=50_000, num_envs=10,

@@ -53,6 +53,10 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
+POLICY_HELP = ("the newest checkpoint's policy, or the best-matching evaluation's (lowest kNN KL both ways; "
+               "default: latest)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from smm_studio.envs import ENV_NAMES
     from smm_studio.fmax.config import PRESETS
@@ -97,16 +101,14 @@ def build_parser() -> argparse.ArgumentParser:
                     help="seeds the evaluation episodes' starts and the policy's action noise")
     ev.add_argument("--radius", type=_positive_float, default=None, help="precision/recall radius (default: run's)")
     ev.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
-    ev.add_argument("--policy", choices=("latest", "best"), default="latest",
-                    help="the newest checkpoint's policy, or the best-matching evaluation's (default: latest)")
+    ev.add_argument("--policy", choices=("latest", "best"), default="latest", help=POLICY_HELP)
 
     render = sub.add_parser("render", help="render a trained MuJoCo policy's rollouts to a video")
     render.add_argument("run_dir", type=Path, help="a run folder of a MuJoCo env")
     render.add_argument("--out", type=Path, required=True, help="output .mp4 or .gif")
     render.add_argument("--episodes", type=_positive_int, default=1)
     render.add_argument("--seed", type=int, default=0, help="episode e starts from reset(seed + e)")
-    render.add_argument("--policy", choices=("latest", "best"), default="latest",
-                        help="the newest checkpoint's policy, or the best-matching evaluation's (default: latest)")
+    render.add_argument("--policy", choices=("latest", "best"), default="latest", help=POLICY_HELP)
 
     targets = sub.add_parser("targets", help="list or generate scripted targets")
     tsub = targets.add_subparsers(dest="targets_command", required=True)

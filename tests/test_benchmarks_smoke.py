@@ -70,3 +70,13 @@ def test_match_quality_smoke():
     assert all("push_success" in row for row in push["curve"]) and "block_in_box" in fetch["curve"][-1]
     assert 0 <= fetch["eval"]["box_cells_visited"] <= 1
     assert "| pusher-push-guided, seed 0, 800 env steps |" in out
+
+
+def test_mujoco_env_steps_smoke():
+    proc = subprocess.run([sys.executable, str(BENCHMARKS / "mujoco_env_steps.py"), "--smoke"], capture_output=True,
+                          text=True, timeout=240, cwd=BENCHMARKS.parent)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    header, *rows = proc.stdout.strip().splitlines()
+    assert "2 threads steps/s" in header
+    assert [row.split()[0] for row in rows] == ["pusher-draw", "pusher-push", "fetch-push"]
+    assert all(float(value) > 0 for row in rows for value in row.split()[1:])

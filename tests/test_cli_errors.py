@@ -205,6 +205,7 @@ CLI_CASES = [
     case("--set reward_logit_min=1 reward_logit_max=0.5",
          ["train", "--set", "reward_logit_min=1", "--set", "reward_logit_max=0.5"],
          "reward-logit-min (1) must be below reward-logit-max (0.5)"),
+    case("--set env_threads=0", ["train", "--set", "env_threads=0"], "env-threads must be >= 1, got 0"),
     case("--set matmul_precision=float16", ["train", "--set", "matmul_precision=float16"],
          "matmul-precision must be one of auto, float32, bfloat16, got 'float16'"),
     # run folders given to train

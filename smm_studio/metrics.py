@@ -25,14 +25,6 @@ def _check_sizes(n: int, m: int, k: int) -> None:
         raise ValueError(f"kNN KL needs more than k={k} samples on each side, got {n} and {m}")
 
 
-def knn_kl(p: np.ndarray, q: np.ndarray, k: int = 5) -> float:
-    """KL(p || q) by the Wang-Kulkarni-Verdu k-nearest-neighbour estimator (nats)."""
-    _check_sizes(len(p), len(q), k)
-    rho = cKDTree(p).query(p, k=[k + 1], workers=1)[0][:, 0]  # +1: the nearest point of p to itself is itself
-    nu = cKDTree(q).query(p, k=[k], workers=1)[0][:, 0]
-    return _kl_from_distances(rho, nu, p.shape[1], len(p), len(q))
-
-
 class TargetIndex:
     """A target cloud ready to be compared with many policy clouds: its KD-tree and each sample's k-th neighbour
     distance among the other samples, computed once."""
@@ -64,6 +56,12 @@ class TargetIndex:
             "kl_target_policy": _kl_from_distances(self.self_kth, to_policy[:, 1], d, m, n),
             "chamfer": float(0.5 * (to_target[:, 0].mean() + to_policy[:, 0].mean())),
         }
+
+
+def knn_kl(p: np.ndarray, q: np.ndarray, k: int = 5) -> float:
+    """KL(p || q) by the Wang-Kulkarni-Verdu k-nearest-neighbour estimator (nats): `kl_policy_target` of
+    `TargetIndex(q, k).metrics(p, ...)`, the estimate every evaluation makes."""
+    return TargetIndex(q, k).metrics(p, radius=0.0)["kl_policy_target"]
 
 
 def match_metrics(target: np.ndarray, policy: np.ndarray, radius: float, k: int = 5) -> dict[str, float]:

@@ -59,6 +59,8 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3, help="measurements of each, alternating; the best is shown")
     parser.add_argument("--smoke", action="store_true", help="a tiny run that only checks the script works")
     args = parser.parse_args()
+    if args.threads < 1 or args.num_envs < 1:
+        parser.error("--threads and --num-envs must be >= 1")
     repeats = 1 if args.smoke else args.repeats
     threaded_label = f"{args.threads} threads steps/s"
     print(f"{'env':<12} {'substeps':>8} {'raw mj_step env-steps/s':>24} {'vector env steps/s':>19} {'vector/raw':>10}"

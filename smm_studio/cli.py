@@ -60,7 +60,7 @@ POLICY_HELP = ("the newest checkpoint's policy, or the best-matching evaluation'
 def build_parser() -> argparse.ArgumentParser:
     from smm_studio.envs import ENV_NAMES
     from smm_studio.fmax.config import PRESETS
-    from smm_studio.fmax.divergences import DIVERGENCES
+    from smm_studio.fmax.divergence_labels import DIVERGENCE_LABELS
     from smm_studio.runs.launch import DEFAULT_MINUTES
 
     parser = _Parser(prog="smm-studio", description=__doc__)
@@ -76,7 +76,7 @@ def build_parser() -> argparse.ArgumentParser:
                             "target; infinity without --env)")
     train.add_argument("--targets-dir", type=Path, default=None, help=TARGETS_DIR_HELP)
     train.add_argument("--divergence", default="rkl",
-                       help="; ".join(f"{k}: {d.label}" for k, d in DIVERGENCES.items()))
+                       help="; ".join(f"{k}: {label}" for k, label in DIVERGENCE_LABELS.items()))
     train.add_argument("--preset", default="fast", choices=PRESETS, help="hyperparameter preset (default: fast)")
     train.add_argument("--seed", type=int, default=0, help="seeds torch, the envs and the scripted target")
     budget = train.add_mutually_exclusive_group()

@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from smm_studio import UserError
+from smm_studio.fmax.divergence_labels import DIVERGENCE_LABELS
 from smm_studio.fmax.divergences import DIVERGENCE_NAMES, DIVERGENCES, get_divergence
 
 N = 1_000_000
@@ -173,3 +174,8 @@ def test_rewards_increase_with_the_logit_and_stay_finite(name):
 def test_unknown_divergence_names_the_choices():
     with pytest.raises(UserError, match="unknown divergence 'kl'.*rkl"):
         get_divergence("kl")
+
+
+def test_every_divergence_has_its_label_and_every_label_a_divergence():
+    assert tuple(DIVERGENCES) == DIVERGENCE_NAMES == tuple(DIVERGENCE_LABELS)
+    assert all(d.label == DIVERGENCE_LABELS[name] for name, d in DIVERGENCES.items())

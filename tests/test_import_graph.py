@@ -4,6 +4,8 @@ panel that imported the app back (even under `if TYPE_CHECKING:`) fails here."""
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 from smm_studio import REPO_ROOT
@@ -92,3 +94,12 @@ def test_a_type_checking_import_back_is_a_cycle(tmp_path):
     assert find_cycle(graph) == ["demo.app", "demo.sub.panel", "demo.app"]
     (pkg / "sub" / "panel.py").write_text("class Panel: ...\n")
     assert find_cycle(import_graph(tmp_path, "demo")) is None
+
+
+def test_the_cli_parses_without_importing_torch():
+    # Every command builds the whole parser first; torch's import (2-3 s) belongs only to the commands that train.
+    code = ("import sys; from smm_studio.cli import build_parser; "
+            "build_parser().parse_args(['train', '--divergence', 'fkl']); print('torch' in sys.modules)")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "False"

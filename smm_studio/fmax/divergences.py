@@ -28,6 +28,7 @@ import torch
 import torch.nn.functional as F
 
 from smm_studio.common import UserError
+from smm_studio.fmax.divergence_labels import DIVERGENCE_LABELS, DIVERGENCE_NAMES
 
 Fn = Callable[[torch.Tensor], torch.Tensor]
 
@@ -77,7 +78,7 @@ DIVERGENCES: dict[str, Divergence] = {
     for d in [
         Divergence(
             "rkl",
-            "reverse KL(policy || target), AIRL reward r = l",
+            DIVERGENCE_LABELS["rkl"],
             f=lambda u: -torch.log(u),
             f_prime_of_logit=lambda l: -torch.exp(-l),
             conjugate=lambda t: -1.0 - torch.log(-t),
@@ -85,14 +86,14 @@ DIVERGENCES: dict[str, Divergence] = {
         ),
         Divergence(
             "fkl",
-            "forward KL(target || policy), f-MAX reward r = u = e^l",
+            DIVERGENCE_LABELS["fkl"],
             f=_xlogx,
             f_prime_of_logit=lambda l: l + 1.0,
             conjugate=lambda t: torch.exp(t - 1.0),
         ),
         Divergence(
             "fairl",
-            "forward KL(target || policy), the released code's FAIRL reward r = -l e^l",
+            DIVERGENCE_LABELS["fairl"],
             f=_xlogx,
             f_prime_of_logit=lambda l: l + 1.0,
             conjugate=lambda t: torch.exp(t - 1.0),
@@ -100,7 +101,7 @@ DIVERGENCES: dict[str, Divergence] = {
         ),
         Divergence(
             "js",
-            "Jensen-Shannon, GAIL reward r = log D = -softplus(-l)",
+            DIVERGENCE_LABELS["js"],
             f=_js_f,
             f_prime_of_logit=_js_f_prime_of_logit,
             conjugate=_js_conjugate,
@@ -108,7 +109,7 @@ DIVERGENCES: dict[str, Divergence] = {
         ),
         Divergence(
             "js-neglog",
-            "Jensen-Shannon, GAIL reward r = -log(1 - D) = softplus(l) (the f-MAX reward up to a constant)",
+            DIVERGENCE_LABELS["js-neglog"],
             f=_js_f,
             f_prime_of_logit=_js_f_prime_of_logit,
             conjugate=_js_conjugate,
@@ -116,30 +117,27 @@ DIVERGENCES: dict[str, Divergence] = {
         ),
         Divergence(
             "chi2",
-            "Pearson chi-squared, f(u) = (u - 1)^2, f-MAX reward u^2 - 1",
+            DIVERGENCE_LABELS["chi2"],
             f=lambda u: (u - 1.0) ** 2,
             f_prime_of_logit=lambda l: 2.0 * (torch.exp(l) - 1.0),
             conjugate=lambda t: t**2 / 4.0 + t,
         ),
         Divergence(
             "hellinger",
-            "squared Hellinger, f(u) = (sqrt(u) - 1)^2, f-MAX reward sqrt(u) - 1",
+            DIVERGENCE_LABELS["hellinger"],
             f=lambda u: (torch.sqrt(u) - 1.0) ** 2,
             f_prime_of_logit=lambda l: 1.0 - torch.exp(-l / 2.0),
             conjugate=lambda t: t / (1.0 - t),
         ),
         Divergence(
             "neyman",
-            "Neyman chi-squared, f(u) = (1 - u)^2 / u, f-MAX reward 2 - 2/u",
+            DIVERGENCE_LABELS["neyman"],
             f=lambda u: (1.0 - u) ** 2 / u,
             f_prime_of_logit=lambda l: 1.0 - torch.exp(-2.0 * l),
             conjugate=lambda t: 2.0 - 2.0 * torch.sqrt(1.0 - t),
         ),
     ]
 }
-
-DIVERGENCE_NAMES: tuple[str, ...] = tuple(DIVERGENCES)
-
 
 def get_divergence(name: str) -> Divergence:
     if name not in DIVERGENCES:

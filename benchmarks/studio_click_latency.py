@@ -12,11 +12,13 @@ down under load; each step reallocates the canvas (main-thread stalls of 150-350
 
     python benchmarks/studio_click_latency.py              # about 60 s
     python benchmarks/studio_click_latency.py --clicks 10  # shorter
+    python benchmarks/studio_click_latency.py --smoke --json  # 3 clicks: checks that it runs
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import statistics
 import time
@@ -78,9 +80,15 @@ def _gpu_process_cpu_ms() -> float | None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--clicks", type=int, default=30)
+    parser.add_argument("--smoke", action="store_true", help="3 clicks: only checks that it runs")
+    parser.add_argument("--json", action="store_true", help="print the figures as one JSON object (last line)")
     args = parser.parse_args()
+    if args.smoke:
+        args.clicks = 3
     # A grid over the drawing plane as the default camera frames it, spaced wider than the handle pick radius.
     grid = [(300 + 100 * i, 300 + 80 * j) for j in range(5) for i in range(6)]
+    if not 1 <= args.clicks <= len(grid):
+        parser.error(f"--clicks must be 1-{len(grid)}, got {args.clicks}")
     with studio_with_training(minutes=3.0) as app:
         # Wall-clock stamps on both sides (one machine, one clock) split the latency into its legs.
         arrived: list[float] = []
@@ -127,6 +135,10 @@ def main() -> None:
         line += f"; GPU-process CPU {(gpu_end - gpu_start) / len(frames):.0f} ms per frame"
     print(line + f"; adaptive-resolution steps: {dpr_steps}")
     print(f"  goal p95 < 100 ms: {'met' if p95 < 100 else 'NOT met'}")
+    if args.json:
+        print(json.dumps({"clicks": len(latency), "trainer_state": state,
+                          "median_ms": round(statistics.median(latency), 1), "p95_ms": round(p95, 1),
+                          "frames_per_s": round(len(frames) / seconds, 2), "dpr_steps": dpr_steps}))
 
 
 if __name__ == "__main__":

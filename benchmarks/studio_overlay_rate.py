@@ -8,11 +8,13 @@ Chromium page connected, in the browser (websocket frames big enough to carry th
 
     python benchmarks/studio_overlay_rate.py                 # about 40 s
     python benchmarks/studio_overlay_rate.py --no-browser    # server side only
+    python benchmarks/studio_overlay_rate.py --smoke --json  # seconds of measuring: checks that it runs
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import threading
 import time
@@ -32,7 +34,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=20.0)
     parser.add_argument("--no-browser", action="store_true")
+    parser.add_argument("--smoke", action="store_true", help="2 s of measuring: only checks that it runs")
+    parser.add_argument("--json", action="store_true", help="print the figures as one JSON object (last line)")
     args = parser.parse_args()
+    if args.smoke:
+        args.seconds = 2.0
+    if args.seconds <= 0:
+        parser.error(f"--seconds must be > 0, got {args.seconds}")
 
     with studio_with_training(minutes=2.0) as app:
         fake = create_run(app.store, preset_config("fast", "point-mass", minutes=1.0).to_json(),
@@ -88,6 +96,10 @@ def main() -> None:
     if browser_hz is not None:
         print(f"  browser: {browser_hz:.1f} cloud frames/s received")
     print(f"  goal >= 5 Hz: {'met' if min(h for h in (server_hz, browser_hz) if h is not None) >= 5 else 'NOT met'}")
+    if args.json:
+        print(json.dumps({"points": POINTS, "seconds": args.seconds, "trainer_state": trainer_state,
+                          "server_hz": round(server_hz, 2),
+                          "browser_hz": None if browser_hz is None else round(browser_hz, 2)}))
 
 
 if __name__ == "__main__":

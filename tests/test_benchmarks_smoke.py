@@ -7,9 +7,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 
 BENCHMARKS = Path(__file__).resolve().parent.parent / "benchmarks"
 HAVE_SB3 = importlib.util.find_spec("stable_baselines3") is not None
+CHROMIUM = Path("/usr/bin/chromium")
 
 
 def run_smoke(script: str, *extra: str) -> tuple[str, dict]:
@@ -80,3 +82,37 @@ def test_mujoco_env_steps_smoke():
     assert "2 threads steps/s" in header
     assert [row.split()[0] for row in rows] == ["pusher-draw", "pusher-push", "fetch-push"]
     assert all(float(value) > 0 for row in rows for value in row.split()[1:])
+
+
+def test_sweep_scaling_smoke():
+    pytest.importorskip("ray")
+    out, figures = run_smoke("sweep_scaling.py")
+    assert figures["env_steps_per_trial"] == 2880 and len(figures["rates_together"]) == 2
+    assert figures["rate_alone"] > 0 and figures["scaling"] > 0 and figures["plain_start_s"] > 0
+    assert len(figures["overhead_s"]) == 3 and "Ray overhead per trial" in out
+
+
+@pytest.mark.browser
+@pytest.mark.skipif(not CHROMIUM.exists(), reason="needs Debian chromium at /usr/bin/chromium")
+def test_studio_overlay_rate_smoke():
+    out, figures = run_smoke("studio_overlay_rate.py")
+    assert figures["trainer_state"] == "running" and figures["points"] == 20_000
+    assert figures["server_hz"] > 0 and figures["browser_hz"] > 0  # clouds reached the page
+    assert "cloud frames/s received" in out
+
+
+@pytest.mark.browser
+@pytest.mark.skipif(not CHROMIUM.exists(), reason="needs Debian chromium at /usr/bin/chromium")
+def test_studio_click_latency_smoke():
+    out, figures = run_smoke("studio_click_latency.py")
+    assert figures["clicks"] == 3 and figures["trainer_state"] == "running"
+    assert 0 < figures["median_ms"] <= figures["p95_ms"] and figures["frames_per_s"] > 0
+    assert "click-to-feedback latency over 3 clicks" in out
+
+
+@pytest.mark.parametrize("script, bad", [("studio_click_latency.py", ["--clicks", "0"]),
+                                         ("studio_overlay_rate.py", ["--seconds", "0"])])
+def test_studio_benchmarks_refuse_bad_sizes(script, bad):
+    proc = subprocess.run([sys.executable, str(BENCHMARKS / script), *bad], capture_output=True, text=True,
+                          timeout=60, cwd=BENCHMARKS.parent)
+    assert proc.returncode == 2 and bad[0] in proc.stderr

@@ -4,7 +4,8 @@ Raw: one MjData from a reset env, advanced with `mj_step(model, data, nstep=subs
 of physics) under fixed controls, nothing else. Vector: `VectorEnv.step` with random actions for `--num-envs`
 envs, including action clipping, control or mocap writes, observations and features. Their ratio is the price
 of the env wrapper. Threaded: the same vector env stepping its MjData on `--threads` threads (one per core is what
-a run that has the machine to itself can use). Run it on an otherwise idle machine.
+a run that has the machine to itself can use). Last, Fetch's raw rate with every robot geom colliding, as the scene
+ships (the env leaves 14 arm links out of collisions, `smm_studio/envs/fetch.py`). Run it on an otherwise idle machine.
 
     python benchmarks/mujoco_env_steps.py            # about 20 s
     python benchmarks/mujoco_env_steps.py --smoke    # a second, checks that it runs
@@ -19,18 +20,19 @@ import mujoco
 import numpy as np
 
 from smm_studio.envs import make_vector_env
-from smm_studio.envs.fetch import N_SUBSTEPS
+from smm_studio.envs.fetch import N_SUBSTEPS, fetch_model
 from smm_studio.envs.pusher import FRAME_SKIP
 
 SUBSTEPS = {"pusher-draw": FRAME_SKIP, "pusher-push": FRAME_SKIP, "fetch-push": N_SUBSTEPS}
 DEFAULT_STEPS = {"pusher-draw": 10000, "pusher-push": 10000, "fetch-push": 1000}  # env steps per measurement
 
 
-def raw_rate(env_name: str, steps: int) -> float:
-    """Env-step equivalents per second of bare mj_step (substeps physics steps each)."""
+def raw_rate(env_name: str, steps: int, model: mujoco.MjModel | None = None) -> float:
+    """Env-step equivalents per second of bare mj_step (substeps physics steps each), of the env's model or of
+    `model`, a variant of it with the same sizes."""
     env = make_vector_env(env_name, 1)
     env.reset(seed=0)
-    model, data = env.model, env.datas[0]
+    model, data = model or env.model, env.datas[0]
     substeps = SUBSTEPS[env_name]
     start = time.perf_counter()
     for _ in range(steps):
@@ -76,6 +78,13 @@ def main() -> None:
             threaded = max(threaded, vector_rate(env_name, args.num_envs, steps, args.threads))
         print(f"{env_name:<12} {SUBSTEPS[env_name]:>8} {raw:>24.0f} {vec:>19.0f} {vec / raw:>10.2f}"
               f" {threaded:>20.0f} {threaded / vec:>15.2f}")
+        if env_name == "fetch-push":
+            ours = raw
+    shipped_model, shipped = fetch_model(arm_collisions=True), 0.0
+    for _ in range(repeats):
+        shipped = max(shipped, raw_rate("fetch-push", 20 if args.smoke else DEFAULT_STEPS["fetch-push"], shipped_model))
+    print(f"fetch-push raw mj_step with every robot geom colliding (as shipped): {shipped:.0f} env-steps/s; "
+          f"the env's model: {ours / shipped:.2f}x")
 
 
 if __name__ == "__main__":

@@ -78,8 +78,8 @@ def test_mujoco_env_steps_smoke():
     proc = subprocess.run([sys.executable, str(BENCHMARKS / "mujoco_env_steps.py"), "--smoke"], capture_output=True,
                           text=True, timeout=240, cwd=BENCHMARKS.parent)
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    header, *rows = proc.stdout.strip().splitlines()
-    assert "2 threads steps/s" in header
+    header, *rows, shipped = proc.stdout.strip().splitlines()
+    assert "2 threads steps/s" in header and "as shipped" in shipped and shipped.endswith("x")
     assert [row.split()[0] for row in rows] == ["pusher-draw", "pusher-push", "fetch-push"]
     assert all(float(value) > 0 for row in rows for value in row.split()[1:])
 

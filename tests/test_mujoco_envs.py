@@ -11,7 +11,13 @@ import trimesh
 from gymnasium.utils.env_checker import check_env
 
 from smm_studio.envs import get_spec, make_vector_env
-from smm_studio.envs.fetch import OBJECT_DISTANCE, TABLE_CENTER
+from smm_studio.envs.fetch import (
+    COLLIDING_ROBOT_GEOMS,
+    OBJECT_DISTANCE,
+    TABLE_CENTER,
+    FetchPushVectorEnv,
+    fetch_model,
+)
 from smm_studio.envs.pusher import GOAL_XY, OBJECT_Z
 
 GYM_IDS = {
@@ -215,6 +221,54 @@ def test_fetch_gripper_pushes_the_block():
         env.step(0.5 * direction[None])
     moved = env.features()[0, :2] - start[:2]
     assert moved @ direction > 0.05
+
+
+class FetchWithArmCollisions(FetchPushVectorEnv):
+    def _load_model(self):
+        return fetch_model(arm_collisions=True)
+
+
+def test_the_arm_links_left_out_of_collisions_touch_only_the_floor_over_the_box():
+    # As shipped, every robot geom collides. Over the box (x 1.14-1.49, y 0.50-1.00) and 5 cm around it, the only
+    # contact of a geom the env leaves out is the base on the floor, so leaving them out changes no contact there.
+    env = FetchWithArmCollisions(16)
+    model = env.model
+    low, high = np.array([1.09, 0.45]), np.array([1.54, 1.05])
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    left_out, block_pushed, reach = set(), 0, []
+    for _ in range(150):
+        grip = env.features()[:, 2:]
+        reach.append(grip)
+        steer = (np.clip(grip, low, high) - grip) / 0.02  # back into the region
+        env.step(np.clip(rng.uniform(-1.0, 1.0, (16, 2)) + steer, -1.0, 1.0))
+        for data in env.datas:
+            for contact in data.contact[: data.ncon]:
+                names = {model.geom(contact.geom1).name, model.geom(contact.geom2).name}
+                if "object0" in names and names & set(COLLIDING_ROBOT_GEOMS):
+                    block_pushed += 1
+                left_out |= {frozenset(names)} if any(
+                    n.startswith("robot0:") and n not in COLLIDING_ROBOT_GEOMS for n in names) else set()
+    reach = np.concatenate(reach)
+    assert block_pushed > 100  # the gripper did push the block about
+    assert reach[:, 0].min() < 1.12 and reach[:, 0].max() > 1.50 and reach[:, 1].min() < 0.48  # to the edges
+    assert left_out == {frozenset({"robot0:base_link", "floor0"})}
+
+
+def test_fetch_runs_with_only_the_gripper_and_fingers_colliding():
+    env = make_vector_env("fetch-push", 4)
+    model = env.model
+    robot = [g for g in range(model.ngeom) if model.geom(g).name.startswith("robot0:")]
+    colliding = {model.geom(g).name for g in robot if model.geom_contype[g] or model.geom_conaffinity[g]}
+    assert colliding == set(COLLIDING_ROBOT_GEOMS) and len(robot) == 17
+    slides = [model.joint(f"robot0:slide{i}").qposadr[0] for i in range(3)]
+    env.reset(seed=0)
+    start = [data.qpos[slides].copy() for data in env.datas]
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        env.step(rng.uniform(-1.0, 1.0, (4, 2)))
+    for data, before in zip(env.datas, start):  # the base stands without its floor contact
+        np.testing.assert_allclose(data.qpos[slides], before, atol=1e-6)
 
 
 @pytest.mark.parametrize("name", ENV_NAMES)

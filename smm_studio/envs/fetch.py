@@ -1,9 +1,15 @@
 """Fetch Push: the Fetch robot pushes a block on a table with its gripper, as in the f-MAX paper.
 
 The model is gymnasium-robotics' Fetch pick-and-place scene, loaded from the installed package (pinned at
-1.4.2): it includes 18 STL meshes and a texture, which we would rather not duplicate into assets/, and it needs
-no edit, only the run-time setup below. We drive it directly with MuJoCo, not through gymnasium-robotics'
-env classes, so the vector env owns its MjData and steps them without gymnasium's per-env overhead.
+1.4.2): it includes 18 STL meshes and a texture, which we would rather not duplicate into assets/. We drive it
+directly with MuJoCo, not through gymnasium-robotics' env classes, so the vector env owns its MjData and steps
+them without gymnasium's per-env overhead.
+
+One departure from the scene, made at load time (`fetch_model`): only the gripper link and its two fingers take
+part in collisions among the robot's geoms. The other 14 links' mesh tests were 42% of mj_step (65 -> 38 us). With
+the gripper over the box and 5 cm around it, none of them touches anything except the base, the floor (the base
+stands on slides damped at 1e11, so that contact holds nothing up); the arm's links touch each other only with the
+gripper at x <= 1.073, 7 cm short of the box, where the arm now folds through itself (tests/test_mujoco_envs.py).
 
 The setup follows gymnasium-robotics' Fetch envs: the gripper is welded to a mocap body, moved to a start
 pose with `gripper_extra_height` = 0.1 (the paper's "gripper lifted 0.1 above the table"), which puts the
@@ -69,6 +75,10 @@ SPEC = EnvSpec(
 )
 
 
+# The robot's geoms that can touch the block or the table; the rest of the arm is kept out of collisions.
+COLLIDING_ROBOT_GEOMS = ("robot0:gripper_link", "robot0:r_gripper_finger_link", "robot0:l_gripper_finger_link")
+
+
 def fetch_model_path() -> Path:
     """Where gymnasium-robotics installs the Fetch pick-and-place scene."""
     import importlib.util
@@ -77,6 +87,22 @@ def fetch_model_path() -> Path:
     if spec is None or spec.origin is None:
         raise ImportError("fetch-push needs gymnasium-robotics (pip install gymnasium-robotics==1.4.2)")
     return Path(spec.origin).parent / "envs" / "assets" / "fetch" / "pick_and_place.xml"
+
+
+def fetch_model(arm_collisions: bool = False) -> mujoco.MjModel:
+    """The scene as the env runs it; `arm_collisions=True` keeps every robot geom in collisions, as shipped."""
+    model = load_model(fetch_model_path())
+    # The mocap weld holds the gripper exactly at the mocap pose (zero relative pose, identity rotation)
+    # rather than at the offset the two bodies happen to have in the model's reference pose.
+    for eq in range(model.neq):
+        if model.eq_type[eq] == mujoco.mjtEq.mjEQ_WELD:
+            model.eq_data[eq, 3:10] = (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
+    if not arm_collisions:
+        for geom in range(model.ngeom):
+            name = model.geom(geom).name
+            if name.startswith("robot0:") and name not in COLLIDING_ROBOT_GEOMS:
+                model.geom_contype[geom] = model.geom_conaffinity[geom] = 0
+    return model
 
 
 class FetchPushVectorEnv(MujocoVectorEnv):
@@ -106,13 +132,7 @@ class FetchPushVectorEnv(MujocoVectorEnv):
         self._velocity = np.empty(6)
 
     def _load_model(self) -> mujoco.MjModel:
-        model = load_model(fetch_model_path())
-        # The mocap weld holds the gripper exactly at the mocap pose (zero relative pose, identity rotation)
-        # rather than at the offset the two bodies happen to have in the model's reference pose.
-        for eq in range(model.neq):
-            if model.eq_type[eq] == mujoco.mjtEq.mjEQ_WELD:
-                model.eq_data[eq, 3:10] = (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
-        return model
+        return fetch_model()
 
     def _settled_start(self) -> mujoco.MjData:
         """The start state every episode copies: robot placed, gripper moved into position and settled."""

@@ -222,6 +222,7 @@ FAST_SCHEDULES: dict[str, dict] = {
     # block in the box: 30 min, 50 episodes: 87% of block states in the box (71% without), 94% of cells (89%).
     # Temperature 0.5: at 2.0 the 2-D policy's entropy stayed within 0.3 nats of a uniform one's (1.39) and its
     # random pushes carried the block out; 0.5 gave 92% in the box (0.25: 90%; README "Object manipulation").
+    # Neither discount 0.99 (92%, half the cells) nor 100-200 SAC updates per 1000 env steps (86-90%) kept it in more.
     "fetch-push": dict(hidden=(256, 256), buffer_size=50_000, num_envs=10,
                        steps_per_iter=1000, warmup_steps=5000, sac_updates_per_iter=50, eval_every_steps=10_000,
                        reward_scale=1.0, eval_episodes=10, support_radius=0.03, temperature=0.5),

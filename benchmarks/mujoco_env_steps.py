@@ -32,7 +32,7 @@ def raw_rate(env_name: str, steps: int, model: mujoco.MjModel | None = None) -> 
     `model`, a variant of it with the same sizes."""
     env = make_vector_env(env_name, 1)
     env.reset(seed=0)
-    model, data = model or env.model, env.datas[0]
+    model, data = env.model if model is None else model, env.datas[0]
     substeps = SUBSTEPS[env_name]
     start = time.perf_counter()
     for _ in range(steps):
@@ -67,6 +67,7 @@ def main() -> None:
     threaded_label = f"{args.threads} threads steps/s"
     print(f"{'env':<12} {'substeps':>8} {'raw mj_step env-steps/s':>24} {'vector env steps/s':>19} {'vector/raw':>10}"
           f" {threaded_label:>20} {'threaded/vector':>15}")
+    raws: dict[str, float] = {}
     for env_name, steps in DEFAULT_STEPS.items():
         if args.smoke:
             steps = 20
@@ -78,13 +79,12 @@ def main() -> None:
             threaded = max(threaded, vector_rate(env_name, args.num_envs, steps, args.threads))
         print(f"{env_name:<12} {SUBSTEPS[env_name]:>8} {raw:>24.0f} {vec:>19.0f} {vec / raw:>10.2f}"
               f" {threaded:>20.0f} {threaded / vec:>15.2f}")
-        if env_name == "fetch-push":
-            ours = raw
+        raws[env_name] = raw
     shipped_model, shipped = fetch_model(arm_collisions=True), 0.0
     for _ in range(repeats):
         shipped = max(shipped, raw_rate("fetch-push", 20 if args.smoke else DEFAULT_STEPS["fetch-push"], shipped_model))
     print(f"fetch-push raw mj_step with every robot geom colliding (as shipped): {shipped:.0f} env-steps/s; "
-          f"the env's model: {ours / shipped:.2f}x")
+          f"the env's model: {raws['fetch-push'] / shipped:.2f}x")
 
 
 if __name__ == "__main__":

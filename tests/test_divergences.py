@@ -178,4 +178,4 @@ def test_unknown_divergence_names_the_choices():
 
 def test_every_divergence_has_its_label_and_every_label_a_divergence():
     assert tuple(DIVERGENCES) == DIVERGENCE_NAMES == tuple(DIVERGENCE_LABELS)
-    assert all(d.label == DIVERGENCE_LABELS[name] for name, d in DIVERGENCES.items())
+    assert all(name == d.name and d.label == DIVERGENCE_LABELS[name] for name, d in DIVERGENCES.items())

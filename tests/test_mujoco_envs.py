@@ -247,8 +247,8 @@ def test_the_arm_links_left_out_of_collisions_touch_only_the_floor_over_the_box(
                 names = {model.geom(contact.geom1).name, model.geom(contact.geom2).name}
                 if "object0" in names and names & set(COLLIDING_ROBOT_GEOMS):
                     block_pushed += 1
-                left_out |= {frozenset(names)} if any(
-                    n.startswith("robot0:") and n not in COLLIDING_ROBOT_GEOMS for n in names) else set()
+                if any(n.startswith("robot0:") and n not in COLLIDING_ROBOT_GEOMS for n in names):
+                    left_out.add(frozenset(names))
     reach = np.concatenate(reach)
     assert block_pushed > 100  # the gripper did push the block about
     assert reach[:, 0].min() < 1.12 and reach[:, 0].max() > 1.50 and reach[:, 1].min() < 0.48  # to the edges

@@ -7,8 +7,8 @@ them without gymnasium's per-env overhead.
 
 One departure from the scene, made at load time (`fetch_model`): only the gripper link and its two fingers take
 part in collisions among the robot's geoms. The other 14 links' mesh tests were 42% of mj_step (65 -> 38 us). With
-the gripper over the box and 5 cm around it, none of them touches anything except the base, the floor (the base
-stands on slides damped at 1e11, so that contact holds nothing up); the arm's links touch each other only with the
+the gripper over the box and 5 cm around it, their only contact is the base's with the floor (the base stands on
+slides damped at 1e11, so that contact holds nothing up); the arm's links touch each other only with the
 gripper at x <= 1.073, 7 cm short of the box, where the arm now folds through itself (tests/test_mujoco_envs.py).
 
 The setup follows gymnasium-robotics' Fetch envs: the gripper is welded to a mocap body, moved to a start

@@ -35,12 +35,15 @@ Fn = Callable[[torch.Tensor], torch.Tensor]
 
 @dataclass(frozen=True)
 class Divergence:
-    name: str  # CLI id
-    label: str  # what it is, for help text and the studio
+    name: str  # CLI id; its one-line description is DIVERGENCE_LABELS[name]
     f: Fn  # f(u) on density ratios u > 0
     f_prime_of_logit: Fn  # T(l) = f'(e^l): the optimal variational critic as a function of the logit
     conjugate: Fn  # f*(t)
     reward_of_logit: Fn | None = None  # None: the generic f-MAX reward
+
+    @property
+    def label(self) -> str:
+        return DIVERGENCE_LABELS[self.name]
 
     def fmax_reward(self, logit: torch.Tensor) -> torch.Tensor:
         """f*(f'(u)) = u f'(u) - f(u), u = e^l."""
@@ -78,7 +81,6 @@ DIVERGENCES: dict[str, Divergence] = {
     for d in [
         Divergence(
             "rkl",
-            DIVERGENCE_LABELS["rkl"],
             f=lambda u: -torch.log(u),
             f_prime_of_logit=lambda l: -torch.exp(-l),
             conjugate=lambda t: -1.0 - torch.log(-t),
@@ -86,14 +88,12 @@ DIVERGENCES: dict[str, Divergence] = {
         ),
         Divergence(
             "fkl",
-            DIVERGENCE_LABELS["fkl"],
             f=_xlogx,
             f_prime_of_logit=lambda l: l + 1.0,
             conjugate=lambda t: torch.exp(t - 1.0),
         ),
         Divergence(
             "fairl",
-            DIVERGENCE_LABELS["fairl"],
             f=_xlogx,
             f_prime_of_logit=lambda l: l + 1.0,
             conjugate=lambda t: torch.exp(t - 1.0),
@@ -101,7 +101,6 @@ DIVERGENCES: dict[str, Divergence] = {
         ),
         Divergence(
             "js",
-            DIVERGENCE_LABELS["js"],
             f=_js_f,
             f_prime_of_logit=_js_f_prime_of_logit,
             conjugate=_js_conjugate,
@@ -109,7 +108,6 @@ DIVERGENCES: dict[str, Divergence] = {
         ),
         Divergence(
             "js-neglog",
-            DIVERGENCE_LABELS["js-neglog"],
             f=_js_f,
             f_prime_of_logit=_js_f_prime_of_logit,
             conjugate=_js_conjugate,
@@ -117,21 +115,18 @@ DIVERGENCES: dict[str, Divergence] = {
         ),
         Divergence(
             "chi2",
-            DIVERGENCE_LABELS["chi2"],
             f=lambda u: (u - 1.0) ** 2,
             f_prime_of_logit=lambda l: 2.0 * (torch.exp(l) - 1.0),
             conjugate=lambda t: t**2 / 4.0 + t,
         ),
         Divergence(
             "hellinger",
-            DIVERGENCE_LABELS["hellinger"],
             f=lambda u: (torch.sqrt(u) - 1.0) ** 2,
             f_prime_of_logit=lambda l: 1.0 - torch.exp(-l / 2.0),
             conjugate=lambda t: t / (1.0 - t),
         ),
         Divergence(
             "neyman",
-            DIVERGENCE_LABELS["neyman"],
             f=lambda u: (1.0 - u) ** 2 / u,
             f_prime_of_logit=lambda l: 1.0 - torch.exp(-2.0 * l),
             conjugate=lambda t: 2.0 - 2.0 * torch.sqrt(1.0 - t),

@@ -198,6 +198,8 @@ CLI_CASES = [
     case("--set divergence=kl-ish", ["train", "--set", "divergence=kl-ish"], "unknown divergence 'kl-ish'"),
     case("--set grad_pen_batch=0", ["train", "--set", "grad_pen_batch=0"], "grad-pen-batch must be >= 1, got 0"),
     case("--set support_radius=0", ["train", "--set", "support_radius=0"], "support-radius must be > 0, got 0"),
+    case("--set group_support_radius=-1", ["train", "--set", "group_support_radius=-1"],
+         "group-support-radius must be > 0, got -1"),
     case("--set reward_logit_max=20", ["train", "--set", "reward_logit_max=20"],
          "reward-logit-max must be in (-logit-clamp, logit-clamp], got 20"),
     case("--set reward_logit_min=-11", ["train", "--set", "reward_logit_min=-11"],

@@ -154,6 +154,32 @@ def test_forward_kl_preset_rewards_off_support_states_with_the_support_term():
                                                       -5.0 * config.reward_scale]), rtol=1e-5, atol=1e-5)
 
 
+def test_group_support_test_catches_a_block_just_past_the_box_that_the_joint_test_passes():
+    """Fetch's groups (object, gripper) are each tested against the target's samples of that group alone: a block
+    1 cm past the box's edge with the gripper beside it is within 3 cm of a joint sample but 1 cm from every block
+    sample, so a group radius of 5 mm puts it off the support; the joint test still catches a gripper off its ring."""
+    from smm_studio.fmax.trainer import FMaxAgent
+
+    box = np.stack(np.meshgrid(np.linspace(1.1, 1.5, 81), np.linspace(0.5, 0.9, 81)), -1).reshape(-1, 2)  # 5 mm apart
+    target = Target(samples=np.concatenate([box, box + [0.05, 0.0]], axis=1),
+                    feature_names=("object_x", "object_y", "gripper_x", "gripper_y"), env="fetch-push", horizon=200,
+                    name="grid")
+    states = torch.tensor([[1.3, 0.7, 1.35, 0.7],  # block in the box, gripper on its side: on the support
+                           [1.51, 0.7, 1.56, 0.7],  # block 1 cm past the box's edge
+                           [1.3, 0.7, 1.3, 0.7]])  # block in the box, gripper on top of it: off the joint support
+    rewards = {}
+    for joint, group in ((0.03, None), (0.03, 0.005), (None, 0.005)):
+        config = preset_config("fast", "fetch-push", support_radius=joint, group_support_radius=group, horizon=200,
+                               target_name="grid", temperature=0.5)
+        agent = FMaxAgent(config, target)
+        with torch.no_grad():  # a discriminator that calls everything very target-like: rkl's r = l at the clamp
+            agent.disc.head.bias.fill_(50.0)
+        rewards[joint, group] = (agent.rewards(states) / config.reward_scale).tolist()
+    assert rewards[0.03, None] == pytest.approx([10.0, 10.0, -5.0])
+    assert rewards[0.03, 0.005] == pytest.approx([10.0, -5.0, -5.0])
+    assert rewards[None, 0.005] == pytest.approx([10.0, -5.0, 10.0])
+
+
 def test_chi2_and_neyman_presets_bound_their_exponential_rewards():
     """chi2 (e^{2l} - 1) gets forward KL's treatment, capped at l = 1 and the support term; neyman (2 - 2e^{-l})
     sees the logit floored at -1, so a discriminator at its clamp costs 2 - 2e a step, not 2 - 2e^10."""

@@ -62,6 +62,11 @@ class TrainConfig:
     mass where the target has none (its reward u = p/q is 0 there, and a discriminator that saw neither target nor
     policy samples there only extrapolates); this adds -off_support_reward x the policy's mass outside the support
     to the minimised quantity, which is 0 at the match, so the optimum is unchanged."""
+    group_support_radius: float | None = None
+    """Each feature group (Fetch's object and gripper, see smm_studio.sketch.groups) must also lie within this of
+    the target's samples of that group alone, or the state gets off_support_reward (None: no group test). A group's
+    marginal has fewer dimensions than the joint and as many samples, so it is sampled densely enough to test at a
+    finer radius: a Fetch block 1 cm past the box's edge passes the joint test at 3 cm but not a group test at 5 mm."""
     off_support_reward: float = -5.0
     """The reward outside the support (before reward_scale)."""
     disc_recent_episodes: int | None = 1
@@ -158,6 +163,8 @@ class TrainConfig:
                             f"({self.reward_logit_max})")
         if self.support_radius is not None and not self.support_radius > 0:
             raise UserError(f"support-radius must be > 0, got {self.support_radius}")
+        if self.group_support_radius is not None and not self.group_support_radius > 0:
+            raise UserError(f"group-support-radius must be > 0, got {self.group_support_radius}")
         if self.grad_pen_weight < 0:
             raise UserError(f"grad-pen-weight must be >= 0, got {self.grad_pen_weight}")
         if self.matmul_precision not in MATMUL_PRECISIONS:

@@ -30,6 +30,7 @@ from smm_studio.fmax.sac_fast import FastSAC, wide_dtype
 from smm_studio.metrics import TargetIndex
 from smm_studio.runs.checkpoint import load_best_policy, load_latest_checkpoint, save_best_policy, save_checkpoint
 from smm_studio.runs.store import Run
+from smm_studio.sketch.groups import feature_groups
 from smm_studio.targets import Target
 from smm_studio.task_metrics import task_metrics
 
@@ -52,7 +53,7 @@ class FMaxAgent:
                                   config.logit_clamp)
         self.disc_trainer = DiscriminatorTrainer(self.disc, config.disc_lr, config.grad_pen_weight,
                                                  config.grad_pen_batch)
-        self.support_tree = None
+        self.support_trees = None  # [(columns, KD-tree of the target's samples there, radius)], built on first use
         self.buffer = ReplayBuffer(config.buffer_size, spec.obs_dim, spec.act_dim, spec.feature_dim)
         self.counters = {"env_steps": 0, "sac_updates": 0, "disc_updates": 0, "wall_s": 0.0, "evals": 0}
 
@@ -68,19 +69,33 @@ class FMaxAgent:
         logits = self.disc.logits_eval(next_features)
         rewards = self.divergence.reward(bound_logits(logits, self.config.reward_logit_min,
                                                       self.config.reward_logit_max))
-        if self.config.support_radius is not None:
+        if self.config.support_radius is not None or self.config.group_support_radius is not None:
             rewards[~self.on_target_support(next_features)] = self.config.off_support_reward
         return self.config.reward_scale * rewards
 
     def on_target_support(self, features: torch.Tensor) -> torch.Tensor:
-        """Whether each state lies within support_radius of a target sample (elsewhere p_target = 0)."""
-        if self.support_tree is None:
-            from scipy.spatial import cKDTree
+        """Whether each state lies within support_radius of a target sample and each of its feature groups within
+        group_support_radius of that group's target samples (elsewhere p_target = 0)."""
+        if self.support_trees is None:
+            self.support_trees = self._build_support_trees()
+        features = features.numpy()
+        on = np.ones(len(features), bool)
+        for columns, tree, radius in self.support_trees:
+            distance, _ = tree.query(features[:, columns], k=1, distance_upper_bound=radius, workers=1)
+            on &= distance <= radius
+        return torch.from_numpy(on)
 
-            self.support_tree = cKDTree(self.target_samples.numpy())
-        distance, _ = self.support_tree.query(features.numpy(), k=1, distance_upper_bound=self.config.support_radius,
-                                              workers=1)
-        return torch.from_numpy(distance <= self.config.support_radius)
+    def _build_support_trees(self) -> list:
+        from scipy.spatial import cKDTree
+
+        samples = self.target_samples.numpy()
+        tests = []
+        if self.config.support_radius is not None:
+            tests.append((list(range(samples.shape[1])), self.config.support_radius))
+        if self.config.group_support_radius is not None:
+            tests += [(list(g.columns), self.config.group_support_radius)
+                      for g in feature_groups(self.spec.feature_names)]
+        return [(columns, cKDTree(samples[:, columns]), radius) for columns, radius in tests]
 
     # -- checkpoint state ------------------------------------------------------------------------------------
     def state_dict(self) -> dict:

@@ -6,11 +6,10 @@ import contextlib
 import tempfile
 import time
 from pathlib import Path
-from typing import Iterator
+from typing import TYPE_CHECKING, Iterator
 
-import viser
-
-from smm_studio.studio import StudioApp, build_app
+if TYPE_CHECKING:
+    from smm_studio.studio import StudioApp
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--no-sandbox",
@@ -19,7 +18,12 @@ CHROMIUM_ARGS = ["--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--no
 
 @contextlib.contextmanager
 def studio_with_training(minutes: float) -> Iterator[StudioApp]:
-    """A studio in a temp folder with one real point-mass run training in its own process (stopped at the end)."""
+    """A studio in a temp folder with one real point-mass run training in its own process (stopped at the end).
+    viser and the studio (torch) are imported here, not at the top, so a script refuses bad arguments at once."""
+    import viser
+
+    from smm_studio.studio import build_app
+
     with tempfile.TemporaryDirectory() as tmp:
         server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
         app = build_app(server, Path(tmp) / "runs", Path(tmp) / "targets")

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import numpy as np
+
+from smm_studio.targets import atomic_write_bytes
 
 
 def _feature_pairs(d: int) -> list[tuple[int, int]]:
@@ -32,9 +35,9 @@ def save_marginal_png(path: Path, target: np.ndarray, policy: np.ndarray, featur
     axes[0][0].legend(loc="upper right", markerscale=5)
     fig.suptitle(title)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=90)
+    png = io.BytesIO()
+    fig.savefig(png, format="png", dpi=90)
     plt.close(fig)
-    tmp.replace(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(path, png.getvalue())  # a temp file of its own: two evals of one run may write at once
     return path

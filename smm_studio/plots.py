@@ -38,6 +38,5 @@ def save_marginal_png(path: Path, target: np.ndarray, policy: np.ndarray, featur
     png = io.BytesIO()
     fig.savefig(png, format="png", dpi=90)
     plt.close(fig)
-    path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(path, png.getvalue())  # a temp file of its own: two evals of one run may write at once
     return path

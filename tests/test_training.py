@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from smm_studio.common import UserError
 from smm_studio.fmax.config import TrainConfig, preset_config
 from smm_studio.fmax.trainer import (BEST_KEYS, BudgetSpentError, Trainer, load_agent, match_score,
                                      rollout_features)
@@ -178,6 +179,35 @@ def test_group_support_test_catches_a_block_just_past_the_box_that_the_joint_tes
     assert rewards[0.03, None] == pytest.approx([10.0, 10.0, -5.0])
     assert rewards[0.03, 0.005] == pytest.approx([10.0, -5.0, -5.0])
     assert rewards[None, 0.005] == pytest.approx([10.0, -5.0, 10.0])
+
+
+def test_group_support_radii_per_group_test_only_the_groups_they_name():
+    """A mapping {group: radius} tests each named group at its own radius and leaves the others untested; a name
+    the env has no group of is refused before a run is made."""
+    from smm_studio.fmax.trainer import FMaxAgent
+    from smm_studio.runs.launch import training_config
+
+    box = np.stack(np.meshgrid(np.linspace(1.1, 1.5, 81), np.linspace(0.5, 0.9, 81)), -1).reshape(-1, 2)
+    target = Target(samples=np.concatenate([box, box + [0.05, 0.0]], axis=1),
+                    feature_names=("object_x", "object_y", "gripper_x", "gripper_y"), env="fetch-push", horizon=200,
+                    name="grid")
+    states = torch.tensor([[1.3, 0.7, 1.35, 0.7],  # both on their own samples
+                           [1.51, 0.7, 1.36, 0.7],  # block 1 cm past the box, gripper on its samples
+                           [1.3, 0.7, 1.35, 0.95]])  # block in the box, gripper 5 cm past its samples
+    rewards = {}
+    for name, radii in (("object", {"object": 0.005}), ("gripper", {"gripper": 0.005}),
+                        ("both", {"object": 0.005, "gripper": 0.1})):
+        config = preset_config("fast", "fetch-push", support_radius=None, group_support_radius=radii, horizon=200,
+                               target_name="grid", temperature=0.5)
+        agent = FMaxAgent(config, target)
+        with torch.no_grad():
+            agent.disc.head.bias.fill_(50.0)
+        rewards[name] = (agent.rewards(states) / config.reward_scale).tolist()
+    assert rewards["object"] == pytest.approx([10.0, -5.0, 10.0])
+    assert rewards["gripper"] == pytest.approx([10.0, 10.0, -5.0])
+    assert rewards["both"] == pytest.approx([10.0, -5.0, 10.0])  # the gripper's 5 cm is within its 10 cm
+    with pytest.raises(UserError, match="names no feature group 'block'; this env's groups: 'object', 'gripper'"):
+        training_config("fetch-box", env="fetch-push", overrides={"group_support_radius": {"block": 0.005}})
 
 
 def test_chi2_and_neyman_presets_bound_their_exponential_rewards():

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
+import types
 import typing
 from dataclasses import dataclass
 
 from smm_studio.common import UserError
+from smm_studio.sketch.groups import feature_groups
 
 MATMUL_PRECISIONS = ("auto", "float32", "bfloat16")
 
@@ -62,11 +64,13 @@ class TrainConfig:
     mass where the target has none (its reward u = p/q is 0 there, and a discriminator that saw neither target nor
     policy samples there only extrapolates); this adds -off_support_reward x the policy's mass outside the support
     to the minimised quantity, which is 0 at the match, so the optimum is unchanged."""
-    group_support_radius: float | None = None
+    group_support_radius: float | dict[str, float] | None = None
     """Each feature group (Fetch's object and gripper, see smm_studio.sketch.groups) must also lie within this of
-    the target's samples of that group alone, or the state gets off_support_reward (None: no group test). A group's
-    marginal has fewer dimensions than the joint and as many samples, so it is sampled densely enough to test at a
-    finer radius: a Fetch block 1 cm past the box's edge passes the joint test at 3 cm but not a group test at 5 mm."""
+    the target's samples of that group alone, or the state gets off_support_reward (None: no group test). A number
+    tests every group at that radius; a mapping {group name: radius} tests the groups it names, each at its own
+    (a group whose samples are denser can take a finer one). A group's marginal has fewer dimensions than the joint
+    and as many samples, so it is sampled densely enough to test at a finer radius: a Fetch block 1 cm past the
+    box's edge passes the joint test at 3 cm but not a group test at 5 mm."""
     off_support_reward: float = -5.0
     """The reward outside the support (before reward_scale)."""
     disc_recent_episodes: int | None = 1
@@ -111,16 +115,22 @@ class TrainConfig:
         hints = typing.get_type_hints(TrainConfig)
         for f in dataclasses.fields(self):
             value, hint = getattr(self, f.name), hints[f.name]
-            args = typing.get_args(hint)
+            is_union = typing.get_origin(hint) in (typing.Union, types.UnionType)
+            args = typing.get_args(hint) if is_union else ()
             if value is None and type(None) in args:
                 continue
-            base = next((a for a in args if a is not type(None)), hint) if type(None) in args else hint
-            if typing.get_origin(base) is tuple:
+            alternatives = [a for a in args if a is not type(None)] if is_union else [hint]
+            base = alternatives[0]
+            if isinstance(value, dict) and any(typing.get_origin(a) is dict for a in alternatives):
+                ok = all(isinstance(k, str) and _is_number(v) for k, v in value.items())
+                label = "a number or a mapping {name: number}"
+            elif typing.get_origin(base) is tuple:
                 ok = isinstance(value, (tuple, list)) and len(value) > 0 and all(
                     isinstance(v, int) and not isinstance(v, bool) and v >= 1 for v in value)
                 label = "a list of positive integers"
             elif base is float:
-                ok, label = isinstance(value, (int, float)) and not isinstance(value, bool), "a number"
+                ok = _is_number(value)
+                label = "a number or a mapping {name: number}" if len(alternatives) > 1 else "a number"
             elif base is int:
                 ok, label = isinstance(value, int) and not isinstance(value, bool), "an integer"
             else:
@@ -163,7 +173,13 @@ class TrainConfig:
                             f"({self.reward_logit_max})")
         if self.support_radius is not None and not self.support_radius > 0:
             raise UserError(f"support-radius must be > 0, got {self.support_radius}")
-        if self.group_support_radius is not None and not self.group_support_radius > 0:
+        if isinstance(self.group_support_radius, dict):
+            if not self.group_support_radius:
+                raise UserError("group-support-radius names no group (give a radius, or {group: radius, ...})")
+            for group, radius in self.group_support_radius.items():
+                if not radius > 0:
+                    raise UserError(f"group-support-radius of group {group!r} must be > 0, got {radius}")
+        elif self.group_support_radius is not None and not self.group_support_radius > 0:
             raise UserError(f"group-support-radius must be > 0, got {self.group_support_radius}")
         if self.grad_pen_weight < 0:
             raise UserError(f"grad-pen-weight must be >= 0, got {self.grad_pen_weight}")
@@ -172,6 +188,24 @@ class TrainConfig:
                             f"got {self.matmul_precision!r}")
         if self.num_envs > self.steps_per_iter:
             raise UserError("num-envs cannot exceed steps-per-iter")
+
+    def support_tests(self, feature_names: tuple[str, ...] | list[str]) -> list[tuple[list[int], float]]:
+        """The support term's tests as (feature columns, radius): the joint's, then each tested group's."""
+        tests = []
+        if self.support_radius is not None:
+            tests.append((list(range(len(feature_names))), self.support_radius))
+        if self.group_support_radius is None:
+            return tests
+        groups = feature_groups(feature_names)
+        radii = self.group_support_radius
+        if isinstance(radii, dict):
+            names = {g.name for g in groups}
+            unknown = sorted(set(radii) - names)
+            if unknown:
+                raise UserError(f"group-support-radius names no feature group {', '.join(map(repr, unknown))}; "
+                                f"this env's groups: {', '.join(repr(g.name) for g in groups)}")
+            return tests + [(list(g.columns), radii[g.name]) for g in groups if g.name in radii]
+        return tests + [(list(g.columns), radii) for g in groups]
 
     def to_json(self) -> dict:
         return dataclasses.asdict(self)
@@ -253,6 +287,10 @@ DIVERGENCE_SETTINGS: dict[str, dict] = {
     "chi2": dict(reward_logit_max=1.0, support_radius="metric_radius"),
     "neyman": dict(reward_logit_min=-1.0),
 }
+
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
 def preset_config(preset: str, env: str, **overrides) -> TrainConfig:

@@ -30,7 +30,6 @@ from smm_studio.fmax.sac_fast import FastSAC, wide_dtype
 from smm_studio.metrics import TargetIndex
 from smm_studio.runs.checkpoint import load_best_policy, load_latest_checkpoint, save_best_policy, save_checkpoint
 from smm_studio.runs.store import Run
-from smm_studio.sketch.groups import feature_groups
 from smm_studio.targets import Target
 from smm_studio.task_metrics import task_metrics
 
@@ -89,13 +88,8 @@ class FMaxAgent:
         from scipy.spatial import cKDTree
 
         samples = self.target_samples.numpy()
-        tests = []
-        if self.config.support_radius is not None:
-            tests.append((list(range(samples.shape[1])), self.config.support_radius))
-        if self.config.group_support_radius is not None:
-            tests += [(list(g.columns), self.config.group_support_radius)
-                      for g in feature_groups(self.spec.feature_names)]
-        return [(columns, cKDTree(samples[:, columns]), radius) for columns, radius in tests]
+        return [(columns, cKDTree(samples[:, columns]), radius)
+                for columns, radius in self.config.support_tests(self.spec.feature_names)]
 
     # -- checkpoint state ------------------------------------------------------------------------------------
     def state_dict(self) -> dict:

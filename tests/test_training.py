@@ -210,6 +210,28 @@ def test_group_support_radii_per_group_test_only_the_groups_they_name():
         training_config("fetch-box", env="fetch-push", overrides={"group_support_radius": {"block": 0.005}})
 
 
+def test_off_support_slope_makes_the_penalty_grow_with_the_distance_past_the_support():
+    """With off_support_slope the reward off the support falls by the slope per unit of distance past the radius,
+    summed over the tests: blocks 1 and 3 cm past a grid's edge, tested at 5 mm, pay 0.5 and 2.5 more at 100/m."""
+    from smm_studio.fmax.trainer import FMaxAgent
+
+    box = np.stack(np.meshgrid(np.linspace(1.1, 1.5, 81), np.linspace(0.5, 0.9, 81)), -1).reshape(-1, 2)
+    target = Target(samples=np.concatenate([box, box + [0.05, 0.0]], axis=1),
+                    feature_names=("object_x", "object_y", "gripper_x", "gripper_y"), env="fetch-push", horizon=200,
+                    name="grid")
+    states = torch.tensor([[1.3, 0.7, 1.35, 0.7], [1.51, 0.7, 1.36, 0.7], [1.53, 0.7, 1.36, 0.7],
+                           [1.53, 0.7, 1.35, 0.95]])  # the last: the gripper also 5 cm past its samples
+    config = preset_config("fast", "fetch-push", support_radius=None, group_support_radius=0.005,
+                           off_support_slope=100.0, horizon=200, target_name="grid", temperature=0.5)
+    agent = FMaxAgent(config, target)
+    with torch.no_grad():
+        agent.disc.head.bias.fill_(50.0)
+    rewards = (agent.rewards(states) / config.reward_scale).tolist()
+    assert rewards == pytest.approx([10.0, -5.5, -7.5, -7.5 - 4.5], abs=1e-4)
+    with pytest.raises(UserError, match="off-support-slope must be >= 0, got -1"):
+        preset_config("fast", "fetch-push", off_support_slope=-1.0).validate()
+
+
 def test_chi2_and_neyman_presets_bound_their_exponential_rewards():
     """chi2 (e^{2l} - 1) gets forward KL's treatment, capped at l = 1 and the support term; neyman (2 - 2e^{-l})
     sees the logit floored at -1, so a discriminator at its clamp costs 2 - 2e a step, not 2 - 2e^10."""

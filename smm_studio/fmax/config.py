@@ -73,6 +73,10 @@ class TrainConfig:
     box's edge passes the joint test at 3 cm but not a group test at 5 mm."""
     off_support_reward: float = -5.0
     """The reward outside the support (before reward_scale)."""
+    off_support_slope: float = 0.0
+    """Outside the support the reward also falls by this much per feature unit past the support radius (summed over
+    the support tests), so a state off the support still shows the way back: under a flat penalty every state
+    around a block parked outside Fetch's box pays the same, and nothing rewards the pushes that bring it back."""
     disc_recent_episodes: int | None = 1
     """Discriminator negatives come from the newest this-many episodes of every env (None: the whole buffer), so
     the logit tracks the current policy's marginal even when SAC replays older data."""
@@ -181,6 +185,8 @@ class TrainConfig:
                     raise UserError(f"group-support-radius of group {group!r} must be > 0, got {radius}")
         elif self.group_support_radius is not None and not self.group_support_radius > 0:
             raise UserError(f"group-support-radius must be > 0, got {self.group_support_radius}")
+        if self.off_support_slope < 0:
+            raise UserError(f"off-support-slope must be >= 0, got {self.off_support_slope}")
         if self.grad_pen_weight < 0:
             raise UserError(f"grad-pen-weight must be >= 0, got {self.grad_pen_weight}")
         if self.matmul_precision not in MATMUL_PRECISIONS:

@@ -69,20 +69,26 @@ class FMaxAgent:
         rewards = self.divergence.reward(bound_logits(logits, self.config.reward_logit_min,
                                                       self.config.reward_logit_max))
         if self.config.support_radius is not None or self.config.group_support_radius is not None:
-            rewards[~self.on_target_support(next_features)] = self.config.off_support_reward
+            excess = self.support_excess(next_features)
+            off = excess > 0
+            rewards[off] = self.config.off_support_reward - self.config.off_support_slope * excess[off]
         return self.config.reward_scale * rewards
 
-    def on_target_support(self, features: torch.Tensor) -> torch.Tensor:
-        """Whether each state lies within support_radius of a target sample and each of its feature groups within
-        group_support_radius of that group's target samples (elsewhere p_target = 0)."""
+    def support_excess(self, features: torch.Tensor) -> torch.Tensor:
+        """How far each state lies outside the target's support: the sum over the support tests (the joint's within
+        support_radius of a target sample, each feature group's within group_support_radius of that group's
+        samples) of the distance past the test's radius; 0 on the support (elsewhere p_target = 0)."""
         if self.support_trees is None:
             self.support_trees = self._build_support_trees()
         features = features.numpy()
-        on = np.ones(len(features), bool)
+        excess = np.zeros(len(features))
         for columns, tree, radius in self.support_trees:
             distance, _ = tree.query(features[:, columns], k=1, distance_upper_bound=radius, workers=1)
-            on &= distance <= radius
-        return torch.from_numpy(on)
+            off = np.isinf(distance)  # nothing within the radius; the bound keeps the common case fast
+            if off.any():
+                far, _ = tree.query(features[off][:, columns], k=1, workers=1)
+                excess[off] += np.maximum(far - radius, 0.0)
+        return torch.from_numpy(excess).float()
 
     def _build_support_trees(self) -> list:
         from scipy.spatial import cKDTree

@@ -171,7 +171,7 @@ def test_group_support_test_catches_a_block_just_past_the_box_that_the_joint_tes
     rewards = {}
     for joint, group in ((0.03, None), (0.03, 0.005), (None, 0.005)):
         config = preset_config("fast", "fetch-push", support_radius=joint, group_support_radius=group, horizon=200,
-                               target_name="grid", temperature=0.5)
+                               target_name="grid", temperature=0.5, off_support_reward=-5.0)
         agent = FMaxAgent(config, target)
         with torch.no_grad():  # a discriminator that calls everything very target-like: rkl's r = l at the clamp
             agent.disc.head.bias.fill_(50.0)
@@ -198,7 +198,7 @@ def test_group_support_radii_per_group_test_only_the_groups_they_name():
     for name, radii in (("object", {"object": 0.005}), ("gripper", {"gripper": 0.005}),
                         ("both", {"object": 0.005, "gripper": 0.1})):
         config = preset_config("fast", "fetch-push", support_radius=None, group_support_radius=radii, horizon=200,
-                               target_name="grid", temperature=0.5)
+                               target_name="grid", temperature=0.5, off_support_reward=-5.0)
         agent = FMaxAgent(config, target)
         with torch.no_grad():
             agent.disc.head.bias.fill_(50.0)
@@ -222,7 +222,8 @@ def test_off_support_slope_makes_the_penalty_grow_with_the_distance_past_the_sup
     states = torch.tensor([[1.3, 0.7, 1.35, 0.7], [1.51, 0.7, 1.36, 0.7], [1.53, 0.7, 1.36, 0.7],
                            [1.53, 0.7, 1.35, 0.95]])  # the last: the gripper also 5 cm past its samples
     config = preset_config("fast", "fetch-push", support_radius=None, group_support_radius=0.005,
-                           off_support_slope=100.0, horizon=200, target_name="grid", temperature=0.5)
+                           off_support_slope=100.0, off_support_reward=-5.0, horizon=200, target_name="grid",
+                           temperature=0.5)
     agent = FMaxAgent(config, target)
     with torch.no_grad():
         agent.disc.head.bias.fill_(50.0)

@@ -270,9 +270,13 @@ FAST_SCHEDULES: dict[str, dict] = {
     # Temperature 0.5: at 2.0 the 2-D policy's entropy stayed within 0.3 nats of a uniform one's (1.39) and its
     # random pushes carried the block out; 0.5 gave 92% in the box (0.25: 90%; README "Object manipulation").
     # Neither discount 0.99 (92%, half the cells) nor 100-200 SAC updates per 1000 env steps (86-90%) kept it in more.
+    # The group test (block and gripper each within 1 cm of their own samples: the discriminator's logit does not
+    # fall at the box's edge), -10 off the support and temperature 0.25 together: 98.1%, 95.7% and 76.3% of block
+    # states in the box at seeds 0-2 (200 episodes; the earlier preset 81.5% at seed 0; README "Object manipulation").
     "fetch-push": dict(hidden=(256, 256), buffer_size=50_000, num_envs=10,
                        steps_per_iter=1000, warmup_steps=5000, sac_updates_per_iter=50, eval_every_steps=10_000,
-                       reward_scale=1.0, eval_episodes=10, support_radius=0.03, temperature=0.5),
+                       reward_scale=1.0, eval_episodes=10, support_radius=0.03, group_support_radius=0.01,
+                       off_support_reward=-10.0, temperature=0.25),
 }
 PRESETS = ("fast", "paper")
 # Precision/recall radius: a property of the env's feature scale, the same under every preset.

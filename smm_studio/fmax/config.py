@@ -271,8 +271,8 @@ FAST_SCHEDULES: dict[str, dict] = {
     # random pushes carried the block out; 0.5 gave 92% in the box (0.25: 90%; README "Object manipulation").
     # Neither discount 0.99 (92%, half the cells) nor 100-200 SAC updates per 1000 env steps (86-90%) kept it in more.
     # The group test (block and gripper each within 1 cm of their own samples: the discriminator's logit does not
-    # fall at the box's edge), -10 off the support and temperature 0.25 together: 98.1%, 95.7% and 76.3% of block
-    # states in the box at seeds 0-2 (200 episodes; the earlier preset 81.5% at seed 0; README "Object manipulation").
+    # fall at the box's edge), -10 off the support and temperature 0.25 together: 98.1% (93.2% 19k env steps later),
+    # 95.7% and 76.3% of block states in the box at seeds 0-2 (200 episodes; the earlier preset 81.5% at seed 0).
     "fetch-push": dict(hidden=(256, 256), buffer_size=50_000, num_envs=10,
                        steps_per_iter=1000, warmup_steps=5000, sac_updates_per_iter=50, eval_every_steps=10_000,
                        reward_scale=1.0, eval_episodes=10, support_radius=0.03, group_support_radius=0.01,

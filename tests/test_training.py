@@ -155,16 +155,21 @@ def test_forward_kl_preset_rewards_off_support_states_with_the_support_term():
                                                       -5.0 * config.reward_scale]), rtol=1e-5, atol=1e-5)
 
 
+def fetch_grid_target() -> Target:
+    """Fetch blocks on a 5 mm grid over x 1.1-1.5, y 0.5-0.9, each with the gripper 5 cm beside it in x."""
+    box = np.stack(np.meshgrid(np.linspace(1.1, 1.5, 81), np.linspace(0.5, 0.9, 81)), -1).reshape(-1, 2)
+    return Target(samples=np.concatenate([box, box + [0.05, 0.0]], axis=1),
+                  feature_names=("object_x", "object_y", "gripper_x", "gripper_y"), env="fetch-push", horizon=200,
+                  name="grid")
+
+
 def test_group_support_test_catches_a_block_just_past_the_box_that_the_joint_test_passes():
     """Fetch's groups (object, gripper) are each tested against the target's samples of that group alone: a block
     1 cm past the box's edge with the gripper beside it is within 3 cm of a joint sample but 1 cm from every block
     sample, so a group radius of 5 mm puts it off the support; the joint test still catches a gripper off its ring."""
     from smm_studio.fmax.trainer import FMaxAgent
 
-    box = np.stack(np.meshgrid(np.linspace(1.1, 1.5, 81), np.linspace(0.5, 0.9, 81)), -1).reshape(-1, 2)  # 5 mm apart
-    target = Target(samples=np.concatenate([box, box + [0.05, 0.0]], axis=1),
-                    feature_names=("object_x", "object_y", "gripper_x", "gripper_y"), env="fetch-push", horizon=200,
-                    name="grid")
+    target = fetch_grid_target()
     states = torch.tensor([[1.3, 0.7, 1.35, 0.7],  # block in the box, gripper on its side: on the support
                            [1.51, 0.7, 1.56, 0.7],  # block 1 cm past the box's edge
                            [1.3, 0.7, 1.3, 0.7]])  # block in the box, gripper on top of it: off the joint support
@@ -187,10 +192,7 @@ def test_group_support_radii_per_group_test_only_the_groups_they_name():
     from smm_studio.fmax.trainer import FMaxAgent
     from smm_studio.runs.launch import training_config
 
-    box = np.stack(np.meshgrid(np.linspace(1.1, 1.5, 81), np.linspace(0.5, 0.9, 81)), -1).reshape(-1, 2)
-    target = Target(samples=np.concatenate([box, box + [0.05, 0.0]], axis=1),
-                    feature_names=("object_x", "object_y", "gripper_x", "gripper_y"), env="fetch-push", horizon=200,
-                    name="grid")
+    target = fetch_grid_target()
     states = torch.tensor([[1.3, 0.7, 1.35, 0.7],  # both on their own samples
                            [1.51, 0.7, 1.36, 0.7],  # block 1 cm past the box, gripper on its samples
                            [1.3, 0.7, 1.35, 0.95]])  # block in the box, gripper 5 cm past its samples
@@ -215,10 +217,7 @@ def test_off_support_slope_makes_the_penalty_grow_with_the_distance_past_the_sup
     summed over the tests: blocks 1 and 3 cm past a grid's edge, tested at 5 mm, pay 0.5 and 2.5 more at 100/m."""
     from smm_studio.fmax.trainer import FMaxAgent
 
-    box = np.stack(np.meshgrid(np.linspace(1.1, 1.5, 81), np.linspace(0.5, 0.9, 81)), -1).reshape(-1, 2)
-    target = Target(samples=np.concatenate([box, box + [0.05, 0.0]], axis=1),
-                    feature_names=("object_x", "object_y", "gripper_x", "gripper_y"), env="fetch-push", horizon=200,
-                    name="grid")
+    target = fetch_grid_target()
     states = torch.tensor([[1.3, 0.7, 1.35, 0.7], [1.51, 0.7, 1.36, 0.7], [1.53, 0.7, 1.36, 0.7],
                            [1.53, 0.7, 1.35, 0.95]])  # the last: the gripper also 5 cm past its samples
     config = preset_config("fast", "fetch-push", support_radius=None, group_support_radius=0.005,

@@ -206,6 +206,8 @@ CLI_CASES = [
          "group-support-radius must be a number or a mapping {name: number}"),
     case("--set group_support_radius={}", ["train", "--set", "group_support_radius={}"],
          "group-support-radius names no group"),
+    case("--set policy_average_steps=0", ["train", "--set", "policy_average_steps=0"],
+         "policy-average-steps must be >= 1, got 0"),
     case("--set off_support_slope=-1", ["train", "--set", "off_support_slope=-1"],
          "off-support-slope must be >= 0, got -1"),
     case("--set group_support_radius={block: ...}", ["train", "--env", "fetch-push", "--set",

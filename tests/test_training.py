@@ -8,7 +8,7 @@ import torch
 
 from smm_studio.common import UserError
 from smm_studio.fmax.config import TrainConfig, preset_config
-from smm_studio.fmax.trainer import (BEST_KEYS, BudgetSpentError, Trainer, load_agent, match_score,
+from smm_studio.fmax.trainer import (BEST_KEYS, BudgetSpentError, FMaxAgent, Trainer, load_agent, match_score,
                                      rollout_features)
 from smm_studio.runs import RunStore
 from smm_studio.runs.checkpoint import load_best_policy, save_best_policy
@@ -108,6 +108,62 @@ def test_the_best_matching_evaluation_keeps_its_policy(tmp_path):
                                            "precision": best["precision"], "recall": best["recall"]})
     trainer = Trainer(run, resume=True, config=TrainConfig.from_json(run.config() | {"env_steps": 19_200}))
     assert trainer.best == {k: best[k] for k in BEST_KEYS}
+
+
+def test_policy_average_weighs_env_steps_exponentially_after_a_uniform_start():
+    config = preset_config("fast", "point-mass", horizon=40, target_name="blob", policy_average_steps=1000)
+    agent = FMaxAgent(config, blob_target())
+    policy, average = agent.sac.policy, agent.policy
+    assert average is not policy
+
+    def set_policy(value):
+        with torch.no_grad():
+            for p in policy.parameters():
+                p.fill_(value)
+
+    set_policy(1.0)
+    agent.update_policy_average(10)  # the first step copies: the random initial policy weighs nothing
+    assert all(torch.equal(p, torch.ones_like(p)) for p in average.parameters())
+    set_policy(3.0)
+    agent.update_policy_average(10)  # e^(-10/1000) would weigh the new policy 1%; the uniform start weighs it 1/2
+    assert all(torch.allclose(p, torch.full_like(p, 2.0)) for p in average.parameters())
+    set_policy(6.0)
+    agent.update_policy_average(int(1000 * np.log(4)))  # weight 1 - 1/4 = 0.75 > 1/3
+    assert all(torch.allclose(p, torch.full_like(p, 2.0 + 0.75 * 4.0), atol=1e-3) for p in average.parameters())
+    # Without averaging the run's policy is the learning one.
+    plain = FMaxAgent(preset_config("fast", "point-mass", horizon=40, target_name="blob"), blob_target())
+    assert plain.policy is plain.sac.policy
+
+
+def test_an_averaged_policy_is_what_evaluations_use_and_checkpoints_keep(tmp_path):
+    config = preset_config("fast", "point-mass", horizon=40, target_name="blob", env_steps=4800,
+                           policy_average_steps=2000, **FAST | {"eval_every_steps": 10**6})
+    run = create_run(RunStore(tmp_path), config.to_json(), blob_target())  # one evaluation: at the end
+    trainer = Trainer(run)
+    trainer.train()
+    agent = trainer.agent
+    assert agent.policy_average_count == len(range(960, 4800 + 1, 480))  # a phase at warm-up's end (960), 1440, ...
+    learning, average = agent.sac.policy.state_dict(), agent.policy.state_dict()
+    assert any(not torch.equal(learning[k], average[k]) for k in learning)
+    obs = np.zeros((3, agent.spec.obs_dim), np.float32)
+    np.testing.assert_array_equal(agent.act(obs, deterministic=True),
+                                  agent.policy_average.act(agent.scale_obs(obs), True).numpy())
+    reloaded = load_agent(run.path)
+    for name, value in reloaded.policy.state_dict().items():
+        assert torch.equal(value, average[name]), name
+    assert reloaded.policy_average_count == agent.policy_average_count
+    # The best policy (of the one evaluation) is the averaged one, and loads as the run's policy.
+    best = load_best_policy(run.checkpoints_dir)
+    assert best["env_steps"] == agent.counters["env_steps"]
+    assert all(torch.equal(best["policy"][k], average[k]) for k in average)
+    best_agent = load_agent(run.path, "best")
+    assert all(torch.equal(best_agent.policy.state_dict()[k], average[k]) for k in average)
+    # A run checkpointed before it averaged resumes with the average started from its policy.
+    state = agent.state_dict()
+    del state["policy_average"], state["policy_average_count"]
+    fresh = FMaxAgent(config, blob_target())
+    fresh.load_state_dict(state)
+    assert all(torch.equal(fresh.policy.state_dict()[k], learning[k]) for k in learning)
 
 
 def test_rewards_are_recomputed_from_the_current_discriminator(tmp_path):

@@ -98,6 +98,12 @@ class TrainConfig:
     temperature: float = 2.0
     """Fixed SAC temperature (with reward_scale, as the paper); the initial value when auto_temperature."""
     target_entropy_per_dim: float = -1.0
+    policy_average_steps: int | None = None
+    """The run's policy (evaluations, `eval`, `render`, `predict`, the best policy) is a moving average of the
+    learning policy's weights over about this many env steps (an exponential one, uniform over the steps so far
+    while they are fewer); None: the learning policy itself. Collection always uses the learning policy. The
+    adversarial game does not settle, so the learning policy's match swings between evaluations and a budget's
+    last policy is a random point of that swing; the average is not (README "Object manipulation")."""
     # bookkeeping
     eval_every_steps: int = 9600
     eval_episodes: int = 32
@@ -185,6 +191,8 @@ class TrainConfig:
                     raise UserError(f"group-support-radius of group {group!r} must be > 0, got {radius}")
         elif self.group_support_radius is not None and not self.group_support_radius > 0:
             raise UserError(f"group-support-radius must be > 0, got {self.group_support_radius}")
+        if self.policy_average_steps is not None and self.policy_average_steps < 1:
+            raise UserError(f"policy-average-steps must be >= 1, got {self.policy_average_steps}")
         if self.off_support_slope < 0:
             raise UserError(f"off-support-slope must be >= 0, got {self.off_support_slope}")
         if self.grad_pen_weight < 0:

@@ -8,7 +8,9 @@ writes status, metrics, marginal snapshots and checkpoints there.
 from __future__ import annotations
 
 import contextlib
+import copy
 import gc
+import math
 import os
 import signal
 import sys
@@ -55,13 +57,38 @@ class FMaxAgent:
         self.support_trees = None  # [(columns, KD-tree of the target's samples there, radius)], built on first use
         self.buffer = ReplayBuffer(config.buffer_size, spec.obs_dim, spec.act_dim, spec.feature_dim)
         self.counters = {"env_steps": 0, "sac_updates": 0, "disc_updates": 0, "wall_s": 0.0, "evals": 0}
+        # The run's policy: the learning one, or a moving average of it (config.policy_average_steps).
+        self.policy_average = None
+        if config.policy_average_steps is not None:
+            self.policy_average = copy.deepcopy(self.sac.policy).requires_grad_(False)
+        self.policy_average_count = 0  # averaging steps so far
+
+    @property
+    def policy(self):
+        """The run's policy: what evaluations, `eval`, `render` and `predict` act with (not collection)."""
+        return self.sac.policy if self.policy_average is None else self.policy_average
 
     def scale_obs(self, obs: np.ndarray) -> torch.Tensor:
         return torch.from_numpy(obs) / self.obs_scale
 
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
-        """Batched actions [n, act_dim] for raw env observations [n, obs_dim]."""
-        return self.sac.policy.act(self.scale_obs(obs), deterministic).numpy()
+        """The run's policy's batched actions [n, act_dim] for raw env observations [n, obs_dim]."""
+        return self.policy.act(self.scale_obs(obs), deterministic).numpy()
+
+    def explore(self, obs: np.ndarray) -> np.ndarray:
+        """The learning policy's stochastic actions, for collection."""
+        return self.sac.policy.act(self.scale_obs(obs)).numpy()
+
+    @torch.no_grad()
+    def update_policy_average(self, env_steps: int) -> None:
+        """Move the averaged policy towards the learning one after `env_steps` more env steps of training:
+        weight 1 - e^(-env_steps / policy_average_steps), or 1/n at the n-th step while that is more (a uniform
+        average of the steps so far, so the random initial policy weighs nothing after the first)."""
+        if self.policy_average is None:
+            return
+        self.policy_average_count += 1
+        weight = max(-math.expm1(-env_steps / self.config.policy_average_steps), 1.0 / self.policy_average_count)
+        torch._foreach_lerp_(list(self.policy_average.parameters()), list(self.sac.policy.parameters()), weight)
 
     def rewards(self, next_features: torch.Tensor) -> torch.Tensor:
         """SAC's rewards for transitions into `next_features`: the divergence's reward of the discriminator logit."""
@@ -108,6 +135,9 @@ class FMaxAgent:
             "counters": dict(self.counters),
             "torch_rng": torch.get_rng_state(),
         }
+        if self.policy_average is not None:
+            state["policy_average"] = self.policy_average.state_dict()
+            state["policy_average_count"] = self.policy_average_count
         return state
 
     def load_state_dict(self, state: dict) -> None:
@@ -119,6 +149,12 @@ class FMaxAgent:
         self.buffer.load_state_dict(state["buffer"])
         self.counters = dict(state["counters"])
         torch.set_rng_state(state["torch_rng"])
+        if self.policy_average is not None and "policy_average" in state:
+            self.policy_average.load_state_dict(state["policy_average"])
+            self.policy_average_count = state["policy_average_count"]
+        elif self.policy_average is not None:  # a checkpoint from before averaging: start it from the policy
+            self.policy_average.load_state_dict(self.sac.policy.state_dict())
+            self.policy_average_count = 1
 
 
 BEST_KEYS = ("env_steps", "precision", "recall", "kl_target_policy", "kl_policy_target")
@@ -144,7 +180,7 @@ def load_agent(run_dir: str | Path, policy: str = "latest") -> FMaxAgent:
         best = load_best_policy(run.checkpoints_dir)
         if best is None:
             raise UserError(f"run {str(run.path)!r} has no evaluated policy yet")
-        agent.sac.policy.load_state_dict(best["policy"])
+        agent.policy.load_state_dict(best["policy"])
         agent.counters["env_steps"] = best["env_steps"]
         return agent
     found = load_latest_checkpoint(run.checkpoints_dir)
@@ -288,7 +324,7 @@ class Trainer:
             if random:
                 action = self.rng.uniform(-1, 1, (env.num_envs, agent.spec.act_dim)).astype(np.float32)
             else:
-                action = agent.act(obs)
+                action = agent.explore(obs)
             next_obs, truncated = env.step(action)
             agent.buffer.add(obs=agent.scale_obs(obs), action=torch.from_numpy(action),
                              next_obs=agent.scale_obs(next_obs),
@@ -314,6 +350,7 @@ class Trainer:
         batch = agent.buffer.sample(cfg.sac_updates_per_iter * cfg.sac_batch)
         rewards = agent.rewards(batch["next_features"])
         stats |= self.sac_updates(batch, rewards)
+        agent.update_policy_average(cfg.steps_per_iter)
         stats["mean_reward"] = rewards.mean()
         return stats
 
@@ -345,7 +382,7 @@ class Trainer:
         self._write_tensorboard(row)
         if self.best is None or match_score(row) > match_score(self.best):
             self.best = {k: row[k] for k in BEST_KEYS}
-            save_best_policy(self.run.checkpoints_dir, {"policy": agent.sac.policy.state_dict(), **self.best})
+            save_best_policy(self.run.checkpoints_dir, {"policy": agent.policy.state_dict(), **self.best})
         self.run.save_marginal(c["env_steps"], features, rollouts,
                                keep_snapshot=c["evals"] % cfg.snapshot_every_evals == 0)
         return row

@@ -166,6 +166,19 @@ def test_an_averaged_policy_is_what_evaluations_use_and_checkpoints_keep(tmp_pat
     assert all(torch.equal(fresh.policy.state_dict()[k], learning[k]) for k in learning)
 
 
+def test_averaging_leaves_the_learning_policy_as_it_trains_without(tmp_path):
+    """Collection uses the learning policy and evaluations draw as much noise from either, so one seed trains the
+    same learning policy with or without an average (README Presets)."""
+    learning = []
+    for average in (None, 1000):
+        config = preset_config("fast", "point-mass", horizon=40, target_name="blob", env_steps=2400,
+                               policy_average_steps=average, **FAST | {"eval_every_steps": 960})
+        trainer = Trainer(create_run(RunStore(tmp_path), config.to_json(), blob_target()))
+        trainer.train()
+        learning.append(trainer.agent.sac.policy.state_dict())
+    assert all(torch.equal(learning[0][k], learning[1][k]) for k in learning[0])
+
+
 def test_rewards_are_recomputed_from_the_current_discriminator(tmp_path):
     config = preset_config("fast", "point-mass", horizon=40, target_name="blob", env_steps=960, **FAST)
     run = create_run(RunStore(tmp_path), config.to_json(), blob_target())

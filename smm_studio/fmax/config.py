@@ -283,7 +283,7 @@ FAST_SCHEDULES: dict[str, dict] = {
     # 95.7% and 76.3% of block states in the box at seeds 0-2 (200 episodes; the earlier preset 81.5% at seed 0).
     # The learning policy still swings (70-95% between checkpoints 50k env steps apart); its weights averaged over
     # ~50k env steps kept 95-97% at all three of 500k, 550k and 600k, seeds 0 and 2 (100 episodes each), and
-    # 89-93% in the 30-minute preset runs at seeds 0 and 1 (520-535k env steps; the learning policy 86-92%).
+    # 89-93% / 96-96.5% in the 30-minute preset runs at seeds 0 and 1 / 2 (520-569k env steps; learning: 84-92%).
     "fetch-push": dict(hidden=(256, 256), buffer_size=50_000, num_envs=10,
                        steps_per_iter=1000, warmup_steps=5000, sac_updates_per_iter=50, eval_every_steps=10_000,
                        reward_scale=1.0, eval_episodes=10, support_radius=0.03, group_support_radius=0.01,

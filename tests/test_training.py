@@ -211,8 +211,6 @@ def test_configs_from_before_a_field_keep_their_behaviour():
 def test_forward_kl_preset_rewards_off_support_states_with_the_support_term():
     """fkl's preset: the logit capped at 2 (u <= e^2) on the target's support (within the match radius of a target
     sample), off_support_reward elsewhere, whatever the discriminator extrapolates there."""
-    from smm_studio.fmax.trainer import FMaxAgent
-
     config = preset_config("fast", "point-mass", divergence="fkl", horizon=40, target_name="blob")
     assert (config.reward_logit_max, config.support_radius) == (2.0, config.metric_radius)
     agent = FMaxAgent(config, blob_target())
@@ -236,8 +234,6 @@ def test_group_support_test_catches_a_block_just_past_the_box_that_the_joint_tes
     """Fetch's groups (object, gripper) are each tested against the target's samples of that group alone: a block
     1 cm past the box's edge with the gripper beside it is within 3 cm of a joint sample but 1 cm from every block
     sample, so a group radius of 5 mm puts it off the support; the joint test still catches a gripper off its ring."""
-    from smm_studio.fmax.trainer import FMaxAgent
-
     target = fetch_grid_target()
     states = torch.tensor([[1.3, 0.7, 1.35, 0.7],  # block in the box, gripper on its side: on the support
                            [1.51, 0.7, 1.56, 0.7],  # block 1 cm past the box's edge
@@ -258,7 +254,6 @@ def test_group_support_test_catches_a_block_just_past_the_box_that_the_joint_tes
 def test_group_support_radii_per_group_test_only_the_groups_they_name():
     """A mapping {group: radius} tests each named group at its own radius and leaves the others untested; a name
     the env has no group of is refused before a run is made."""
-    from smm_studio.fmax.trainer import FMaxAgent
     from smm_studio.runs.launch import training_config
 
     target = fetch_grid_target()
@@ -284,8 +279,6 @@ def test_group_support_radii_per_group_test_only_the_groups_they_name():
 def test_off_support_slope_makes_the_penalty_grow_with_the_distance_past_the_support():
     """With off_support_slope the reward off the support falls by the slope per unit of distance past the radius,
     summed over the tests: blocks 1 and 3 cm past a grid's edge, tested at 5 mm, pay 0.5 and 2.5 more at 100/m."""
-    from smm_studio.fmax.trainer import FMaxAgent
-
     target = fetch_grid_target()
     states = torch.tensor([[1.3, 0.7, 1.35, 0.7], [1.51, 0.7, 1.36, 0.7], [1.53, 0.7, 1.36, 0.7],
                            [1.53, 0.7, 1.35, 0.95]])  # the last: the gripper also 5 cm past its samples
@@ -304,8 +297,6 @@ def test_off_support_slope_makes_the_penalty_grow_with_the_distance_past_the_sup
 def test_chi2_and_neyman_presets_bound_their_exponential_rewards():
     """chi2 (e^{2l} - 1) gets forward KL's treatment, capped at l = 1 and the support term; neyman (2 - 2e^{-l})
     sees the logit floored at -1, so a discriminator at its clamp costs 2 - 2e a step, not 2 - 2e^10."""
-    from smm_studio.fmax.trainer import FMaxAgent
-
     states = torch.tensor([[6.0, 0.0], [30.0, 30.0]])  # on the blob, far off it
     chi2 = preset_config("fast", "point-mass", divergence="chi2", horizon=40, target_name="blob")
     agent = FMaxAgent(chi2, blob_target())

@@ -149,12 +149,9 @@ class FMaxAgent:
         self.buffer.load_state_dict(state["buffer"])
         self.counters = dict(state["counters"])
         torch.set_rng_state(state["torch_rng"])
-        if self.policy_average is not None and "policy_average" in state:
-            self.policy_average.load_state_dict(state["policy_average"])
-            self.policy_average_count = state["policy_average_count"]
-        elif self.policy_average is not None:  # a checkpoint from before averaging: start it from the policy
-            self.policy_average.load_state_dict(self.sac.policy.state_dict())
-            self.policy_average_count = 1
+        if self.policy_average is not None:  # a checkpoint from before averaging starts it from the policy
+            self.policy_average.load_state_dict(state.get("policy_average", self.sac.policy.state_dict()))
+            self.policy_average_count = state.get("policy_average_count", 1)
 
 
 BEST_KEYS = ("env_steps", "precision", "recall", "kl_target_policy", "kl_policy_target")

@@ -285,7 +285,8 @@ FAST_SCHEDULES: dict[str, dict] = {
     # ~50k env steps kept 95-97% at all three of 500k, 550k and 600k, seeds 0 and 2 (100 episodes each), and
     # 89-93% / 96-96.5% in the 30-minute preset runs at seeds 0 and 1 / 2 (520-569k env steps; learning: 84-92%).
     # Discount 0.95: a lost block's -10 a step counts ~20 steps ahead instead of ~10. 30 minutes, 200 episodes:
-    # 95-97% in the box and 76-86% of cells at seeds 0-2 (0.9: 89-96.5%; 0.97: 96-98%, but 47-71% of cells).
+    # 95-99.8% in the box, 68-86% of cells at seeds 0-3; a seed-0 run that went on to 727k: 92.4% (0.9: 89-96.5%;
+    # 0.97: 96-98%, but 47-71% of cells).
     "fetch-push": dict(hidden=(256, 256), buffer_size=50_000, num_envs=10,
                        steps_per_iter=1000, warmup_steps=5000, sac_updates_per_iter=50, eval_every_steps=10_000,
                        reward_scale=1.0, eval_episodes=10, support_radius=0.03, group_support_radius=0.01,

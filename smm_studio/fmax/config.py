@@ -273,20 +273,12 @@ FAST_SCHEDULES: dict[str, dict] = {
     "pusher-push": dict(hidden=(128, 128, 128), buffer_size=50_000, num_envs=10,
                         steps_per_iter=1000, warmup_steps=5000, sac_updates_per_iter=50, eval_every_steps=10_000,
                         reward_scale=1.0, gamma=0.99, temperature=0.25, reward_logit_min=-2.0),
-    # The support term (off_support_reward 3 cm from every target sample; rkl's log-ratio is -inf there) keeps the
-    # block in the box: 30 min, 50 episodes: 87% of block states in the box (71% without), 94% of cells (89%).
-    # Temperature 0.5: at 2.0 the 2-D policy's entropy stayed within 0.3 nats of a uniform one's (1.39) and its
-    # random pushes carried the block out; 0.5 gave 92% in the box (0.25: 90%; README "Object manipulation").
-    # Neither discount 0.99 (92%, half the cells) nor 100-200 SAC updates per 1000 env steps (86-90%) kept it in more.
-    # The group test (block and gripper each within 1 cm of their own samples: the discriminator's logit does not
-    # fall at the box's edge), -10 off the support and temperature 0.25 together: 98.1% (93.2% 19k env steps later),
-    # 95.7% and 76.3% of block states in the box at seeds 0-2 (200 episodes; the earlier preset 81.5% at seed 0).
-    # The learning policy still swings (70-95% between checkpoints 50k env steps apart); its weights averaged over
-    # ~50k env steps kept 95-97% at all three of 500k, 550k and 600k, seeds 0 and 2 (100 episodes each), and
-    # 89-93% / 96-96.5% in the 30-minute preset runs at seeds 0 and 1 / 2 (520-569k env steps; learning: 84-92%).
-    # Discount 0.95: a lost block's -10 a step counts ~20 steps ahead instead of ~10. 30 minutes, 200 episodes:
-    # 95-99.8% in the box, 68-86% of cells at seeds 0-3; a seed-0 run that went on to 727k: 92.4% (0.9: 89-96.5%;
-    # 0.97: 96-98%, but 47-71% of cells).
+    # Why each setting (figures: README "Object manipulation"). The support term: rkl's log-ratio is -inf off the
+    # target, and the discriminator's logit barely falls at the box's edge, so a state 3 cm from every target sample
+    # (the group test: the block or the gripper 1 cm from its own samples) gets -10. Temperature 0.25: at 2.0 the 2-D
+    # policy stayed near uniform and its random pushes carried the block out. The weights' average over ~50k env
+    # steps: the learning policy swings by up to 25 points between evaluations. Discount 0.95: a lost block's cost
+    # counts ~20 steps ahead instead of ~10 (0.9 kept 89-96.5% in the box, 0.95 92-99.8%; 0.97 visited too few cells).
     "fetch-push": dict(hidden=(256, 256), buffer_size=50_000, num_envs=10,
                        steps_per_iter=1000, warmup_steps=5000, sac_updates_per_iter=50, eval_every_steps=10_000,
                        reward_scale=1.0, eval_episodes=10, support_radius=0.03, group_support_radius=0.01,

@@ -276,6 +276,24 @@ def test_group_support_radii_per_group_test_only_the_groups_they_name():
         training_config("fetch-box", env="fetch-push", overrides={"group_support_radius": {"block": 0.005}})
 
 
+def test_a_support_test_finer_than_the_targets_spacing_is_refused():
+    """A support radius below the target's sample spacing would put the target's own samples off its support: a
+    5 mm grid's blocks tested at 4 mm all have no other sample within it, at 6 mm they all do; the 10k-sample Fetch
+    box rejects 16.5% of its blocks at 3 mm, the 40k-sample one 0.1%."""
+    from smm_studio.runs.launch import training_config
+
+    grid = fetch_grid_target()
+    training_config(grid, overrides={"group_support_radius": {"object": 0.006}, "support_radius": None})
+    with pytest.raises(UserError, match=r"support test of object_x, object_y at radius 0.004 puts 100.0% of the "
+                                        r"target's own samples off the support \(at most 1% allowed\): its 6561 "
+                                        r"samples are too sparse there; give the target more samples"):
+        training_config(grid, overrides={"group_support_radius": {"object": 0.004}})
+    fine = {"group_support_radius": {"object": 0.003}}
+    with pytest.raises(UserError, match=r"puts 16.5% of the target's own samples off the support"):
+        training_config(make_scripted("fetch-box", n=10_000), overrides=fine)
+    training_config(make_scripted("fetch-box", n=40_000), overrides=fine)
+
+
 def test_off_support_slope_makes_the_penalty_grow_with_the_distance_past_the_support():
     """With off_support_slope the reward off the support falls by the slope per unit of distance past the radius,
     summed over the tests: blocks 1 and 3 cm past a grid's edge, tested at 5 mm, pay 0.5 and 2.5 more at 100/m."""

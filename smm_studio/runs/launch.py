@@ -48,7 +48,7 @@ def training_config(target: Target | str | None = None, *, env: str | None = Non
     if config.minutes is None and config.env_steps is None:
         config.minutes = DEFAULT_MINUTES
     config.validate()
-    config.support_tests(target.feature_names)  # group names the target has
+    config.check_support_covers(target.samples, target.feature_names)  # also: the group names the target has
     get_divergence(config.divergence)  # whether it came from `divergence` or `overrides`
     return config, target
 

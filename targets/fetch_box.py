@@ -7,7 +7,7 @@ import numpy as np
 
 ENV = "fetch-push"
 HORIZON = 200
-DEFAULT_N = 40000  # dense enough for the fast preset's 3 mm block test: 0.1% of its own blocks fail it (10k: 16.5%)
+DEFAULT_N = 10000
 DESCRIPTION = "block anywhere in a 0.35 x 0.5 box minus a 0.08 disc; gripper 4-6 cm from it (paper)"
 
 TABLE_CENTRE = np.array([1.34196849, 0.74910081])

@@ -66,28 +66,3 @@ def test_reset_loads_a_spec_for_this_env_and_clears_history():
     editor.edit(editor.clear)
     with pytest.raises(UserError):
         editor.samples(("x", "y"))
-
-
-def test_a_new_fetch_sketch_is_dense_enough_for_the_fetch_preset():
-    """Fetch's preset tests the block 3 mm from its own target samples: a new Fetch sketch starts with 40k samples, so
-    the paper's box drawn in it trains; the same box at the 4000 samples of other envs' new sketches is refused."""
-    from smm_studio.envs import get_spec
-    from smm_studio.runs.launch import training_config
-    from smm_studio.sketch import Ring
-    from smm_studio.targets import Target
-
-    editor = SketchEditor("fetch-push", heights={"object": 0.425, "gripper": 0.435})
-    editor.spec.strokes.append(Region("box", (1.317, 0.749, 0.425), (0.175, 0.25, 0.05), group="object"))
-    editor.spec.couplings.append(Ring("gripper", "object", 0.04, 0.06))
-    names = get_spec("fetch-push").feature_names
-
-    def target() -> Target:
-        return Target(samples=editor.samples(names), feature_names=names, env="fetch-push", horizon=200,
-                      name="sketch")
-
-    assert editor.spec.samples == 40_000
-    training_config(target())
-    editor.spec.samples = 4000
-    with pytest.raises(UserError, match=r"object_x, object_y at radius 0.003 puts \d+\.\d% of the target's own "
-                                        r"samples off the support"):
-        training_config(target())

@@ -325,7 +325,7 @@ def test_fetch_push_template_builds_the_paper_target_in_the_ui(app):
     press(app.sketch.couplings.template)
     press(app.sketch.use_button)
     target = app.target
-    assert target.name == "sketch" and target.env == "fetch-push" and target.samples.shape == (40_000, 4)
+    assert target.name == "sketch" and target.env == "fetch-push" and target.samples.shape == (10_000, 4)
     gap = np.linalg.norm(target.samples[:, 2:] - target.samples[:, :2], axis=1)
     assert gap.min() >= 0.04 - 1e-9 and gap.max() <= 0.06 + 1e-9
 

@@ -109,15 +109,6 @@ class Episode:
 
 Coupling = Union[Ring, Episode]
 
-NEW_SKETCH_SAMPLES = {"fetch-push": 40_000}
-"""A new sketch's sample count where it differs from 4000: Fetch's preset tests the block 3 mm from its own target
-samples, which takes a box drawn with as many samples as the paper's (TrainConfig.check_support_covers)."""
-
-
-def new_sketch(env: str, heights: dict[str, float]) -> "SketchSpec":
-    """An empty sketch for `env`."""
-    return SketchSpec(env, samples=NEW_SKETCH_SAMPLES.get(env, 4000), heights=dict(heights))
-
 
 @dataclass
 class SketchSpec:

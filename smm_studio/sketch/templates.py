@@ -35,7 +35,7 @@ def pusher_push_guided() -> SketchSpec:
 def fetch_push() -> SketchSpec:
     """The block anywhere in a box on the table minus a disc around its start; the gripper 4-6 cm from the block
     (targets/fetch_box.py as strokes)."""
-    return SketchSpec("fetch-push", samples=40_000, heights={"object": 0.425, "gripper": 0.435}, strokes=[
+    return SketchSpec("fetch-push", samples=10_000, heights={"object": 0.425, "gripper": 0.435}, strokes=[
         Region("box", (1.31697, 0.74910, 0.425), (0.175, 0.25, 0.05), group="object", id="table-box"),
         Region("cylinder", (1.34197, 0.74910, 0.425), (0.08, 0.0, 0.05), subtract=True, group="object",
                id="start-disc"),

@@ -11,7 +11,7 @@ from typing import Callable
 import numpy as np
 
 from smm_studio.sketch import Blob, Curve, Region, SketchSpec, sketch_to_samples
-from smm_studio.sketch.spec import Stroke, new_sketch, stroke_label
+from smm_studio.sketch.spec import Stroke, stroke_label
 
 NO_STROKE = "(none)"
 PREVIEW_SEED = 0  # a fixed seed: the preview changes only when the drawing does
@@ -37,7 +37,7 @@ class SketchEditor:
 
     def __init__(self, env: str = "point-mass", heights: dict[str, float] | None = None):
         self.heights: dict[str, float] = dict(heights or {})
-        self.spec = new_sketch(env, self.heights)
+        self.spec = SketchSpec(env, heights=dict(self.heights))
         self.undo_stack: list[str] = []
         self.redo_stack: list[str] = []
         self.selected: int | None = None  # stroke index
@@ -50,7 +50,7 @@ class SketchEditor:
         self.heights = dict(heights)
         self.undo_stack.clear()
         self.redo_stack.clear()
-        self.spec = new_sketch(env, heights)
+        self.spec = SketchSpec(env, heights=dict(heights))
         self.load(spec or self.spec)
 
     def load(self, spec: SketchSpec) -> None:

@@ -283,7 +283,7 @@ def test_a_support_test_finer_than_the_targets_spacing_is_refused():
     from smm_studio.runs.launch import training_config
 
     grid = fetch_grid_target()
-    training_config(grid, overrides={"group_support_radius": {"object": 0.006}, "support_radius": None})
+    training_config(grid, overrides={"group_support_radius": {"object": 0.006}})
     with pytest.raises(UserError, match=r"support test of object_x, object_y at radius 0.004 puts 100.0% of the "
                                         r"target's own samples off the support \(at most 1% allowed\): its 6561 "
                                         r"samples are too sparse there; give the target more samples"):

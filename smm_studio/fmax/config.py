@@ -223,23 +223,30 @@ class TrainConfig:
             return tests + [(list(g.columns), radii[g.name]) for g in groups if g.name in radii]
         return tests + [(list(g.columns), radii) for g in groups]
 
+    def support_trees(self, samples, feature_names: tuple[str, ...] | list[str]) -> list:
+        """The support tests as (feature columns, KD-tree of the target's samples there, radius)."""
+        import numpy as np
+        from scipy.spatial import cKDTree
+
+        samples = np.asarray(samples)
+        return [(columns, cKDTree(samples[:, columns]), radius)
+                for columns, radius in self.support_tests(feature_names)]
+
     def check_support_covers(self, samples, feature_names: tuple[str, ...] | list[str]) -> None:
         """Each support test passes all but MAX_TARGET_OFF_SUPPORT of the target's own samples, each tested against
         the others: a radius below the samples' spacing would put the target itself off its support, and the reward
         would drive the policy away from states the target wants."""
         import numpy as np
-        from scipy.spatial import cKDTree
 
-        for columns, radius in self.support_tests(feature_names):
-            points = np.asarray(samples)[:, columns]
-            nearest_other = cKDTree(points).query(points, k=2, distance_upper_bound=radius, workers=1)[0][:, 1]
+        for columns, tree, radius in self.support_trees(samples, feature_names):
+            nearest_other = tree.query(tree.data, k=2, distance_upper_bound=radius, workers=1)[0][:, 1]
             off = float(np.mean(np.isinf(nearest_other)))
             if off > MAX_TARGET_OFF_SUPPORT:
                 names = ", ".join(feature_names[c] for c in columns)
                 raise UserError(f"the support test of {names} at radius {radius:g} puts {off:.1%} of the target's "
                                 f"own samples off the support (at most {MAX_TARGET_OFF_SUPPORT:.0%} allowed): its "
-                                f"{len(points)} samples are too sparse there; give the target more samples or the "
-                                f"test a larger radius")
+                                f"{tree.n} samples are too sparse there; give the target more samples or the test a "
+                                f"larger radius")
 
     def to_json(self) -> dict:
         return dataclasses.asdict(self)

@@ -106,7 +106,7 @@ class FMaxAgent:
         support_radius of a target sample, each feature group's within group_support_radius of that group's
         samples) of the distance past the test's radius; 0 on the support (elsewhere p_target = 0)."""
         if self.support_trees is None:
-            self.support_trees = self._build_support_trees()
+            self.support_trees = self.config.support_trees(self.target_samples.numpy(), self.spec.feature_names)
         features = features.numpy()
         excess = np.zeros(len(features))
         for columns, tree, radius in self.support_trees:
@@ -116,13 +116,6 @@ class FMaxAgent:
                 far, _ = tree.query(features[off][:, columns], k=1, workers=1)
                 excess[off] += np.maximum(far - radius, 0.0)
         return torch.from_numpy(excess).float()
-
-    def _build_support_trees(self) -> list:
-        from scipy.spatial import cKDTree
-
-        samples = self.target_samples.numpy()
-        return [(columns, cKDTree(samples[:, columns]), radius)
-                for columns, radius in self.config.support_tests(self.spec.feature_names)]
 
     # -- checkpoint state ------------------------------------------------------------------------------------
     def state_dict(self) -> dict:

@@ -363,7 +363,9 @@ def test_rendered_frames_of_the_focused_run_show_in_the_monitor(app):
     assert app.monitor.frame.visible and app.monitor.frame.image.shape == (48, 64, 3)
 
 
-def test_serve_stops_cleanly_on_ctrl_c(tmp_path):
+@pytest.mark.parametrize("signal_name, delay", [("SIGINT", 0.0), ("SIGINT", 1.0), ("SIGTERM", 1.0)],
+                         ids=["ctrl-c-while-starting", "ctrl-c-once-started", "sigterm"])
+def test_serve_stops_cleanly_on_ctrl_c_or_sigterm(tmp_path, signal_name, delay):
     import signal
     import subprocess
     import sys
@@ -378,9 +380,10 @@ def test_serve_stops_cleanly_on_ctrl_c(tmp_path):
         for line in process.stdout:
             if "http://" in line or time.monotonic() > deadline:
                 break
-        time.sleep(1.0)
-        process.send_signal(signal.SIGINT)
-        assert process.wait(timeout=30) == 0
+        # viser prints its URL before its constructor returns: no delay lands the signal in the start-up
+        time.sleep(delay)
+        process.send_signal(getattr(signal, signal_name))
+        assert process.wait(timeout=30) == 0, process.stdout.read()[-2000:]
     finally:
         if process.poll() is None:
             process.kill()

@@ -6,8 +6,9 @@ state. Training runs in child processes; the studio follows them through the run
 
 from __future__ import annotations
 
+import signal
 import sys
-import time
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -169,19 +170,29 @@ def build_app(server: viser.ViserServer, runs_dir: Path | str = Path("runs"),
 
 def serve(host: str = "127.0.0.1", port: int = 8080, runs_dir: Path = Path("runs"),
           targets_dir: Path = Path("user_targets")) -> None:
-    """Run the studio until Ctrl-C. Runs started from it keep training after it stops."""
+    """Run the studio until Ctrl-C (or SIGTERM). Runs started from it keep training after it stops."""
     if host not in LOOPBACK:
         print(f"warning: serving on {host}: anyone who can reach this machine can start runs and read targets",
               file=sys.stderr)
-    server = viser.ViserServer(host=host, port=port)
+    # A KeyboardInterrupt raised inside viser's or the app's start-up can leave a lock held, and the shutdown
+    # then waits on it: the signal only sets a flag, and start-up finishes (seconds) before the studio stops.
+    stop = threading.Event()
+    in_main_thread = threading.current_thread() is threading.main_thread()
+    previous = {}
+    if in_main_thread:
+        previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    server: viser.ViserServer | None = None
     app: StudioApp | None = None
     try:
-        app = build_app(server, runs_dir, targets_dir)
-        while True:
-            time.sleep(1.0)
-    except KeyboardInterrupt:
-        pass  # Ctrl-C, even while the app is still being built
+        server = viser.ViserServer(host=host, port=port)
+        if not stop.is_set():
+            app = build_app(server, runs_dir, targets_dir)
+        while not stop.wait(0.5):
+            pass
     finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
         if app is not None:
             app.close()
-        server.stop()
+        if server is not None:
+            server.stop()

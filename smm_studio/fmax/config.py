@@ -302,14 +302,15 @@ FAST_SCHEDULES: dict[str, dict] = {
                         reward_scale=1.0, gamma=0.99, temperature=0.25, reward_logit_min=-2.0),
     # Why each setting (figures: README "Object manipulation"). The support term: rkl's log-ratio is -inf off the
     # target, and the discriminator's logit barely falls at the box's edge, so a state 3 cm from every target sample
-    # (the group test: the block or the gripper 1 cm from its own samples) gets -10. Temperature 0.25: at 2.0 the 2-D
-    # policy stayed near uniform and its random pushes carried the block out. The weights' average over ~50k env
+    # (the group test: the block or the gripper 1 cm from its own samples) gets -10. Temperature 0.5: at 2.0 the 2-D
+    # policy stayed near uniform and its random pushes carried the block out; 0.25 kept less in the box at three
+    # seeds of three and visited fewer cells at two (the issue's 50 episodes). The weights' average over ~50k env
     # steps: the learning policy swings by up to 25 points between evaluations. Discount 0.95: a lost block's cost
     # counts ~20 steps ahead instead of ~10 (0.9 kept 89-96.5% in the box, 0.95 92-99.8%; 0.97 visited too few cells).
     "fetch-push": dict(hidden=(256, 256), buffer_size=50_000, num_envs=10,
                        steps_per_iter=1000, warmup_steps=5000, sac_updates_per_iter=50, eval_every_steps=10_000,
                        reward_scale=1.0, eval_episodes=10, support_radius=0.03, group_support_radius=0.01,
-                       off_support_reward=-10.0, temperature=0.25, policy_average_steps=50_000, gamma=0.95),
+                       off_support_reward=-10.0, temperature=0.5, policy_average_steps=50_000, gamma=0.95),
 }
 PRESETS = ("fast", "paper")
 # Precision/recall radius: a property of the env's feature scale, the same under every preset.

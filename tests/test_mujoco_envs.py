@@ -281,3 +281,31 @@ def test_default_target_lies_inside_the_bounds(name):
     validate(target)
     low, high = spec.bounds()
     assert np.all(target.samples >= low) and np.all(target.samples <= high)
+
+
+def test_fetch_object_starts_place_the_block_and_keep_it_off_the_gripper_and_on_the_table():
+    env = make_vector_env("fetch-push", 4)
+    env.reset(seed=0)
+    own_draw = env.features()[1, :2].copy()
+    starts = np.array([[1.2, 0.6], [np.nan, np.nan], [TABLE_CENTER[0] + 0.01, TABLE_CENTER[1]], [2.0, 0.0]])
+    env.reset(seed=0, object_starts=starts)
+    features = env.features()
+    np.testing.assert_allclose(features[0, :2], (1.2, 0.6))
+    np.testing.assert_allclose(features[1, :2], own_draw)  # NaN: the env's own start, as without starts
+    gripper = features[2, 2:]
+    assert np.linalg.norm(features[2, :2] - gripper) == pytest.approx(OBJECT_DISTANCE)  # moved out of the fingers
+    assert (features[2, :2] - gripper)[0] > 0  # along the direction asked for
+    assert 1.05 < features[3, 0] < 1.55 and 0.40 < features[3, 1] < 1.10  # clipped onto the table top
+    for _ in range(10):
+        env.step(np.zeros((4, 2)))
+    np.testing.assert_allclose(env.features()[0, :2], (1.2, 0.6), atol=1e-3)  # it rests there
+    with pytest.raises(ValueError, match="shape"):
+        env.reset(object_starts=np.zeros((3, 2)))
+
+
+def test_envs_without_an_object_refuse_object_starts():
+    assert get_spec("pusher-draw").object_columns is None
+    with pytest.raises(ValueError, match="no object"):
+        make_vector_env("pusher-draw", 2).reset(object_starts=np.zeros((2, 2)))
+    with pytest.raises(ValueError, match="no object"):
+        make_vector_env("point-mass", 2).reset(object_starts=np.zeros((2, 2)))

@@ -13,6 +13,7 @@ from smm_studio.fmax.trainer import (BEST_KEYS, BudgetSpentError, FMaxAgent, Tra
 from smm_studio.runs import RunStore
 from smm_studio.runs.checkpoint import load_best_policy, save_best_policy
 from smm_studio.runs.launch import create_run
+from smm_studio.envs.fetch import TABLE_CENTER
 from smm_studio.targets import Target, make_scripted
 
 FAST = dict(num_envs=8, steps_per_iter=480, warmup_steps=960, eval_every_steps=2400, initial_disc_updates=50,
@@ -363,3 +364,47 @@ def test_pusher_draw_tip_moves_onto_a_blob(tmp_path):
     second_half = rows[len(rows) // 2:]
     assert min(r["chamfer"] for r in second_half) < 0.65 * rows[0]["chamfer"]
     assert max(r["recall"] for r in second_half) > 0.3
+
+
+def test_object_starts_put_a_share_of_training_episodes_blocks_on_jittered_target_samples(tmp_path):
+    """object_start_fraction: that share of the envs' training episodes start with the block at a random target
+    sample's block position plus Gaussian jitter, the others (NaN) as the env starts; training collects from them."""
+    blocks = np.repeat([[1.2, 0.55], [1.45, 0.95]], 50, axis=0)  # two block positions, the gripper 5 cm beside
+    target = Target(samples=np.concatenate([blocks, blocks + [0.05, 0.0]], axis=1),
+                    feature_names=("object_x", "object_y", "gripper_x", "gripper_y"), env="fetch-push", horizon=10,
+                    name="two-points")
+
+    def trainer(**overrides) -> Trainer:
+        config = preset_config("fast", "fetch-push", horizon=10, target_name="two-points", num_envs=200,
+                               steps_per_iter=2000, warmup_steps=2000, env_steps=2000, checkpoint_every_s=1e9,
+                               **overrides)
+        return Trainer(create_run(RunStore(tmp_path), config.to_json(), target))
+
+    assert trainer().object_starts() is None
+    starts = trainer(object_start_fraction=0.5, object_start_noise=0.01).object_starts()
+    placed = ~np.isnan(starts).any(axis=1)
+    assert 75 <= placed.sum() <= 125
+    offsets = starts[placed, None, :] - np.array([[1.2, 0.55], [1.45, 0.95]])[None]
+    nearest = np.argmin(np.linalg.norm(offsets, axis=-1), axis=1)
+    assert 0.3 < nearest.mean() < 0.7  # both samples drawn
+    jitter = offsets[np.arange(len(nearest)), nearest]
+    np.testing.assert_allclose(jitter.std(0), 0.01, rtol=0.25)
+    np.testing.assert_allclose(jitter.mean(0), 0.0, atol=0.004)
+
+    everywhere = trainer(object_start_fraction=1.0, object_start_noise=0.0)
+    everywhere.train()  # 10 steps of random actions in 200 envs: the first step's blocks are where they started
+    first_blocks = everywhere.agent.buffer.data["next_features"][:200, :2].numpy()
+    at_a_sample = np.linalg.norm(first_blocks[:, None, :] - np.array([[1.2, 0.55], [1.45, 0.95]])[None], axis=-1)
+    assert at_a_sample.min(1).max() < 0.005  # not on the env's own ring, 8 cm around the gripper
+    assert np.linalg.norm(first_blocks - np.asarray(TABLE_CENTER), axis=1).min() > 0.15
+
+
+def test_object_starts_are_refused_where_the_env_has_no_object():
+    from smm_studio.runs.launch import training_config
+
+    with pytest.raises(UserError, match="object-start-fraction: point-mass has no object to start elsewhere"):
+        training_config("infinity", overrides={"object_start_fraction": 0.5})
+    with pytest.raises(UserError, match=r"object-start-fraction must be in \[0, 1\], got 1.5"):
+        training_config("fetch-box", overrides={"object_start_fraction": 1.5})
+    with pytest.raises(UserError, match="object-start-noise must be >= 0"):
+        training_config("fetch-box", overrides={"object_start_noise": -0.01})

@@ -87,18 +87,28 @@ class MujocoVectorEnv(VectorEnv):
     def _features(self, data: mujoco.MjData, out: np.ndarray) -> None:
         """Write the matched features of one env into `out` [feature_dim]."""
 
+    def _place_object_start(self, data: mujoco.MjData, xy: np.ndarray) -> None:
+        """Move the object of a freshly reset MjData to start at `xy` (envs whose spec has object_columns)."""
+        raise ValueError(f"{self.spec.name} has no object to place")
+
     @abc.abstractmethod
     def initial_data(self) -> mujoco.MjData:
         """A fresh MjData in the env's nominal start pose (for geometry and still frames)."""
 
     # -- VectorEnv -----------------------------------------------------------------------------------------------
-    def reset(self, seed: int | None = None) -> np.ndarray:
+    def reset(self, seed: int | None = None, object_starts: np.ndarray | None = None) -> np.ndarray:
         """Start new episodes; env i's start depends only on the seed and i (draws are made env by env, in order)."""
+        if object_starts is not None:
+            object_starts = np.asarray(object_starts, np.float64)
+            if object_starts.shape != (self.num_envs, 2):
+                raise ValueError(f"object_starts must have shape {(self.num_envs, 2)}, got {object_starts.shape}")
         if seed is not None:
             self.rng = np.random.default_rng(seed)
         self.t = 0
-        for data in self.datas:
+        for i, data in enumerate(self.datas):
             self._reset_data(data, self.rng)
+            if object_starts is not None and not np.isnan(object_starts[i]).any():
+                self._place_object_start(data, object_starts[i])
         return self._obs()
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, bool]:

@@ -28,6 +28,7 @@ class EnvSpec:
     act_dim: int
     default_target: str  # name of the scripted target shown first for this env
     obs_scale: tuple[float, ...] | None = None  # divide observations by this before the networks (None: 1)
+    object_columns: tuple[int, ...] | None = None  # the object's x, y features, where reset can place it there
 
     @property
     def feature_dim(self) -> int:
@@ -55,8 +56,10 @@ class VectorEnv(abc.ABC):
         self.t = 0
 
     @abc.abstractmethod
-    def reset(self, seed: int | None = None) -> np.ndarray:
-        """Start new episodes in every env; returns observations [num_envs, obs_dim] float32."""
+    def reset(self, seed: int | None = None, object_starts: np.ndarray | None = None) -> np.ndarray:
+        """Start new episodes in every env; returns observations [num_envs, obs_dim] float32. `object_starts`
+        [num_envs, 2] (envs whose spec has object_columns): env i's object starts at row i's x, y instead of the
+        env's own draw; a row of NaN keeps the draw."""
 
     @abc.abstractmethod
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, bool]:

@@ -57,6 +57,8 @@ _SETTLE_STEPS = 10
 _FINGER_JOINTS = ("robot0:l_gripper_finger_joint", "robot0:r_gripper_finger_joint")
 
 # The table top is x in (1.05, 1.55), y in (0.40, 1.10); the block and the gripper stay over it in practice.
+_TABLE_LOW, _TABLE_HIGH = np.array([1.05, 0.40]), np.array([1.55, 1.10])
+_BLOCK_HALF_SIZE = 0.025
 _XY_LOW = (0.95, 0.25)
 _XY_HIGH = (1.70, 1.25)
 
@@ -72,6 +74,7 @@ SPEC = EnvSpec(
     default_target="fetch-box",
     # Positions are ~1 m in world coordinates; the block-to-gripper offset is ~0.1 m; speeds are O(1) m/s.
     obs_scale=(1.0,) * 6 + (1.0,) * 3 + (0.1,) * 3 + (1.0,) * 4 + (1.0,) * 6 + (1.0,),
+    object_columns=(0, 1),
 )
 
 
@@ -155,8 +158,20 @@ class FetchPushVectorEnv(MujocoVectorEnv):
         return data
 
     def _place_object(self, data: mujoco.MjData, angle: float) -> None:
+        self._place_object_at(data, self._start_grip[:2] + OBJECT_DISTANCE * np.array([np.cos(angle), np.sin(angle)]))
+
+    def _place_object_start(self, data: mujoco.MjData, xy: np.ndarray) -> None:
+        # No closer to the gripper than the env's own start, where the block would sit in the fingers.
+        offset = np.asarray(xy, np.float64) - self._start_grip[:2]
+        distance = np.linalg.norm(offset)
+        if distance < OBJECT_DISTANCE:
+            offset = OBJECT_DISTANCE * (offset / distance if distance > 0 else np.array([1.0, 0.0]))
+        on_table = np.clip(self._start_grip[:2] + offset, _TABLE_LOW + _BLOCK_HALF_SIZE, _TABLE_HIGH - _BLOCK_HALF_SIZE)
+        self._place_object_at(data, on_table)
+
+    def _place_object_at(self, data: mujoco.MjData, xy: np.ndarray) -> None:
         adr = self._object_qpos
-        data.qpos[adr : adr + 2] = self._start_grip[:2] + OBJECT_DISTANCE * np.array([np.cos(angle), np.sin(angle)])
+        data.qpos[adr : adr + 2] = xy
         data.qpos[adr + 2] = self._object_z
         data.qpos[adr + 3 : adr + 7] = (1.0, 0.0, 0.0, 0.0)
         data.qvel[self._object_dof : self._object_dof + 6] = 0.0

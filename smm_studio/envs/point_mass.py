@@ -38,7 +38,9 @@ class PointMassVectorEnv(VectorEnv):
         obs[:, 2] = self.t / self.horizon
         return obs
 
-    def reset(self, seed: int | None = None) -> np.ndarray:
+    def reset(self, seed: int | None = None, object_starts: np.ndarray | None = None) -> np.ndarray:
+        if object_starts is not None:
+            raise ValueError("point-mass has no object to place")
         if seed is not None:
             self.rng = np.random.default_rng(seed)
         self.t = 0

@@ -40,6 +40,13 @@ class TrainConfig:
     """Random-action env steps before training starts."""
     buffer_size: int = 12_000
     """Replay size; small keeps the discriminator's negatives near on-policy."""
+    object_start_fraction: float = 0.0
+    """Share of training episodes whose object starts at a random target sample's object position, jittered by
+    object_start_noise (envs that can place their object: fetch-push); the rest, and every evaluation, start as the
+    env does. From the env's start alone a policy seldom has the block where the target wants it or just past the
+    target's edge, so it never learns to bring a lost block back. A departure from the paper's training."""
+    object_start_noise: float = 0.02
+    """Standard deviation of the jitter of object_start_fraction's starts, per axis, in feature units."""
     # discriminator
     disc_updates_per_iter: int = 10
     disc_batch: int = 512
@@ -195,6 +202,10 @@ class TrainConfig:
             raise UserError(f"group-support-radius must be > 0, got {self.group_support_radius}")
         if self.policy_average_steps is not None and self.policy_average_steps < 1:
             raise UserError(f"policy-average-steps must be >= 1, got {self.policy_average_steps}")
+        if not 0 <= self.object_start_fraction <= 1:
+            raise UserError(f"object-start-fraction must be in [0, 1], got {self.object_start_fraction}")
+        if self.object_start_noise < 0:
+            raise UserError(f"object-start-noise must be >= 0, got {self.object_start_noise}")
         if self.off_support_slope < 0:
             raise UserError(f"off-support-slope must be >= 0, got {self.off_support_slope}")
         if self.grad_pen_weight < 0:

@@ -320,8 +320,22 @@ class Trainer:
                              next_obs=agent.scale_obs(next_obs),
                              next_features=torch.from_numpy(env.features()).float())
             agent.counters["env_steps"] += env.num_envs
-            obs = env.reset() if truncated else next_obs
+            obs = env.reset(object_starts=self.object_starts()) if truncated else next_obs
         return obs
+
+    def object_starts(self) -> np.ndarray | None:
+        """The next training episodes' object starts for env.reset (config.object_start_fraction): in a random
+        object_start_fraction of the envs a random target sample's object x, y plus Gaussian jitter, NaN (the
+        env's own start) in the others; None when the fraction is 0."""
+        cfg, columns = self.config, self.agent.spec.object_columns
+        if cfg.object_start_fraction == 0:
+            return None
+        n = cfg.num_envs
+        samples = self.agent.target_samples.numpy()[:, list(columns)]
+        starts = samples[self.rng.integers(len(samples), size=n)] + self.rng.normal(0.0, cfg.object_start_noise,
+                                                                                   (n, 2))
+        starts[self.rng.random(n) >= cfg.object_start_fraction] = np.nan
+        return starts
 
     def train_phase(self, disc_updates: int) -> dict[str, torch.Tensor]:
         agent, cfg = self.agent, self.config
@@ -398,7 +412,7 @@ class Trainer:
         previous = ({s: signal.signal(s, self.request_stop) for s in (signal.SIGTERM, signal.SIGINT)}
                     if in_main_thread else {})
         self._status("running")
-        obs = self.env.reset(seed=int(self.rng.integers(2**31)))
+        obs = self.env.reset(seed=int(self.rng.integers(2**31)), object_starts=self.object_starts())
         last_row, stats = None, {}
         last_eval_steps = c["env_steps"]
         last_checkpoint = time.monotonic()

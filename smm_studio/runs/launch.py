@@ -49,6 +49,8 @@ def training_config(target: Target | str | None = None, *, env: str | None = Non
         config.minutes = DEFAULT_MINUTES
     config.validate()
     config.check_support_covers(target.samples, target.feature_names)  # also: the group names the target has
+    if config.object_start_fraction > 0 and get_spec(config.env).object_columns is None:
+        raise UserError(f"object-start-fraction: {config.env} has no object to start elsewhere")
     get_divergence(config.divergence)  # whether it came from `divergence` or `overrides`
     return config, target
 

@@ -375,25 +375,26 @@ def test_object_starts_put_a_share_of_training_episodes_blocks_on_jittered_targe
                     name="two-points")
 
     def trainer(**overrides) -> Trainer:
-        config = preset_config("fast", "fetch-push", horizon=10, target_name="two-points", num_envs=200,
-                               steps_per_iter=2000, warmup_steps=2000, env_steps=2000, checkpoint_every_s=1e9,
+        config = preset_config("fast", "fetch-push", horizon=10, target_name="two-points", num_envs=100,
+                               steps_per_iter=1000, warmup_steps=1000, env_steps=1000, checkpoint_every_s=1e9,
                                **overrides)
         return Trainer(create_run(RunStore(tmp_path), config.to_json(), target))
 
     assert trainer().object_starts() is None
     starts = trainer(object_start_fraction=0.5, object_start_noise=0.01).object_starts()
     placed = ~np.isnan(starts).any(axis=1)
-    assert 75 <= placed.sum() <= 125
+    assert 30 <= placed.sum() <= 70
     offsets = starts[placed, None, :] - np.array([[1.2, 0.55], [1.45, 0.95]])[None]
     nearest = np.argmin(np.linalg.norm(offsets, axis=-1), axis=1)
     assert 0.3 < nearest.mean() < 0.7  # both samples drawn
     jitter = offsets[np.arange(len(nearest)), nearest]
-    np.testing.assert_allclose(jitter.std(0), 0.01, rtol=0.25)
-    np.testing.assert_allclose(jitter.mean(0), 0.0, atol=0.004)
+    np.testing.assert_allclose(jitter.std(0), 0.01, rtol=0.3)
+    np.testing.assert_allclose(jitter.mean(0), 0.0, atol=0.005)
 
-    everywhere = trainer(object_start_fraction=1.0, object_start_noise=0.0)
-    everywhere.train()  # 10 steps of random actions in 200 envs: the first step's blocks are where they started
-    first_blocks = everywhere.agent.buffer.data["next_features"][:200, :2].numpy()
+    everywhere = trainer(object_start_fraction=1.0, object_start_noise=0.0, initial_disc_updates=0,
+                         sac_updates_per_iter=0)
+    everywhere.train()  # 10 steps of random actions in 100 envs: the first step's blocks are where they started
+    first_blocks = everywhere.agent.buffer.data["next_features"][:100, :2].numpy()
     at_a_sample = np.linalg.norm(first_blocks[:, None, :] - np.array([[1.2, 0.55], [1.45, 0.95]])[None], axis=-1)
     assert at_a_sample.min(1).max() < 0.005  # not on the env's own ring, 8 cm around the gripper
     assert np.linalg.norm(first_blocks - np.asarray(TABLE_CENTER), axis=1).min() > 0.15

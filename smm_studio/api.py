@@ -43,10 +43,29 @@ def torch_state_kept():
 
 
 def evaluate_agent(agent: FMaxAgent, target: Target, episodes: int, deterministic: bool = False, seed: int = 12345,
-                   radius: float | None = None) -> tuple[dict, np.ndarray]:
+                   radius: float | None = None, draws: int = 1) -> tuple[dict, np.ndarray]:
     """Roll out `episodes` full episodes and measure their match to `target`: precision and recall at `radius`
     (default: the run's), kNN KL both ways, Chamfer, and the env's task metrics. `seed` seeds the episode starts
-    and the policy's action noise (torch's global RNG is left as it was). Returns (metrics, rollouts [E, T, d])."""
+    and the policy's action noise (torch's global RNG is left as it was). With `draws` > 1, that many independent
+    draws of `episodes` each (seeds seed, seed + 1, ...): each metric is the mean over the draws, and "per_draw"
+    lists every draw's own, since one draw of a few dozen episodes is a noisy estimate. Returns (metrics,
+    rollouts [draws * E, T, d])."""
+    per_draw, rollouts = [], []
+    for draw_seed in range(seed, seed + draws):
+        metrics, draw_rollouts = _evaluate_draw(agent, target, episodes, deterministic, draw_seed, radius)
+        per_draw.append(metrics)
+        rollouts.append(draw_rollouts)
+    if draws == 1:
+        return per_draw[0], rollouts[0]
+    # Every measured float; the radius, env_steps and the episode count are the same in every draw.
+    means = {key: float(np.mean([m[key] for m in per_draw])) for key, value in per_draw[0].items()
+             if isinstance(value, float) and key != "radius"}
+    metrics = per_draw[0] | means | {"draws": draws, "per_draw": [{"seed": seed + k} | m for k, m in enumerate(per_draw)]}
+    return metrics, np.concatenate(rollouts)
+
+
+def _evaluate_draw(agent: FMaxAgent, target: Target, episodes: int, deterministic: bool, seed: int,
+                   radius: float | None) -> tuple[dict, np.ndarray]:
     with torch_state_kept():
         torch.manual_seed(seed)
         rollouts = rollout_features(agent, episodes, deterministic, seed=seed)
@@ -214,13 +233,15 @@ class FMax:
 
     # -- using the policy --------------------------------------------------------------------------------------
     def evaluate(self, episodes: int = 20, deterministic: bool = False, seed: int = 12345,
-                 radius: float | None = None) -> dict:
+                 radius: float | None = None, draws: int = 1) -> dict:
         """Roll out `episodes` episodes of the current policy (all at once) and measure their match to the target:
         precision and recall at `radius` (default: the run's), kNN KL both ways, Chamfer, and the env's task
-        metrics (Pusher Push, Fetch Push). Seeded: the same call gives the same numbers."""
-        if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
-            raise UserError(f"episodes must be an integer >= 1, got {episodes!r}")
-        metrics, _ = evaluate_agent(self.agent, self.target, episodes, deterministic, seed, radius)
+        metrics (Pusher Push, Fetch Push). `draws` > 1 averages that many independent draws of `episodes` (each
+        draw's own metrics under "per_draw"). Seeded: the same call gives the same numbers."""
+        for name, value in (("episodes", episodes), ("draws", draws)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise UserError(f"{name} must be an integer >= 1, got {value!r}")
+        metrics, _ = evaluate_agent(self.agent, self.target, episodes, deterministic, seed, radius, draws)
         return metrics
 
     def predict(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:

@@ -99,6 +99,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--deterministic", action="store_true", help="mean actions (default: stochastic rollouts)")
     ev.add_argument("--seed", type=int, default=12345,
                     help="seeds the evaluation episodes' starts and the policy's action noise")
+    ev.add_argument("--draws", type=_positive_int, default=1,
+                    help="independent draws of --episodes each, at seeds SEED, SEED+1, ...: every metric is the "
+                         "mean over the draws, each draw's own listed too (one draw of 50 episodes is noisy)")
     ev.add_argument("--radius", type=_positive_float, default=None, help="precision/recall radius (default: run's)")
     ev.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     ev.add_argument("--policy", choices=("latest", "best"), default="latest", help=POLICY_HELP)
@@ -203,7 +206,7 @@ def cmd_eval(args) -> int:
     agent = load_agent(run.path, args.policy)
     target = run.target()
     metrics, rollouts = evaluate_agent(agent, target, args.episodes, args.deterministic, seed=args.seed,
-                                       radius=args.radius)
+                                       radius=args.radius, draws=args.draws)
     metrics = {"policy": args.policy} | metrics
     features = rollouts.reshape(-1, rollouts.shape[-1])
     atomic_write_bytes(run.eval_dir / "states.npz",
@@ -214,8 +217,14 @@ def cmd_eval(args) -> int:
     if args.json:
         print(json.dumps(metrics))
     else:
+        per_draw = metrics.pop("per_draw", None)
         for key, value in metrics.items():
-            print(f"{key:>18}: {value:.4f}" if isinstance(value, float) else f"{key:>18}: {value}")
+            if not isinstance(value, float):
+                print(f"{key:>18}: {value}")
+            elif per_draw and key != "radius":
+                print(f"{key:>18}: {value:.4f}  (draws: {', '.join(f'{draw[key]:.4f}' for draw in per_draw)})")
+            else:
+                print(f"{key:>18}: {value:.4f}")
         print(f"states: {run.eval_dir / 'states.npz'}\nplot:   {png}")
     return 0
 

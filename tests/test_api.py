@@ -74,6 +74,12 @@ def test_learn_evaluate_predict_save_load(tmp_path):
     assert {"precision", "recall", "chamfer", "kl_policy_target", "kl_target_policy"} <= set(metrics)
     assert agent.evaluate(episodes=4) == metrics  # seeded: action noise included
     assert agent.evaluate(episodes=4, seed=7) != metrics
+    drawn = agent.evaluate(episodes=4, seed=7, draws=2)
+    assert drawn["recall"] == pytest.approx((agent.evaluate(episodes=4, seed=7)["recall"]
+                                             + agent.evaluate(episodes=4, seed=8)["recall"]) / 2)
+    for bad in (0, 1.5, True):
+        with pytest.raises(UserError, match="draws must be an integer >= 1"):
+            agent.evaluate(episodes=4, draws=bad)
     assert_same_globals(before, torch_globals())
 
     obs = np.zeros(3, np.float32)

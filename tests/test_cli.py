@@ -5,6 +5,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from smm_studio.fmax.trainer import match_score
 
@@ -43,6 +44,20 @@ def test_train_then_eval_writes_states_metrics_and_plot(tmp_path):
     assert deterministic["radius"] == 2.5 and metrics["radius"] == 1.0
     again = json.loads(smm("eval", run_dir, "--episodes", "3", "--deterministic", "--radius", "2.5", "--json").stdout)
     assert again == deterministic  # same default seed, same rollouts
+
+    # --draws: independent draws at seeds SEED, SEED + 1, ...; each metric is their mean.
+    drawn = json.loads(smm("eval", run_dir, "--episodes", "3", "--draws", "3", "--seed", "5", "--json").stdout)
+    with np.load(run_dir / "eval" / "states.npz", allow_pickle=False) as states:
+        assert states["features"].shape == (3 * 3 * 120, 2)
+    singles = [json.loads(smm("eval", run_dir, "--episodes", "3", "--seed", str(s), "--json").stdout) for s in (5, 6, 7)]
+    assert drawn["draws"] == 3 and [d.pop("seed") for d in drawn["per_draw"]] == [5, 6, 7]
+    assert drawn["per_draw"] == [{k: v for k, v in single.items() if k != "policy"} for single in singles]
+    assert len({single["chamfer"] for single in singles}) == 3  # the draws differ
+    for key in ("precision", "recall", "chamfer", "kl_policy_target", "kl_target_policy"):
+        assert drawn[key] == pytest.approx(np.mean([single[key] for single in singles]))
+    assert drawn["radius"] == 1.0 and drawn["episodes"] == 3
+    text = smm("eval", run_dir, "--episodes", "3", "--draws", "2", "--seed", "5").stdout
+    assert f"(draws: {singles[0]['chamfer']:.4f}, {singles[1]['chamfer']:.4f})" in text
 
     best = json.loads(smm("eval", run_dir, "--episodes", "3", "--policy", "best", "--json").stdout)
     scores = {r["env_steps"]: match_score(r) for r in rows}

@@ -12,6 +12,7 @@ Runs one after another in this process, one thread each (the preset's); the time
 
     python benchmarks/match_quality.py                                   # every task, seed 0, its default budget
     python benchmarks/match_quality.py --tasks pusher-push pusher-push-guided --minutes 30 --seeds 0 1 2
+    python benchmarks/match_quality.py --tasks fetch-push --seeds 0 1 2 --draws 3   # each eval the mean of 3 draws
     python benchmarks/match_quality.py --smoke --json                    # seconds: tiny budgets, checks that it runs
 """
 
@@ -44,21 +45,17 @@ def goal_met(env: str, row: dict) -> bool:
     return row["precision"] >= 0.9 and row["recall"] >= 0.9
 
 
-def evaluate(run_dir: Path, episodes: int) -> dict:
-    """What `smm-studio eval RUN` reports for the run's last policy."""
-    from smm_studio.fmax.trainer import load_agent, rollout_features
-    from smm_studio.metrics import match_metrics
+def evaluate(run_dir: Path, episodes: int, draws: int) -> dict:
+    """What `smm-studio eval RUN --draws D` reports for the run's last policy."""
+    from smm_studio.api import evaluate_agent
+    from smm_studio.fmax.trainer import load_agent
     from smm_studio.runs import Run
-    from smm_studio.task_metrics import task_metrics
 
-    agent = load_agent(run_dir)
-    rollouts = rollout_features(agent, episodes, deterministic=False, seed=EVAL_SEED)
-    features = rollouts.reshape(-1, rollouts.shape[-1])
-    metrics = match_metrics(Run(run_dir).target().samples, features, agent.config.metric_radius, agent.config.knn_k)
-    return {"env_steps": agent.counters["env_steps"]} | metrics | task_metrics(agent.config.env, rollouts)
+    metrics, _ = evaluate_agent(load_agent(run_dir), Run(run_dir).target(), episodes, seed=EVAL_SEED, draws=draws)
+    return metrics
 
 
-def train_and_evaluate(task: str, seed: int, minutes: float, runs_dir: str, smoke: bool) -> dict:
+def train_and_evaluate(task: str, seed: int, minutes: float, runs_dir: str, smoke: bool, draws: int) -> dict:
     from smm_studio.fmax.config import preset_config
     from smm_studio.fmax.trainer import Trainer
     from smm_studio.runs import RunStore
@@ -77,7 +74,7 @@ def train_and_evaluate(task: str, seed: int, minutes: float, runs_dir: str, smok
     Trainer(run).train()
     rows = [json.loads(line) for line in (run.path / "metrics.jsonl").read_text().splitlines()]
     first = next((r for r in rows if goal_met(env, r)), None)
-    final = evaluate(run.path, 4 if smoke else EVAL_EPISODES)
+    final = evaluate(run.path, 4 if smoke else EVAL_EPISODES, draws)
     budget = f"{config.env_steps} env steps" if smoke else f"{minutes:g} min"
     return {"task": task, "env": env, "target": target_name, "seed": seed, "budget": budget,
             "env_steps": rows[-1]["env_steps"] if rows else 0, "wall_s": rows[-1]["wall_s"] if rows else 0.0,
@@ -99,8 +96,9 @@ def describe(result: dict) -> str:
     return text
 
 
-def table(results: list[dict]) -> str:
-    lines = ["| task, seed, budget | env steps | goal first held | `eval` at the end (50 stochastic episodes) |",
+def table(results: list[dict], draws: int) -> str:
+    episodes = "50 stochastic episodes" + (f", the mean of {draws} draws" if draws > 1 else "")
+    lines = [f"| task, seed, budget | env steps | goal first held | `eval` at the end ({episodes}) |",
              "|---|---|---|---|"]
     for r in results:
         held = ("never" if r["goal_first_met_s"] is None else
@@ -117,8 +115,13 @@ def main() -> None:
     parser.add_argument("--minutes", type=float, default=None, help="budget of every run (default: the task's)")
     parser.add_argument("--runs-dir", type=Path, default=None, help="keep the run folders here (default: a temp dir)")
     parser.add_argument("--json", action="store_true", help="end with one JSON line of every figure")
+    parser.add_argument("--draws", type=int, default=1,
+                        help="evaluate each run's last policy over this many independent draws of 50 episodes "
+                             "and report the means, as `smm-studio eval --draws` (one draw is noisy)")
     parser.add_argument("--smoke", action="store_true", help="tiny env-step budgets: only checks that it runs")
     args = parser.parse_args()
+    if args.draws < 1:
+        parser.error(f"--draws must be >= 1, got {args.draws}")
     if args.minutes is not None and not args.minutes > 0:
         parser.error(f"--minutes must be > 0, got {args.minutes}")
     results = []
@@ -127,10 +130,10 @@ def main() -> None:
         for task in args.tasks:
             for seed in args.seeds:
                 minutes = args.minutes if args.minutes is not None else TASKS[task][2]
-                result = train_and_evaluate(task, seed, minutes, runs_dir, args.smoke)
+                result = train_and_evaluate(task, seed, minutes, runs_dir, args.smoke, args.draws)
                 results.append(result)
                 print(f"{task} seed {seed}: {result['env_steps']} env steps; {describe(result)}", flush=True)
-    print(table(results), flush=True)
+    print(table(results, args.draws), flush=True)
     if args.json:
         print(json.dumps({"runs": results}))
 

@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 BENCHMARKS = Path(__file__).resolve().parent.parent / "benchmarks"
@@ -65,13 +66,15 @@ def test_studio_run_list_smoke():
 
 
 def test_match_quality_smoke():
-    out, figures = run_smoke("match_quality.py", "--tasks", "pusher-push-guided", "fetch-push")
+    out, figures = run_smoke("match_quality.py", "--tasks", "pusher-push-guided", "fetch-push", "--draws", "2")
     push, fetch = figures["runs"]
     assert push["target"] == "pusher-push-guided" and push["env_steps"] >= 800 and len(push["curve"]) >= 2
     assert 0 <= push["eval"]["push_success_8cm"] <= push["eval"]["push_success"] <= 1
     assert all("push_success" in row for row in push["curve"]) and "block_in_box" in fetch["curve"][-1]
     assert 0 <= fetch["eval"]["box_cells_visited"] <= 1
-    assert "| pusher-push-guided, seed 0, 800 env steps |" in out
+    assert [draw["seed"] for draw in fetch["eval"]["per_draw"]] == [12345, 12346]  # eval's default seed, then the next
+    assert fetch["eval"]["block_in_box"] == pytest.approx(np.mean([d["block_in_box"] for d in fetch["eval"]["per_draw"]]))
+    assert "| pusher-push-guided, seed 0, 800 env steps |" in out and "the mean of 2 draws" in out
 
 
 def test_mujoco_env_steps_smoke():

@@ -60,7 +60,8 @@ def evaluate_agent(agent: FMaxAgent, target: Target, episodes: int, deterministi
     # Every measured float; the radius, env_steps and the episode count are the same in every draw.
     means = {key: float(np.mean([m[key] for m in per_draw])) for key, value in per_draw[0].items()
              if isinstance(value, float) and key != "radius"}
-    metrics = per_draw[0] | means | {"draws": draws, "per_draw": [{"seed": seed + k} | m for k, m in enumerate(per_draw)]}
+    listed = [{"seed": seed + k} | m for k, m in enumerate(per_draw)]
+    metrics = per_draw[0] | means | {"draws": draws, "per_draw": listed}
     return metrics, np.concatenate(rollouts)
 
 

@@ -33,15 +33,13 @@ def _positive_float(text: str) -> float:
 
 
 def _override(text: str) -> tuple[str, object]:
-    """--set key=value, the value parsed as JSON when it can be (numbers, booleans, lists)."""
-    key, sep, raw = text.partition("=")
-    if not sep:
-        raise argparse.ArgumentTypeError(f"--set expects key=value, got {text!r}")
+    """--set key=value (parse_setting: the value parsed as JSON when it can be)."""
+    from smm_studio.fmax.config import parse_setting
+
     try:
-        value = json.loads(raw)
-    except json.JSONDecodeError:
-        value = raw
-    return key.replace("-", "_"), value
+        return parse_setting(text)
+    except UserError as exc:
+        raise argparse.ArgumentTypeError(f"--set expects key=value, got {text!r}") from exc
 
 
 TARGETS_DIR_HELP = ("a folder of your own target generators (*.py modules like those of `targets list`), listed "

@@ -73,7 +73,8 @@ def test_match_quality_smoke():
     assert all("push_success" in row for row in push["curve"]) and "block_in_box" in fetch["curve"][-1]
     assert 0 <= fetch["eval"]["box_cells_visited"] <= 1
     assert [draw["seed"] for draw in fetch["eval"]["per_draw"]] == [12345, 12346]  # eval's default seed, then the next
-    assert fetch["eval"]["block_in_box"] == pytest.approx(np.mean([d["block_in_box"] for d in fetch["eval"]["per_draw"]]))
+    in_box = [draw["block_in_box"] for draw in fetch["eval"]["per_draw"]]
+    assert fetch["eval"]["block_in_box"] == pytest.approx(np.mean(in_box))
     assert "| pusher-push-guided, seed 0, 800 env steps |" in out and "the mean of 2 draws" in out
 
 

@@ -49,7 +49,8 @@ def test_train_then_eval_writes_states_metrics_and_plot(tmp_path):
     drawn = json.loads(smm("eval", run_dir, "--episodes", "3", "--draws", "3", "--seed", "5", "--json").stdout)
     with np.load(run_dir / "eval" / "states.npz", allow_pickle=False) as states:
         assert states["features"].shape == (3 * 3 * 120, 2)
-    singles = [json.loads(smm("eval", run_dir, "--episodes", "3", "--seed", str(s), "--json").stdout) for s in (5, 6, 7)]
+    singles = [json.loads(smm("eval", run_dir, "--episodes", "3", "--seed", str(seed), "--json").stdout)
+               for seed in (5, 6, 7)]
     assert drawn["draws"] == 3 and [d.pop("seed") for d in drawn["per_draw"]] == [5, 6, 7]
     assert drawn["per_draw"] == [{k: v for k, v in single.items() if k != "policy"} for single in singles]
     assert len({single["chamfer"] for single in singles}) == 3  # the draws differ

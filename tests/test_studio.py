@@ -214,6 +214,30 @@ def test_start_without_a_budget_gets_the_clis_default_and_the_targets_horizon(ap
     assert (config["target_name"], config["horizon"], config["preset"]) == ("spiral", 480, "fast")
 
 
+def test_start_takes_the_settings_field_on_top_of_the_preset_and_refuses_bad_ones(app, monkeypatch):
+    from smm_studio.studio import runs_panel
+
+    started = []
+    monkeypatch.setattr(runs_panel, "start_training", lambda run, resume=False: started.append(run) or FakeProcess())
+    app.set_target(make_scripted("spiral", n=500))
+    for bad, message in (("temperature", "a setting must be KEY=VALUE, got 'temperature'"),
+                         ("nonsense=1", "unknown config field 'nonsense'"),
+                         ("temperature=warm", "temperature must be a number, got 'warm'"),
+                         ("temperature=0.5\ntemperature=1", "setting 'temperature' is given twice"),
+                         ("object_start_fraction=0.5", "point-mass has no object to start elsewhere")):
+        app.runs.settings.value = bad
+        press(app.runs.start_button)
+        assert message in last_notice(app) and last_notice(app).startswith("Run not started")
+    assert not started and not app.store.summaries()
+
+    app.runs.settings.value = "temperature = 0.5\n\ngamma=0.95\nhidden=[64, 64]"
+    press(app.runs.start_button)
+    (run,) = started
+    config = run.config()
+    assert (config["temperature"], config["gamma"], config["hidden"]) == (0.5, 0.95, [64, 64])
+    assert config["grad_pen_weight"] == preset_config("fast", "point-mass").grad_pen_weight  # the rest: the preset's
+
+
 class FakeProcess:
     """Stands in for a trainer process (Popen's poll) where a test only checks what Start run wrote."""
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import types
 import typing
 from dataclasses import dataclass
@@ -342,6 +343,31 @@ DIVERGENCE_SETTINGS: dict[str, dict] = {
     "chi2": dict(reward_logit_max=1.0, support_radius="metric_radius"),
     "neyman": dict(reward_logit_min=-1.0),
 }
+
+
+def parse_setting(text: str) -> tuple[str, object]:
+    """One `KEY=VALUE` override (`train --set`, the studio's Settings): the value parsed as JSON when it can be
+    (numbers, booleans, lists, mappings), else the plain string; dashes in KEY read as underscores."""
+    key, sep, raw = text.partition("=")
+    key = key.strip().replace("-", "_")
+    if not sep or not key:
+        raise UserError(f"a setting must be KEY=VALUE, got {text!r}")
+    try:
+        return key, json.loads(raw)
+    except json.JSONDecodeError:
+        return key, raw.strip()
+
+
+def parse_settings(text: str) -> dict[str, object]:
+    """`KEY=VALUE` settings, one per line (blank lines skipped), as parse_setting reads each."""
+    settings: dict[str, object] = {}
+    for line in text.splitlines():
+        if line.strip():
+            key, value = parse_setting(line.strip())
+            if key in settings:
+                raise UserError(f"setting {key!r} is given twice")
+            settings[key] = value
+    return settings
 
 
 def _is_number(value: object) -> bool:

@@ -12,7 +12,7 @@ import viser
 
 from smm_studio.common import UserError
 from smm_studio.envs import renders_frames
-from smm_studio.fmax.config import DIVERGENCE_SETTINGS, PRESETS
+from smm_studio.fmax.config import DIVERGENCE_SETTINGS, PRESETS, parse_settings
 from smm_studio.fmax.divergences import DIVERGENCES, bound_logits, get_divergence
 from smm_studio.runs import Run, RunSummary
 from smm_studio.runs.launch import DEFAULT_MINUTES, create_training_run, start_training, stop_training
@@ -114,6 +114,9 @@ class RunsPanel:
         self.minutes = gui.add_number("Budget (minutes, 0: none)", 2.0, min=0.0, step=0.5,
                                       hint=f"Both budgets 0: {DEFAULT_MINUTES:g} minutes, as in the CLI")
         self.env_steps = gui.add_number("Budget (env steps, 0: none)", 0, min=0, step=1000)
+        self.settings = gui.add_text("Settings", "", multiline=True,
+                                     hint="KEY=VALUE per line, any TrainConfig field on top of the preset, as "
+                                          "`train --set` (e.g. temperature=0.5); the run's config.json keeps them")
         self.start_button = gui.add_button("Start run", icon=viser.Icon.PLAYER_PLAY, color="green")
         self.list_folder = gui.add_folder("Runs")
         with self.list_folder:
@@ -144,10 +147,10 @@ class RunsPanel:
             ctx.notify(client, "No target", "load or draw a target first")
             return None
         try:  # the CLI's path: the same preset, horizon (the target's) and default budget
+            overrides = {"render_frames": renders_frames(target.env)} | parse_settings(self.settings.value)
             run = create_training_run(ctx.store, target, divergence=self.divergence.value, preset=self.preset.value,
                                       seed=int(self.seed.value), minutes=float(self.minutes.value) or None,
-                                      env_steps=int(self.env_steps.value) or None,
-                                      overrides={"render_frames": renders_frames(target.env)})
+                                      env_steps=int(self.env_steps.value) or None, overrides=overrides)
         except UserError as exc:
             ctx.notify(client, "Run not started", str(exc))
             return None

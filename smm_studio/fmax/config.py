@@ -308,10 +308,14 @@ FAST_SCHEDULES: dict[str, dict] = {
     # temperature 0.25, whose steadier tip reaches the object (2.0: 0 of 50 pushes in 1.84M env steps; 0.25 with
     # 0.99: 30% (paper's target) and 54% (guided) of 50 within 0.1 m, README "Object manipulation"). The paper's
     # target has no samples of the push itself, so every state on the way is off target: a logit floor of -2 makes
-    # that valley shallow enough to cross (pushes from ~600k env steps instead of ~1M).
+    # that valley shallow enough to cross (pushes from ~600k env steps instead of ~1M). The learning policy swings
+    # between pushing and approach-only from one evaluation to the next: its weights averaged over 100k env steps
+    # pushed in 46% of training evaluations over the last 220k of 1.47M env steps against 34% (seed 0, the same
+    # learning trajectory), and 50% of 150 `eval` episodes against 36%.
     "pusher-push": dict(hidden=(128, 128, 128), buffer_size=50_000, num_envs=10,
                         steps_per_iter=1000, warmup_steps=5000, sac_updates_per_iter=50, eval_every_steps=10_000,
-                        reward_scale=1.0, gamma=0.99, temperature=0.25, reward_logit_min=-2.0),
+                        reward_scale=1.0, gamma=0.99, temperature=0.25, reward_logit_min=-2.0,
+                        policy_average_steps=100_000),
     # Why each setting (figures: README "Object manipulation"). The support term: rkl's log-ratio is -inf off the
     # target, and the discriminator's logit barely falls at the box's edge, so a state 3 cm from every target sample
     # (the group test: the block or the gripper 1 cm from its own samples) gets -10. Temperature 0.5: at 2.0 the 2-D

@@ -224,7 +224,8 @@ def test_start_takes_the_settings_field_on_top_of_the_preset_and_refuses_bad_one
                          ("nonsense=1", "unknown config field 'nonsense'"),
                          ("temperature=warm", "temperature must be a number, got 'warm'"),
                          ("temperature=0.5\ntemperature=1", "setting 'temperature' is given twice"),
-                         ("object_start_fraction=0.5", "point-mass has no object to start elsewhere")):
+                         ("object_start_fraction=0.5", "point-mass has no object to start elsewhere"),
+                         ("divergence=fkl", "divergence has its own control above")):
         app.runs.settings.value = bad
         press(app.runs.start_button)
         assert message in last_notice(app) and last_notice(app).startswith("Run not started")

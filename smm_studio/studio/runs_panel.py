@@ -22,6 +22,7 @@ from smm_studio.task_metrics import describe as describe_task
 
 LOGITS = np.linspace(-4.0, 4.0, 161)
 RESUMABLE = ("stopped", "interrupted", "failed")
+OWN_CONTROLS = {"divergence", "seed", "minutes", "env_steps"}  # TrainConfig fields the panel has widgets for
 
 
 def reward_curve(divergence: str) -> np.ndarray:
@@ -147,7 +148,10 @@ class RunsPanel:
             ctx.notify(client, "No target", "load or draw a target first")
             return None
         try:  # the CLI's path: the same preset, horizon (the target's) and default budget
-            overrides = {"render_frames": renders_frames(target.env)} | parse_settings(self.settings.value)
+            settings = parse_settings(self.settings.value)
+            for key in settings.keys() & OWN_CONTROLS:  # the panel would show one value and train another
+                raise UserError(f"{key} has its own control above; set it there, not in Settings")
+            overrides = {"render_frames": renders_frames(target.env)} | settings
             run = create_training_run(ctx.store, target, divergence=self.divergence.value, preset=self.preset.value,
                                       seed=int(self.seed.value), minutes=float(self.minutes.value) or None,
                                       env_steps=int(self.env_steps.value) or None, overrides=overrides)

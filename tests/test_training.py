@@ -1,6 +1,7 @@
 """Short f-MAX training runs, judged by measured match metrics (budgets in env steps, never seconds)."""
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -178,6 +179,58 @@ def test_averaging_leaves_the_learning_policy_as_it_trains_without(tmp_path):
         trainer.train()
         learning.append(trainer.agent.sac.policy.state_dict())
     assert all(torch.equal(learning[0][k], learning[1][k]) for k in learning[0])
+
+
+def test_anneal_lowers_learning_rates_and_temperature_linearly_from_its_start():
+    config = preset_config("fast", "point-mass", horizon=40, target_name="blob", anneal_start=0.5,
+                           lr_final_fraction=0.1, temperature_final_fraction=0.4, temperature=0.5)
+    agent = FMaxAgent(config, blob_target())
+
+    def state():
+        return ([o.param_groups[0]["lr"] for o in agent.sac.optimizers().values()],
+                agent.disc_trainer.optim.param_groups[0]["lr"], float(agent.sac.log_alpha.exp()))
+
+    for spent, factor, temperature in ((0.25, 1.0, 0.5), (0.75, 0.55, 0.35), (1.0, 0.1, 0.2), (1.5, 0.1, 0.2)):
+        agent.anneal(spent)
+        sac_lrs, disc_lr, alpha = state()
+        assert sac_lrs == pytest.approx([config.lr * factor] * len(sac_lrs))
+        assert disc_lr == pytest.approx(config.disc_lr * factor)
+        assert alpha == pytest.approx(temperature)
+    # Off by default: nothing changes.
+    plain = FMaxAgent(preset_config("fast", "point-mass", horizon=40, target_name="blob"), blob_target())
+    plain.anneal(0.9)
+    assert plain.sac.q_optim.param_groups[0]["lr"] == plain.config.lr
+
+
+@pytest.mark.parametrize("settings,message", [
+    (dict(anneal_start=1.0), "anneal-start must be in [0, 1)"),
+    (dict(anneal_start=0.5, lr_final_fraction=0.0), "lr-final-fraction must be in (0, 1]"),
+    (dict(anneal_start=0.5, temperature_final_fraction=0.5, auto_temperature=True), "needs auto-temperature off"),
+])
+def test_bad_anneal_settings_are_refused(settings, message):
+    with pytest.raises(UserError, match=re.escape(message)):
+        TrainConfig(**settings).validate()
+
+
+def test_an_annealed_run_trains_at_the_lower_rates_the_budget_sets(tmp_path):
+    """The rates the metrics rows report fall with the env steps spent, and updates use them (the C++ kernel
+    keeps its own copy of the learning rate)."""
+    config = preset_config("fast", "point-mass", horizon=40, target_name="blob", env_steps=4800, anneal_start=0.0,
+                           lr_final_fraction=0.01, **FAST | {"eval_every_steps": 960})
+    trainer = Trainer(create_run(RunStore(tmp_path), config.to_json(), blob_target()))
+    trainer.train()
+    rows = trainer.run.metrics()
+    lrs = [r["lr"] for r in rows]
+    assert lrs == sorted(lrs, reverse=True) and lrs[0] < config.lr
+    # Each phase trains on what was just collected, at the rate of the env steps spent with it: the last, at 4800.
+    assert lrs[-1] == pytest.approx(config.lr * 0.01)
+    assert lrs[0] == pytest.approx(config.lr * (1 - 0.99 * rows[0]["env_steps"] / 4800))
+    sac = trainer.agent.sac
+    before = [p.clone() for p in sac.policy.parameters()]
+    sac.set_learning_rate(0.0)
+    batch = trainer.agent.buffer.sample(64)
+    sac.update(batch["obs"], batch["action"], torch.zeros(64), batch["next_obs"])
+    assert all(torch.equal(a, b) for a, b in zip(before, sac.policy.parameters()))
 
 
 def test_rewards_are_recomputed_from_the_current_discriminator(tmp_path):

@@ -114,6 +114,14 @@ class TrainConfig:
     while they are fewer); None: the learning policy itself. Collection always uses the learning policy. The
     adversarial game does not settle, so the learning policy's match swings between evaluations and a budget's
     last policy is a random point of that swing; the average is not (README "Object manipulation")."""
+    anneal_start: float | None = None
+    """From this fraction of the run's budget on (env steps or minutes, whichever is nearer its end), the SAC and
+    discriminator learning rates fall linearly to lr_final_fraction of their values at the budget's end, and a fixed
+    temperature to temperature_final_fraction of its own (None: constant). A budget extended by a resume stretches
+    the schedule over the new budget. The adversarial game does not settle at a constant learning rate; the run's
+    last policy lands anywhere in its swing."""
+    lr_final_fraction: float = 0.1
+    temperature_final_fraction: float = 1.0
     # bookkeeping
     eval_every_steps: int = 9600
     eval_episodes: int = 32
@@ -201,6 +209,13 @@ class TrainConfig:
                     raise UserError(f"group-support-radius of group {group!r} must be > 0, got {radius}")
         elif self.group_support_radius is not None and not self.group_support_radius > 0:
             raise UserError(f"group-support-radius must be > 0, got {self.group_support_radius}")
+        if self.anneal_start is not None and not 0 <= self.anneal_start < 1:
+            raise UserError(f"anneal-start must be in [0, 1), got {self.anneal_start}")
+        for name in ("lr_final_fraction", "temperature_final_fraction"):
+            if not 0 < getattr(self, name) <= 1:
+                raise UserError(f"{name.replace('_', '-')} must be in (0, 1], got {getattr(self, name)}")
+        if self.auto_temperature and self.temperature_final_fraction != 1:
+            raise UserError("temperature-final-fraction anneals a fixed temperature: it needs auto-temperature off")
         if self.policy_average_steps is not None and self.policy_average_steps < 1:
             raise UserError(f"policy-average-steps must be >= 1, got {self.policy_average_steps}")
         if not 0 <= self.object_start_fraction <= 1:

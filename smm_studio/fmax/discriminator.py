@@ -85,6 +85,9 @@ class DiscriminatorTrainer:
         self.optim = torch.optim.Adam(disc.parameters(), lr=lr, betas=(0.0, 0.999), fused=True)
         make_adam_state(self.optim)
 
+    def set_learning_rate(self, lr: float) -> None:
+        self.optim.param_groups[0]["lr"] = lr
+
     def update(self, target: torch.Tensor, policy: torch.Tensor) -> dict[str, torch.Tensor]:
         """One step on equal-sized target and policy batches; returns detached statistics."""
         n = len(target)

@@ -154,6 +154,11 @@ class SAC(nn.Module):
                 target.lerp_(param, self.tau)
         return {"q_loss": q_loss.detach(), "policy_loss": policy_loss.detach(), "entropy": -log_prob.detach().mean()}
 
+    def set_learning_rate(self, lr: float) -> None:
+        """Every optimiser's learning rate (a schedule's step)."""
+        for optim in self.optimizers().values():
+            optim.param_groups[0]["lr"] = lr
+
     def optimizers(self) -> dict[str, torch.optim.Optimizer]:
         out = {"policy": self.policy_optim, "q": self.q_optim}
         if self.alpha_optim is not None:

@@ -162,6 +162,10 @@ class FastSAC(SAC):
         torch._foreach_lerp_(self._target_params, self._q_params, self.tau)
         return {"q_loss": q_loss, "policy_loss": policy_loss, "entropy": -mean_log_prob}
 
+    def set_learning_rate(self, lr: float) -> None:
+        super().set_learning_rate(lr)
+        self._adam_args = None  # the kernel's arguments hold the learning rate
+
     @property
     def _kernel_adam_args(self) -> list:
         """The optimisers' parameters, state and hyperparameters in the kernel's argument order, rebuilt when an

@@ -80,6 +80,20 @@ class FMaxAgent:
         return self.sac.policy.act(self.scale_obs(obs)).numpy()
 
     @torch.no_grad()
+    def anneal(self, budget_spent: float) -> None:
+        """Set the learning rates and a fixed temperature for this fraction of the budget spent
+        (config.anneal_start; nothing when it is None)."""
+        cfg = self.config
+        if cfg.anneal_start is None:
+            return
+        ramp = max(0.0, (min(budget_spent, 1.0) - cfg.anneal_start) / (1.0 - cfg.anneal_start))
+        lr_factor = 1.0 + (cfg.lr_final_fraction - 1.0) * ramp
+        self.sac.set_learning_rate(cfg.lr * lr_factor)
+        self.disc_trainer.set_learning_rate(cfg.disc_lr * lr_factor)
+        if not cfg.auto_temperature:
+            temperature = cfg.temperature * (1.0 + (cfg.temperature_final_fraction - 1.0) * ramp)
+            self.sac.log_alpha.data.fill_(math.log(temperature))
+
     def update_policy_average(self, env_steps: int) -> None:
         """Move the averaged policy towards the learning one after `env_steps` more env steps of training:
         weight 1 - e^(-env_steps / policy_average_steps), or 1/n at the n-th step while that is more (a uniform
@@ -297,6 +311,16 @@ class Trainer:
             return False
         return True
 
+    def budget_spent(self) -> float:
+        """The fraction of the budget spent: of its env steps or its minutes, whichever is nearer its end."""
+        c, cfg = self.agent.counters, self.config
+        spent = [0.0]
+        if cfg.env_steps is not None:
+            spent.append(c["env_steps"] / cfg.env_steps)
+        if cfg.minutes is not None:
+            spent.append(c["wall_s"] / (cfg.minutes * 60))
+        return max(spent)
+
     def _status(self, state: str, **extra) -> None:
         c = self.agent.counters
         self.run.write_status(state, pid=os.getpid(), env_steps=c["env_steps"], wall_s=c["wall_s"], best=self.best,
@@ -342,6 +366,7 @@ class Trainer:
         stats: dict[str, torch.Tensor] = {}
         targets = agent.target_samples
         recent = None if cfg.disc_recent_episodes is None else cfg.disc_recent_episodes * cfg.num_envs * cfg.horizon
+        agent.anneal(self.budget_spent())
         for _ in range(disc_updates):
             policy = (agent.buffer.sample(cfg.disc_batch) if recent is None else
                       agent.buffer.sample_recent(cfg.disc_batch, recent))["next_features"]
@@ -381,6 +406,7 @@ class Trainer:
         row |= task_metrics(cfg.env, rollouts)
         row |= {k: float(v) for k, v in stats.items()}
         row["temperature"] = float(agent.sac.log_alpha.exp())
+        row["lr"] = agent.sac.q_optim.param_groups[0]["lr"]
         c["evals"] += 1
         self.run.append_metrics(row)
         self._write_tensorboard(row)

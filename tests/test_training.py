@@ -147,6 +147,8 @@ def test_an_averaged_policy_is_what_evaluations_use_and_checkpoints_keep(tmp_pat
     assert agent.policy_average_count == len(range(960, 4800 + 1, 480))  # a phase at warm-up's end (960), 1440, ...
     learning, average = agent.sac.policy.state_dict(), agent.policy.state_dict()
     assert any(not torch.equal(learning[k], average[k]) for k in learning)
+    # The average is no function of the learning weights for autograd: no graph grows with every update.
+    assert all(p.grad_fn is None and not p.requires_grad for p in agent.policy_average.parameters())
     obs = np.zeros((3, agent.spec.obs_dim), np.float32)
     np.testing.assert_array_equal(agent.act(obs, deterministic=True),
                                   agent.policy_average.act(agent.scale_obs(obs), True).numpy())

@@ -79,7 +79,6 @@ class FMaxAgent:
         """The learning policy's stochastic actions, for collection."""
         return self.sac.policy.act(self.scale_obs(obs)).numpy()
 
-    @torch.no_grad()
     def anneal(self, budget_spent: float) -> None:
         """Set the learning rates and a fixed temperature for this fraction of the budget spent
         (config.anneal_start; nothing when it is None)."""
@@ -94,6 +93,7 @@ class FMaxAgent:
             temperature = cfg.temperature * (1.0 + (cfg.temperature_final_fraction - 1.0) * ramp)
             self.sac.log_alpha.data.fill_(math.log(temperature))
 
+    @torch.no_grad()
     def update_policy_average(self, env_steps: int) -> None:
         """Move the averaged policy towards the learning one after `env_steps` more env steps of training:
         weight 1 - e^(-env_steps / policy_average_steps), or 1/n at the n-th step while that is more (a uniform

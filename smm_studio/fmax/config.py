@@ -118,8 +118,8 @@ class TrainConfig:
     """From this fraction of the run's budget on (env steps or minutes, whichever is nearer its end), the SAC and
     discriminator learning rates fall linearly to lr_final_fraction of their values at the budget's end, and a fixed
     temperature to temperature_final_fraction of its own (None: constant). A budget extended by a resume stretches
-    the schedule over the new budget. The adversarial game does not settle at a constant learning rate; the run's
-    last policy lands anywhere in its swing."""
+    the schedule over the new budget. Meant to let the adversarial game settle by the budget's end; on Fetch (0.5)
+    the last policies were no steadier than at a constant rate (README "A learning-rate anneal for Fetch")."""
     lr_final_fraction: float = 0.1
     temperature_final_fraction: float = 1.0
     # bookkeeping

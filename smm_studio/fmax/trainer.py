@@ -304,12 +304,7 @@ class Trainer:
         self.stop_requested = True
 
     def _budget_left(self) -> bool:
-        c, cfg = self.agent.counters, self.config
-        if cfg.env_steps is not None and c["env_steps"] >= cfg.env_steps:
-            return False
-        if cfg.minutes is not None and c["wall_s"] >= cfg.minutes * 60:
-            return False
-        return True
+        return self.budget_spent() < 1.0
 
     def budget_spent(self) -> float:
         """The fraction of the budget spent: of its env steps or its minutes, whichever is nearer its end."""

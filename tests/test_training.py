@@ -183,6 +183,23 @@ def test_averaging_leaves_the_learning_policy_as_it_trains_without(tmp_path):
     assert all(torch.equal(learning[0][k], learning[1][k]) for k in learning[0])
 
 
+@pytest.mark.parametrize("observe_time", [True, False])
+def test_observe_time_decides_whether_the_networks_see_the_time_entry(tmp_path, observe_time):
+    """observe_time=False zeroes the observation's time entry wherever the networks read it: the replay buffer
+    holds none, and the policy acts the same at any t; with True (the default) both depend on t."""
+    config = preset_config("fast", "point-mass", horizon=40, target_name="blob", env_steps=1920,
+                           observe_time=observe_time, **FAST)
+    trainer = Trainer(create_run(RunStore(tmp_path), config.to_json(), blob_target()))
+    trainer.train()
+    agent = trainer.agent
+    stored_time = agent.buffer.data["obs"][:agent.buffer.size, -1]
+    assert bool(stored_time.any()) == observe_time
+    obs = np.zeros((2, agent.spec.obs_dim), np.float32)
+    obs[1, -1] = 0.9
+    actions = agent.act(obs, deterministic=True)
+    assert np.array_equal(actions[0], actions[1]) == (not observe_time)
+
+
 def test_anneal_lowers_learning_rates_and_temperature_linearly_from_its_start():
     config = preset_config("fast", "point-mass", horizon=40, target_name="blob", anneal_start=0.5,
                            lr_final_fraction=0.1, temperature_final_fraction=0.4, temperature=0.5)

@@ -108,6 +108,11 @@ class TrainConfig:
     temperature: float = 2.0
     """Fixed SAC temperature (with reward_scale, as the paper); the initial value when auto_temperature."""
     target_entropy_per_dim: float = -1.0
+    observe_time: bool = True
+    """The policy and the critics see the normalised time t/T, the observation's last entry (the released code's
+    choice); False zeroes it. Training bootstraps through the time limit (no terminal states), which treats the
+    task as one without a limit, where the best policy does not depend on time (Pardo et al. 2018, "Time limits in
+    reinforcement learning": bootstrap at the limit and leave time out, or stop there and put time in)."""
     policy_average_steps: int | None = None
     """The run's policy (evaluations, `eval`, `render`, `predict`, the best policy) is a moving average of the
     learning policy's weights over about this many env steps (an exponential one, uniform over the steps so far

@@ -69,7 +69,11 @@ class FMaxAgent:
         return self.sac.policy if self.policy_average is None else self.policy_average
 
     def scale_obs(self, obs: np.ndarray) -> torch.Tensor:
-        return torch.from_numpy(obs) / self.obs_scale
+        """The networks' input for raw env observations [..., obs_dim] (config.observe_time: time entry or 0)."""
+        scaled = torch.from_numpy(obs) / self.obs_scale
+        if not self.config.observe_time:
+            scaled[..., -1] = 0.0
+        return scaled
 
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
         """The run's policy's batched actions [n, act_dim] for raw env observations [n, obs_dim]."""

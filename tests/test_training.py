@@ -138,7 +138,7 @@ def test_policy_average_weighs_env_steps_exponentially_after_a_uniform_start():
 
 
 def test_an_averaged_policy_is_what_evaluations_use_and_checkpoints_keep(tmp_path):
-    config = preset_config("fast", "point-mass", horizon=40, target_name="blob", env_steps=4800,
+    config = preset_config("fast", "point-mass", horizon=40, target_name="blob", env_steps=2880,
                            policy_average_steps=2000, **FAST | {"eval_every_steps": 10**6})
     run = create_run(RunStore(tmp_path), config.to_json(), blob_target())  # one evaluation: at the end
     trainer = Trainer(run)
@@ -171,8 +171,8 @@ def test_an_averaged_policy_is_what_evaluations_use_and_checkpoints_keep(tmp_pat
 
 
 def test_averaging_leaves_the_learning_policy_as_it_trains_without(tmp_path):
-    """Collection uses the learning policy and evaluations draw as much noise from either, so one seed trains the
-    same learning policy with or without an average (README Presets)."""
+    """Collection uses the learning policy, so one seed trains the same learning policy with or without an average
+    (README Presets)."""
     learning = []
     for average in (None, 1000):
         config = preset_config("fast", "point-mass", horizon=40, target_name="blob", env_steps=2400,
@@ -198,6 +198,24 @@ def test_observe_time_decides_whether_the_networks_see_the_time_entry(tmp_path, 
     obs[1, -1] = 0.9
     actions = agent.act(obs, deterministic=True)
     assert np.array_equal(actions[0], actions[1]) == (not observe_time)
+
+
+def test_how_often_a_run_evaluates_does_not_change_what_it_learns(tmp_path):
+    """Evaluations seed their own random numbers from the run's seed and env steps, so two eval schedules train the
+    same networks, and the evaluation both make at the same env steps is the same."""
+    trainers = []
+    for every in (960, 2880):
+        config = preset_config("fast", "point-mass", horizon=40, target_name="blob", env_steps=2880,
+                               **FAST | {"eval_every_steps": every})
+        trainer = Trainer(create_run(RunStore(tmp_path), config.to_json(), blob_target()))
+        trainer.train()
+        trainers.append(trainer)
+    nets = [[*t.agent.sac.policy.parameters(), *t.agent.sac.q.parameters(), *t.agent.disc.parameters()]
+            for t in trainers]
+    assert all(torch.equal(a, b) for a, b in zip(*nets))
+    rows = [{r["env_steps"]: r for r in t.run.metrics()} for t in trainers]
+    assert sorted(rows[0]) == [960, 1920, 2880] and sorted(rows[1]) == [2880]
+    assert rows[0][2880]["kl_policy_target"] == rows[1][2880]["kl_policy_target"]
 
 
 def test_anneal_lowers_learning_rates_and_temperature_linearly_from_its_start():

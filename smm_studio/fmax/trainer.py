@@ -394,11 +394,16 @@ class Trainer:
 
     def evaluate(self, stats: dict[str, torch.Tensor]) -> dict:
         agent, cfg = self.agent, self.config
-        frame = self.run.frame_path() if cfg.render_frames and renders_frames(cfg.env) else None
-        rollouts = rollout_features(agent, cfg.eval_episodes, cfg.eval_deterministic,
-                                    seed=int(self.rng.integers(2**31)), frame_path=frame)
-        features = rollouts.reshape(-1, rollouts.shape[-1])
         c = agent.counters
+        frame = self.run.frame_path() if cfg.render_frames and renders_frames(cfg.env) else None
+        # Seeded by the run's seed and env steps, on a forked torch RNG: an evaluation draws nothing from training's
+        # random streams, so how often and how much a run evaluates does not change what it learns.
+        seed = int(np.random.SeedSequence([cfg.seed, c["env_steps"]]).generate_state(1)[0] >> 1)
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            rollouts = rollout_features(agent, cfg.eval_episodes, cfg.eval_deterministic, seed=seed,
+                                        frame_path=frame)
+        features = rollouts.reshape(-1, rollouts.shape[-1])
         row = {"env_steps": c["env_steps"], "sac_updates": c["sac_updates"], "disc_updates": c["disc_updates"],
                "wall_s": round(c["wall_s"], 3)}
         row |= self.target_index.metrics(features, cfg.metric_radius)

@@ -138,7 +138,7 @@ def test_policy_average_weighs_env_steps_exponentially_after_a_uniform_start():
 
 
 def test_an_averaged_policy_is_what_evaluations_use_and_checkpoints_keep(tmp_path):
-    config = preset_config("fast", "point-mass", horizon=40, target_name="blob", env_steps=2880,
+    config = preset_config("fast", "point-mass", horizon=40, target_name="blob", env_steps=4800,
                            policy_average_steps=2000, **FAST | {"eval_every_steps": 10**6})
     run = create_run(RunStore(tmp_path), config.to_json(), blob_target())  # one evaluation: at the end
     trainer = Trainer(run)

@@ -37,9 +37,11 @@ def train_blob(tmp_path, divergence: str, env_steps: int = 19_200):
 @pytest.mark.slow
 @pytest.mark.parametrize("divergence", ["rkl", "js"])
 def test_training_moves_the_state_marginal_onto_the_infinity_target(tmp_path, divergence):
-    """The default preset on the paper's infinity target, 48k env steps (about a minute on one core)."""
+    """The default preset on the paper's infinity target, 72k env steps (about 1.5 minutes on one core; at 48k the
+    rkl run's Chamfer distance had fallen to 0.62 of its first, short of 0.6, once evaluations stopped drawing from
+    training's random numbers)."""
     config = preset_config("fast", "point-mass", divergence=divergence, horizon=120, target_name="infinity",
-                           env_steps=48_000, checkpoint_every_s=1e9)
+                           env_steps=72_000, checkpoint_every_s=1e9)
     run = create_run(RunStore(tmp_path), config.to_json(), make_scripted("infinity"))
     Trainer(run).train()
     rows = run.metrics()

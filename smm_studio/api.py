@@ -67,9 +67,7 @@ def evaluate_agent(agent: FMaxAgent, target: Target, episodes: int, deterministi
 
 def _evaluate_draw(agent: FMaxAgent, target: Target, episodes: int, deterministic: bool, seed: int,
                    radius: float | None) -> tuple[dict, np.ndarray]:
-    with torch_state_kept():
-        torch.manual_seed(seed)
-        rollouts = rollout_features(agent, episodes, deterministic, seed=seed)
+    rollouts = rollout_features(agent, episodes, deterministic, seed=seed)
     features = rollouts.reshape(-1, rollouts.shape[-1])
     metrics = {"env_steps": agent.counters["env_steps"], "episodes": episodes, "deterministic": deterministic}
     metrics |= match_metrics(target.samples, features, radius or agent.config.metric_radius, agent.config.knn_k)

@@ -200,15 +200,18 @@ def load_agent(run_dir: str | Path, policy: str = "latest") -> FMaxAgent:
 
 def rollout_features(agent: FMaxAgent, episodes: int, deterministic: bool, seed: int,
                      frame_path: Path | None = None) -> np.ndarray:
-    """Matched features of full episodes, [episodes, horizon, d], all episodes stepped as one batch.
+    """Matched features of full episodes, [episodes, horizon, d], all episodes stepped as one batch. `seed` seeds
+    the episodes' starts and the action noise, on a forked torch RNG: the caller's random streams are untouched.
     With frame_path (MuJoCo envs), the first episode's final state is rendered there as a JPEG."""
     env = make_vector_env(agent.config.env, episodes, agent.config.horizon, agent.config.env_threads)
     obs = env.reset(seed=seed)
     states = []
     done = False
-    while not done:
-        obs, done = env.step(agent.act(obs, deterministic))
-        states.append(env.features())
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        while not done:
+            obs, done = env.step(agent.act(obs, deterministic))
+            states.append(env.features())
     if frame_path is not None:
         save_frame(env, frame_path)
     env.close()
@@ -396,13 +399,10 @@ class Trainer:
         agent, cfg = self.agent, self.config
         c = agent.counters
         frame = self.run.frame_path() if cfg.render_frames and renders_frames(cfg.env) else None
-        # Seeded by the run's seed and env steps, on a forked torch RNG: an evaluation draws nothing from training's
-        # random streams, so how often and how much a run evaluates does not change what it learns.
+        # Seeded by the run's seed and env steps, not from training's random streams: how often and how much a run
+        # evaluates does not change what it learns.
         seed = int(np.random.SeedSequence([cfg.seed, c["env_steps"]]).generate_state(1)[0] >> 1)
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(seed)
-            rollouts = rollout_features(agent, cfg.eval_episodes, cfg.eval_deterministic, seed=seed,
-                                        frame_path=frame)
+        rollouts = rollout_features(agent, cfg.eval_episodes, cfg.eval_deterministic, seed=seed, frame_path=frame)
         features = rollouts.reshape(-1, rollouts.shape[-1])
         row = {"env_steps": c["env_steps"], "sac_updates": c["sac_updates"], "disc_updates": c["disc_updates"],
                "wall_s": round(c["wall_s"], 3)}

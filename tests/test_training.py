@@ -245,6 +245,8 @@ def test_anneal_lowers_learning_rates_and_temperature_linearly_from_its_start():
     (dict(anneal_start=1.0), "anneal-start must be in [0, 1)"),
     (dict(anneal_start=0.5, lr_final_fraction=0.0), "lr-final-fraction must be in (0, 1]"),
     (dict(anneal_start=0.5, temperature_final_fraction=0.5, auto_temperature=True), "needs auto-temperature off"),
+    (dict(lr_final_fraction=0.5), "lr-final-fraction sets where an anneal ends: it needs anneal-start"),
+    (dict(temperature_final_fraction=0.5), "temperature-final-fraction sets where an anneal ends"),
 ])
 def test_bad_anneal_settings_are_refused(settings, message):
     with pytest.raises(UserError, match=re.escape(message)):

@@ -474,7 +474,7 @@ def test_object_starts_put_a_share_of_training_episodes_blocks_on_jittered_targe
                                **overrides)
         return Trainer(create_run(RunStore(tmp_path), config.to_json(), target))
 
-    assert trainer().object_starts() is None
+    assert trainer(object_start_fraction=0.0).object_starts() is None
     starts = trainer(object_start_fraction=0.5, object_start_noise=0.01).object_starts()
     placed = ~np.isnan(starts).any(axis=1)
     assert 30 <= placed.sum() <= 70

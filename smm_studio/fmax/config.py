@@ -345,10 +345,14 @@ FAST_SCHEDULES: dict[str, dict] = {
     # seeds of three and visited fewer cells at two (the issue's 50 episodes). The weights' average over ~50k env
     # steps: the learning policy swings by up to 25 points between evaluations. Discount 0.95: a lost block's cost
     # counts ~20 steps ahead instead of ~10 (0.9 kept 89-96.5% in the box, 0.95 92-99.8%; 0.97 visited too few cells).
+    # No time input with half the training episodes' blocks started on the target: leaving time out kept more in
+    # the box, the starts visited more cells, each alone at the other's cost; together both goals held at seeds 0
+    # and 1 in 30 minutes (95.0% / 68.4%, 96.5% / 67.2%) where the preset before missed the box.
     "fetch-push": dict(hidden=(256, 256), buffer_size=50_000, num_envs=10,
                        steps_per_iter=1000, warmup_steps=5000, sac_updates_per_iter=50, eval_every_steps=10_000,
                        reward_scale=1.0, eval_episodes=10, support_radius=0.03, group_support_radius=0.01,
-                       off_support_reward=-10.0, temperature=0.5, policy_average_steps=50_000, gamma=0.95),
+                       off_support_reward=-10.0, temperature=0.5, policy_average_steps=50_000, gamma=0.95,
+                       observe_time=False, object_start_fraction=0.5, object_start_noise=0.03),
 }
 PRESETS = ("fast", "paper")
 # Precision/recall radius: a property of the env's feature scale, the same under every preset.

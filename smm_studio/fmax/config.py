@@ -346,8 +346,8 @@ FAST_SCHEDULES: dict[str, dict] = {
     # steps: the learning policy swings by up to 25 points between evaluations. Discount 0.95: a lost block's cost
     # counts ~20 steps ahead instead of ~10 (0.9 kept 89-96.5% in the box, 0.95 92-99.8%; 0.97 visited too few cells).
     # No time input with half the training episodes' blocks started on the target: leaving time out kept more in
-    # the box, the starts visited more cells, each alone at the other's cost; together both goals held at seeds 0-3
-    # in 30 minutes (95.0-97.1% in the box, 67.2-72.4% of cells) where the preset before missed the box.
+    # the box, the starts visited more cells, each alone at the other's cost; together both goals held at seeds 0-4
+    # in 30 minutes (95.0-97.1% in the box, 67.2-76.8% of cells) where the preset before missed the box.
     "fetch-push": dict(hidden=(256, 256), buffer_size=50_000, num_envs=10,
                        steps_per_iter=1000, warmup_steps=5000, sac_updates_per_iter=50, eval_every_steps=10_000,
                        reward_scale=1.0, eval_episodes=10, support_radius=0.03, group_support_radius=0.01,

@@ -245,12 +245,24 @@ def test_anneal_lowers_learning_rates_and_temperature_linearly_from_its_start():
     (dict(anneal_start=1.0), "anneal-start must be in [0, 1)"),
     (dict(anneal_start=0.5, lr_final_fraction=0.0), "lr-final-fraction must be in (0, 1]"),
     (dict(anneal_start=0.5, temperature_final_fraction=0.5, auto_temperature=True), "needs auto-temperature off"),
-    (dict(lr_final_fraction=0.5), "lr-final-fraction sets where an anneal ends: it needs anneal-start"),
-    (dict(temperature_final_fraction=0.5), "temperature-final-fraction sets where an anneal ends"),
 ])
 def test_bad_anneal_settings_are_refused(settings, message):
     with pytest.raises(UserError, match=re.escape(message)):
         TrainConfig(**settings).validate()
+
+
+@pytest.mark.parametrize("settings,message", [
+    (dict(lr_final_fraction=0.5), "lr-final-fraction sets where an anneal ends: it needs anneal-start"),
+    (dict(temperature_final_fraction=0.5), "temperature-final-fraction sets where an anneal ends"),
+])
+def test_an_anneal_end_without_its_start_is_refused_for_new_runs_and_old_runs_still_resume(tmp_path, settings,
+                                                                                              message):
+    from smm_studio.runs.launch import training_config
+
+    with pytest.raises(UserError, match=re.escape(message)):
+        training_config("infinity", overrides=settings)
+    saved = create_run(RunStore(tmp_path), TrainConfig(**settings, **FAST).to_json(), make_scripted("infinity"))
+    assert Trainer(saved).config.anneal_start is None  # written before the refusal: it loads as it trained
 
 
 def test_an_annealed_run_trains_at_the_lower_rates_the_budget_sets(tmp_path):

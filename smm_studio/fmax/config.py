@@ -219,8 +219,6 @@ class TrainConfig:
         for name in ("lr_final_fraction", "temperature_final_fraction"):
             if not 0 < getattr(self, name) <= 1:
                 raise UserError(f"{name.replace('_', '-')} must be in (0, 1], got {getattr(self, name)}")
-            if self.anneal_start is None and getattr(self, name) != getattr(TrainConfig, name):
-                raise UserError(f"{name.replace('_', '-')} sets where an anneal ends: it needs anneal-start")
         if self.auto_temperature and self.temperature_final_fraction != 1:
             raise UserError("temperature-final-fraction anneals a fixed temperature: it needs auto-temperature off")
         if self.policy_average_steps is not None and self.policy_average_steps < 1:

@@ -51,6 +51,10 @@ def training_config(target: Target | str | None = None, *, env: str | None = Non
     config.check_support_covers(target.samples, target.feature_names)  # also: the group names the target has
     if config.object_start_fraction > 0 and get_spec(config.env).object_columns is None:
         raise UserError(f"object-start-fraction: {config.env} has no object to start elsewhere")
+    # New runs only: a saved run that set one of them (once silently ignored) still resumes as it trained.
+    for name in ("lr_final_fraction", "temperature_final_fraction"):
+        if config.anneal_start is None and getattr(config, name) != getattr(TrainConfig, name):
+            raise UserError(f"{name.replace('_', '-')} sets where an anneal ends: it needs anneal-start")
     get_divergence(config.divergence)  # whether it came from `divergence` or `overrides`
     return config, target
 

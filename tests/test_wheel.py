@@ -1,12 +1,14 @@
-"""The built wheel is a complete package: installed into a fresh virtual environment (system site-packages for the
-dependencies, `--no-deps` for the wheel, so nothing is downloaded), run from an unrelated folder, it lists the
-packaged targets, trains on Pusher Draw (its MJCF model from the wheel), evaluates and renders."""
+"""The built wheel is a complete package: installed into a fresh virtual environment (the running interpreter's own
+site-packages for the dependencies, `--no-deps` for the wheel, so nothing is downloaded), run from an unrelated
+folder, it lists the packaged targets, trains on Pusher Draw (its MJCF model from the wheel), evaluates and renders."""
 
 import json
 import os
 import shutil
+import site
 import subprocess
 import sys
+import sysconfig
 import venv
 from pathlib import Path
 
@@ -16,6 +18,18 @@ from smm_studio import REPO_ROOT
 
 # What a build needs from the checkout (anything else, such as runs/ or a stale build/, stays out).
 SOURCES = ("pyproject.toml", "setup.py", "MANIFEST.in", "README.md", "smm_studio", "assets", "targets")
+
+
+def dependency_dirs() -> list[str]:
+    """The running interpreter's own site-packages (a plain Python's, a venv's or a conda env's), without the checkout.
+
+    `system_site_packages=True` would reach the *base* interpreter's site-packages, which inside a venv holds none of
+    the dependencies."""
+    dirs = [*site.getsitepackages(), sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"]]
+    if site.ENABLE_USER_SITE:
+        dirs.append(site.getusersitepackages())
+    unique = dict.fromkeys(str(Path(d).resolve()) for d in dirs if Path(d).is_dir())
+    return [d for d in unique if Path(d) != REPO_ROOT.resolve()]
 
 
 def run(cmd, **kwargs):
@@ -46,8 +60,13 @@ def installed(tmp_path_factory):
     run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "--no-index", "-q",
          "-w", root / "dist", source])
     (wheel,) = (root / "dist").glob("smm_studio-*.whl")
-    venv.create(root / "venv", system_site_packages=True, with_pip=True)
+    venv.create(root / "venv", with_pip=True)
     bin_dir = root / "venv" / "bin"
+    venv_site = run([bin_dir / "python", "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"]).stdout
+    # Path lines of a .pth file go after the venv's own site-packages, so the wheel's copy is the one imported; the
+    # dependencies' own .pth files are read too (site.addsitedir), as they are in the running interpreter.
+    (Path(venv_site.strip()) / "_smm_studio_test_deps.pth").write_text(
+        "".join(f"import site; site.addsitedir({d!r})\n" for d in dependency_dirs()))
     run([bin_dir / "python", "-m", "pip", "install", "-q", "--no-deps", "--no-index", wheel])
     return bin_dir / "python", bin_dir / "smm-studio", root
 

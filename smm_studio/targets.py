@@ -1,7 +1,8 @@
 """Targets: sample clouds [N, d] over an env's matched features; the file format, validation and the registry.
 
 File format (`.npz`, loaded with allow_pickle=False): `samples` float [N, d]; `feature_names` str [d]; `env` str;
-optional `horizon` int and `sketch` str (the editable sketch spec as JSON). Scripted generators live in the
+optional `horizon` int, `sketch` str (the editable sketch spec as JSON), and for a target drawn as strokes
+`stroke_names` str [K] with `stroke_labels` int [N] (the stroke each sample came from, an index into the names). Scripted generators live in the
 top-level `targets/` folder (shipped in the wheel, see `smm_studio.data_dir`), one module each (ENV, HORIZON,
 DEFAULT_N, DESCRIPTION, generate(n, rng)); a user's own generators load from a folder named by `--targets-dir` or
 $SMM_STUDIO_TARGETS_DIR.
@@ -37,12 +38,22 @@ class Target:
     horizon: int
     name: str = "target"
     sketch: str | None = None  # editable sketch spec (JSON), for targets drawn in the studio
+    stroke_names: tuple[str, ...] | None = None  # a drawn target's strokes (see smm_studio.sketch.SketchSamples)
+    stroke_labels: np.ndarray | None = None  # [N] int: each sample's stroke, an index into stroke_names
 
     def __post_init__(self) -> None:
         validate(self)
 
+    def stroke_weights(self) -> np.ndarray | None:
+        """Each stroke's share of the samples (its weight, as the sketch split the samples); None without labels."""
+        if self.stroke_labels is None:
+            return None
+        return np.bincount(self.stroke_labels, minlength=len(self.stroke_names)) / len(self.stroke_labels)
+
     def to_bytes(self) -> bytes:
         extra = {} if self.sketch is None else {"sketch": np.array(self.sketch)}
+        if self.stroke_labels is not None:
+            extra |= {"stroke_names": np.array(self.stroke_names, dtype=str), "stroke_labels": self.stroke_labels}
         return npz_bytes(samples=self.samples, feature_names=np.array(self.feature_names), env=np.array(self.env),
                          horizon=np.array(self.horizon), **extra)
 
@@ -127,8 +138,27 @@ def validate(target: Target) -> None:
         )
     if not 1 <= target.horizon <= 100_000:
         raise UserError(f"target horizon must be between 1 and 100000, got {target.horizon}")
+    _validate_strokes(target, n)
     target.samples = samples.astype(np.float64, copy=False)
     target.feature_names = tuple(target.feature_names)
+
+
+def _validate_strokes(target: Target, n: int) -> None:
+    names, labels = target.stroke_names, target.stroke_labels
+    if (names is None) != (labels is None):
+        raise UserError("a target's stroke labels and stroke names come together; it has only one of them")
+    if labels is None:
+        return
+    names, labels = tuple(str(s) for s in names), np.asarray(labels)
+    if not names:
+        raise UserError("a target with stroke labels needs at least one stroke name")
+    if labels.dtype.kind not in "iu" or labels.shape != (n,):
+        raise UserError(f"target stroke labels must be {n} integers (one per sample), got dtype {labels.dtype} "
+                        f"shape {labels.shape}")
+    if labels.min() < 0 or labels.max() >= len(names):
+        raise UserError(f"target stroke labels must index its {len(names)} stroke names, got values "
+                        f"{labels.min()}..{labels.max()}")
+    target.stroke_names, target.stroke_labels = names, labels.astype(np.int64, copy=False)
 
 
 def _read_str(arrays: dict[str, np.ndarray], key: str) -> str:
@@ -138,7 +168,7 @@ def _read_str(arrays: dict[str, np.ndarray], key: str) -> str:
     return str(value)
 
 
-_FIELDS = ("samples", "env", "feature_names", "horizon", "sketch")
+_FIELDS = ("samples", "env", "feature_names", "horizon", "sketch", "stroke_names", "stroke_labels")
 
 
 def _read_member(archive: zipfile.ZipFile, member: str, key: str, name: str) -> np.ndarray:
@@ -219,8 +249,12 @@ def target_from_bytes(data: bytes, name: str = "upload", env: str | None = None)
             raise UserError(f"target field 'horizon' must be one integer in {name!r}")
         horizon = int(h)
     sketch = _read_str(arrays, "sketch") if "sketch" in arrays else None
+    stroke_names = arrays.get("stroke_names")
+    if stroke_names is not None and (stroke_names.dtype.kind != "U" or stroke_names.ndim != 1):
+        raise UserError(f"target field 'stroke_names' must be a 1-D string array in {name!r}")
     return Target(samples=arrays["samples"], feature_names=feature_names, env=env, horizon=horizon, name=name,
-                  sketch=sketch)
+                  sketch=sketch, stroke_names=None if stroke_names is None else tuple(str(s) for s in stroke_names),
+                  stroke_labels=arrays.get("stroke_labels"))
 
 
 def load_target_file(path: str | os.PathLike, env: str | None = None) -> Target:

@@ -20,6 +20,7 @@ from smm_studio.sketch import (
     SketchSpec,
     catmull_rom,
     feature_groups,
+    sample_sketch,
     sketch_to_samples,
 )
 from smm_studio.targets import MAX_SAMPLES
@@ -61,6 +62,24 @@ def test_weights_split_the_sample_count():
         Blob((-20, 0, 0), 0.1, weight=3.0), Blob((20, 0, 0), 0.1, weight=1.0)])
     s = samples(spec)
     assert (s[:, 0] < 0).sum() == 750
+
+
+def test_each_sample_is_labelled_with_its_stroke():
+    spec = SketchSpec("point-mass", samples=1000, strokes=[
+        Blob((-20, 0, 0), 0.1, weight=3.0, id="left"), Region("box", (0, 0, 0), (1, 1, 1), subtract=True),
+        Curve([(20, -5, 0), (20, 5, 0)], radius=0.1)])
+    drawn = sample_sketch(spec, XY, np.random.default_rng(0))
+    assert drawn.stroke_names == ("left", "2")  # ids, else the stroke's index; a subtraction draws no samples
+    np.testing.assert_array_equal(drawn.stroke_labels == 0, drawn.samples[:, 0] < 0)
+    assert (drawn.stroke_labels == 0).sum() == 750
+    np.testing.assert_array_equal(drawn.samples, samples(spec))  # labelling leaves the samples as they were
+
+
+def test_coupled_sketches_have_no_stroke_labels():
+    spec = SketchSpec("fetch-push", samples=500, heights={"object": 0.425, "gripper": 0.435}, strokes=[
+        Blob((1.3, 0.75, 0.425), 0.01, group="object")], couplings=[Ring("gripper", "object", 0.04, 0.06)])
+    drawn = sample_sketch(spec, FETCH, np.random.default_rng(0))
+    assert drawn.stroke_names is None and drawn.stroke_labels is None
 
 
 def test_subtraction_carves_regions_but_not_blobs():

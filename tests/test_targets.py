@@ -78,6 +78,21 @@ def test_save_and_load_round_trip(tmp_path):
         "point-mass", 480, ("x", "y"), '{"strokes": []}')
 
 
+def test_stroke_labels_survive_save_and_load_without_pickle(tmp_path):
+    labels = np.r_[np.zeros(75, int), np.ones(25, int)]
+    target = Target(GOOD["samples"], ("x", "y"), "point-mass", 120, stroke_names=("major", "minor"),
+                    stroke_labels=labels)
+    np.testing.assert_array_equal(target.stroke_weights(), [0.75, 0.25])
+    path = target.save(tmp_path / "t.npz")
+    with np.load(path, allow_pickle=False) as arrays:  # plain arrays: strings and integers
+        assert arrays["stroke_names"].dtype.kind == "U" and arrays["stroke_labels"].dtype.kind == "i"
+    loaded = load_target(str(path))
+    assert loaded.stroke_names == ("major", "minor")
+    np.testing.assert_array_equal(loaded.stroke_labels, labels)
+    unlabelled = load_target(str(Target(GOOD["samples"], ("x", "y"), "point-mass", 120).save(tmp_path / "u.npz")))
+    assert unlabelled.stroke_names is None and unlabelled.stroke_labels is None and unlabelled.stroke_weights() is None
+
+
 def test_save_is_atomic_and_keeps_the_old_file_on_failure(tmp_path, monkeypatch):
     path = make_scripted("infinity", n=100).save(tmp_path / "t.npz")
     before = path.read_bytes()
@@ -121,6 +136,15 @@ BAD_FILES = {
     "plain text": (b"x,y\n1,2\n3,4\n", "not a valid .npz"),
     "pickle": (pickle.dumps({"samples": [[1, 2]]}), "not a valid .npz"),
     "npy not npz": (npy_bytes(np.zeros((100, 2))), "single .npy"),
+    "labels without names": (npz_bytes(**GOOD, stroke_labels=np.zeros(100, int)), "only one of them"),
+    "names without labels": (npz_bytes(**GOOD, stroke_names=np.array(["a"])), "only one of them"),
+    "short labels": (npz_bytes(**GOOD, stroke_names=np.array(["a"]), stroke_labels=np.zeros(99, int)),
+                     "100 integers"),
+    "float labels": (npz_bytes(**GOOD, stroke_names=np.array(["a"]), stroke_labels=np.zeros(100)), "100 integers"),
+    "label past the names": (npz_bytes(**GOOD, stroke_names=np.array(["a", "b"]),
+                                       stroke_labels=np.r_[np.zeros(99, int), 2]), "index its 2 stroke names"),
+    "numeric names": (npz_bytes(**GOOD, stroke_names=np.array([1, 2]), stroke_labels=np.zeros(100, int)),
+                      "string array"),
 }
 
 

@@ -5,11 +5,11 @@ Pure functions over numpy; no viser. `SketchSpec` round-trips through JSON and i
 """
 
 from smm_studio.sketch.groups import FeatureGroup, feature_groups
-from smm_studio.sketch.sample import sketch_to_samples
+from smm_studio.sketch.sample import SketchSamples, sample_sketch, sketch_to_samples
 from smm_studio.sketch.shapes import catmull_rom
 from smm_studio.sketch.spec import Blob, Curve, Episode, Leg, Region, Ring, SketchSpec
 
 __all__ = [
-    "Blob", "Curve", "Episode", "FeatureGroup", "Leg", "Region", "Ring", "SketchSpec",
-    "catmull_rom", "feature_groups", "sketch_to_samples",
+    "Blob", "Curve", "Episode", "FeatureGroup", "Leg", "Region", "Ring", "SketchSamples", "SketchSpec",
+    "catmull_rom", "feature_groups", "sample_sketch", "sketch_to_samples",
 ]

@@ -9,6 +9,7 @@ independent of each other. A Ring makes one group follow another; an Episode bui
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -18,17 +19,38 @@ from smm_studio.sketch.shapes import sample_curve, sample_region
 from smm_studio.sketch.spec import Blob, Curve, Episode, Region, Ring, SketchSpec, Stroke, stroke_label
 
 
-def sketch_to_samples(spec: SketchSpec, feature_names: tuple[str, ...] | list[str],
-                      rng: np.random.Generator) -> np.ndarray:
-    """Samples [spec.samples, len(feature_names)] float64 for the env whose matched features are `feature_names`."""
+@dataclass
+class SketchSamples:
+    samples: np.ndarray  # [N, d] float64
+    stroke_names: tuple[str, ...] | None
+    """The additive strokes, in label order (their ids, or indices where they have none); None without labels."""
+    stroke_labels: np.ndarray | None
+    """[N] int: the stroke each sample was drawn from. Only where that is one stroke per sample: a sketch with one
+    feature group and no couplings (point-mass, Pusher Draw); None otherwise."""
+
+
+def sample_sketch(spec: SketchSpec, feature_names: tuple[str, ...] | list[str],
+                  rng: np.random.Generator) -> SketchSamples:
+    """Samples [spec.samples, len(feature_names)] float64 for the env whose matched features are `feature_names`,
+    with each sample's stroke where that is defined."""
     if not isinstance(spec, SketchSpec):
         raise UserError(f"expected a sketch spec, got {type(spec).__name__}")
     spec.validate()
+    sampler = _Sampler(spec, feature_groups(feature_names), rng)
     with np.errstate(all="ignore"):
-        out = _Sampler(spec, feature_groups(feature_names), rng).run(int(spec.samples), len(feature_names))
+        out = sampler.run(int(spec.samples), len(feature_names))
     if not np.isfinite(out).all():
         raise UserError("the sketch produced non-finite samples; keep coordinates and sizes moderate")
-    return out
+    names, labels = None, None
+    if len(sampler.groups) == 1 and not spec.couplings:
+        (names, labels), = sampler.mixture_labels.values()
+    return SketchSamples(out, names, labels)
+
+
+def sketch_to_samples(spec: SketchSpec, feature_names: tuple[str, ...] | list[str],
+                      rng: np.random.Generator) -> np.ndarray:
+    """Samples [spec.samples, len(feature_names)] float64 for the env whose matched features are `feature_names`."""
+    return sample_sketch(spec, feature_names, rng).samples
 
 
 class _Sampler:
@@ -38,6 +60,7 @@ class _Sampler:
         self.spec, self.rng = spec, rng
         self.groups = {g.name: g for g in groups}
         self.heights = {name: float(z) for name, z in spec.heights.items()}
+        self.mixture_labels: dict[str, tuple[tuple[str, ...], np.ndarray]] = {}  # group -> stroke keys, labels
         self.strokes: dict[str, tuple[Stroke, FeatureGroup]] = {}  # by id (index when it has none), unique
         for i, stroke in enumerate(spec.strokes):
             if stroke.group not in self.groups:
@@ -83,9 +106,11 @@ class _Sampler:
         weights = np.array([self.strokes[k][0].weight for k in keys], float)
         if not keys or weights.sum() <= 0:
             raise UserError(f"nothing is drawn for {group.label} (features {group.axes}); add a stroke with weight > 0")
-        parts = [self.draw(k, c) for k, c in zip(keys, _split(n, weights))]
-        samples = np.concatenate(parts)
-        return samples[self.rng.permutation(n)]
+        counts = _split(n, weights)
+        samples = np.concatenate([self.draw(k, c) for k, c in zip(keys, counts)])
+        order = self.rng.permutation(n)
+        self.mixture_labels[group.name] = (tuple(keys), np.repeat(np.arange(len(keys)), counts)[order])
+        return samples[order]
 
     def _check_rings(self, rings: list[Ring]) -> set[str]:
         dependents: set[str] = set()

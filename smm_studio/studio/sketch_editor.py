@@ -10,7 +10,7 @@ from typing import Callable
 
 import numpy as np
 
-from smm_studio.sketch import Blob, Curve, Region, SketchSpec, sketch_to_samples
+from smm_studio.sketch import Blob, Curve, Region, SketchSamples, SketchSpec, sample_sketch
 from smm_studio.sketch.spec import Stroke, stroke_label
 
 NO_STROKE = "(none)"
@@ -224,7 +224,11 @@ class SketchEditor:
 
     def samples(self, feature_names: tuple[str, ...] | list[str]) -> np.ndarray:
         """The sketch's samples at the preview seed (raises UserError for a sketch that cannot be sampled)."""
-        return sketch_to_samples(self.spec, feature_names, np.random.default_rng(PREVIEW_SEED))
+        return self.sampled(feature_names).samples
+
+    def sampled(self, feature_names: tuple[str, ...] | list[str]) -> SketchSamples:
+        """`samples` with each sample's stroke, where the sketch defines one (see `SketchSamples`)."""
+        return sample_sketch(self.spec, feature_names, np.random.default_rng(PREVIEW_SEED))
 
 
 def at_height(q, z: float | None) -> np.ndarray:

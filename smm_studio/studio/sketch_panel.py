@@ -237,9 +237,10 @@ class SketchPanel:
     def use_as_target(self, client: viser.ClientHandle | None) -> Target | None:
         assert self.view is not None
         try:
-            target = Target(self.editor.samples(self.view.spec.feature_names), self.view.spec.feature_names,
-                            self.view.name, self.view.spec.default_horizon, name="sketch",
-                            sketch=self.editor.spec.to_json())
+            drawn = self.editor.sampled(self.view.spec.feature_names)
+            target = Target(drawn.samples, self.view.spec.feature_names, self.view.name,
+                            self.view.spec.default_horizon, name="sketch", sketch=self.editor.spec.to_json(),
+                            stroke_names=drawn.stroke_names, stroke_labels=drawn.stroke_labels)
         except UserError as exc:
             self.ctx.notify(client, "Cannot use the sketch as target", str(exc))
             return None

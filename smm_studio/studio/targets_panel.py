@@ -97,7 +97,8 @@ class TargetsPanel:
             ctx.notify(client, "Target not saved", str(exc))
             return
         t = ctx.target
-        named = Target(t.samples, t.feature_names, t.env, t.horizon, name=name, sketch=t.sketch)
+        named = Target(t.samples, t.feature_names, t.env, t.horizon, name=name, sketch=t.sketch,
+                       stroke_names=t.stroke_names, stroke_labels=t.stroke_labels)
         named.save(ctx.targets_dir / f"{name}.npz")
         ctx.target = named
         ctx.notify(client, "Target saved", f"{ctx.targets_dir / (name + '.npz')}", error=False)

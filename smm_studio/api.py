@@ -45,7 +45,9 @@ def torch_state_kept():
 def evaluate_agent(agent: FMaxAgent, target: Target, episodes: int, deterministic: bool = False, seed: int = 12345,
                    radius: float | None = None, draws: int = 1) -> tuple[dict, np.ndarray]:
     """Roll out `episodes` full episodes and measure their match to `target`: precision and recall at `radius`
-    (default: the run's), kNN KL both ways, Chamfer, and the env's task metrics. `seed` seeds the episode starts
+    (default: the run's), kNN KL both ways, Chamfer, the mass TV with its floor, each stroke's share for a target
+    drawn as strokes (`smm_studio.metrics`) beside the drawing's own ("stroke_weights"), and the env's task
+    metrics. `seed` seeds the episode starts
     and the policy's action noise (torch's global RNG is left as it was). With `draws` > 1, that many independent
     draws of `episodes` each (seeds seed, seed + 1, ...): each metric is the mean over the draws, and "per_draw"
     lists every draw's own, since one draw of a few dozen episodes is a noisy estimate. Returns (metrics,
@@ -55,13 +57,18 @@ def evaluate_agent(agent: FMaxAgent, target: Target, episodes: int, deterministi
         metrics, draw_rollouts = _evaluate_draw(agent, target, episodes, deterministic, draw_seed, radius)
         per_draw.append(metrics)
         rollouts.append(draw_rollouts)
+    drawn = {} if target.stroke_names is None else \
+        {"stroke_weights": dict(zip(target.stroke_names, map(float, target.stroke_weights())))}
     if draws == 1:
-        return per_draw[0], rollouts[0]
+        return per_draw[0] | drawn, rollouts[0]
     # Every measured float; the radius, env_steps and the episode count are the same in every draw.
     means = {key: float(np.mean([m[key] for m in per_draw])) for key, value in per_draw[0].items()
              if isinstance(value, float) and key != "radius"}
     listed = [{"seed": seed + k} | m for k, m in enumerate(per_draw)]
-    metrics = per_draw[0] | means | {"draws": draws, "per_draw": listed}
+    if "stroke_shares" in per_draw[0]:
+        means["stroke_shares"] = {name: float(np.mean([m["stroke_shares"][name] for m in per_draw]))
+                                  for name in per_draw[0]["stroke_shares"]}
+    metrics = per_draw[0] | means | drawn | {"draws": draws, "per_draw": listed}
     return metrics, np.concatenate(rollouts)
 
 
@@ -70,7 +77,8 @@ def _evaluate_draw(agent: FMaxAgent, target: Target, episodes: int, deterministi
     rollouts = rollout_features(agent, episodes, deterministic, seed=seed)
     features = rollouts.reshape(-1, rollouts.shape[-1])
     metrics = {"env_steps": agent.counters["env_steps"], "episodes": episodes, "deterministic": deterministic}
-    metrics |= match_metrics(target.samples, features, radius or agent.config.metric_radius, agent.config.knn_k)
+    metrics |= match_metrics(target.samples, features, radius or agent.config.metric_radius, agent.config.knn_k,
+                             target.stroke_labels, target.stroke_names)
     metrics |= task_metrics(agent.config.env, rollouts)
     return metrics, rollouts
 

@@ -216,6 +216,7 @@ def cmd_eval(args) -> int:
         print(json.dumps(metrics))
     else:
         per_draw = metrics.pop("per_draw", None)
+        shares, weights = metrics.pop("stroke_shares", None), metrics.pop("stroke_weights", None)
         for key, value in metrics.items():
             if not isinstance(value, float):
                 print(f"{key:>18}: {value}")
@@ -223,6 +224,10 @@ def cmd_eval(args) -> int:
                 print(f"{key:>18}: {value:.4f}  (draws: {', '.join(f'{draw[key]:.4f}' for draw in per_draw)})")
             else:
                 print(f"{key:>18}: {value:.4f}")
+        if shares is not None:
+            print(f"{'stroke shares':>18}: the policy's on the drawing / the drawing's")
+            for name, share in shares.items():
+                print(f"{name:>18}: {share:.4f} / {weights[name]:.4f}")
         print(f"states: {run.eval_dir / 'states.npz'}\nplot:   {png}")
     return 0
 

@@ -66,6 +66,32 @@ def test_train_then_eval_writes_states_metrics_and_plot(tmp_path):
     assert scores[best["env_steps"]] == max(scores.values())
 
 
+def test_eval_reports_the_mass_and_each_strokes_share_of_a_drawn_target(tmp_path):
+    from smm_studio.sketch import Blob, SketchSpec, sample_sketch
+    from smm_studio.targets import Target
+
+    spec = SketchSpec("point-mass", samples=2000, strokes=[Blob((-3, 0, 0), 0.5, weight=3.0, id="major"),
+                                                           Blob((3, 0, 0), 0.5, weight=1.0, id="minor")])
+    drawn = sample_sketch(spec, ("x", "y"), np.random.default_rng(0))
+    Target(drawn.samples, ("x", "y"), "point-mass", 120, sketch=spec.to_json(), stroke_names=drawn.stroke_names,
+           stroke_labels=drawn.stroke_labels).save(tmp_path / "blobs.npz")
+    run_dir = tmp_path / "run"
+    smm("train", "--target", tmp_path / "blobs.npz", "--env-steps", "960", "--run-dir", run_dir, "--no-progress",
+        *TINY)
+    row = json.loads((run_dir / "metrics.jsonl").read_text().splitlines()[-1])
+    assert 0 <= row["mass_tv_floor"] < row["mass_tv"] <= 1  # an untrained policy: far from the drawing's mass
+
+    metrics = json.loads(smm("eval", run_dir, "--episodes", "4", "--draws", "2", "--json").stdout)
+    assert metrics["stroke_weights"] == {"major": 0.75, "minor": 0.25}
+    shares = [draw["stroke_shares"] for draw in metrics["per_draw"]]
+    for name in ("major", "minor"):
+        assert metrics["stroke_shares"][name] == pytest.approx(np.mean([s[name] for s in shares]))
+    assert sum(metrics["stroke_shares"].values()) in (0.0, pytest.approx(1.0))  # none on the drawing, or all
+    text = smm("eval", run_dir, "--episodes", "4").stdout
+    assert "mass_tv_floor:" in text and "stroke shares: the policy's on the drawing / the drawing's" in text
+    assert " major: " in text and "/ 0.7500" in text
+
+
 def test_resume_extends_a_finished_run(tmp_path):
     run_dir = tmp_path / "run"
     smm("train", "--target", "infinity", "--env-steps", "1920", "--run-dir", run_dir, "--no-progress", *TINY)

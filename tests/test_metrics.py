@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from smm_studio.metrics import TargetIndex, knn_kl, match_metrics
+from smm_studio.metrics import TargetIndex, knn_kl, mass_tv, mass_tv_floor, match_metrics
 
 
 def gaussian_kl(m1, s1, m2, s2):
@@ -66,7 +66,8 @@ def test_a_target_index_gives_the_brute_force_metrics_at_every_evaluation():
 def test_match_metrics_keys():
     rng = np.random.default_rng(3)
     m = match_metrics(rng.normal(size=(300, 2)), rng.normal(size=(300, 2)), radius=0.5, k=3)
-    assert set(m) == {"precision", "recall", "radius", "kl_policy_target", "kl_target_policy", "chamfer"}
+    assert set(m) == {"precision", "recall", "radius", "kl_policy_target", "kl_target_policy", "chamfer", "mass_tv",
+                      "mass_tv_floor"}
 
 
 def test_knn_kl_refuses_too_few_samples():
@@ -131,3 +132,61 @@ def test_fetch_coverage_counts_cells_of_the_box_minus_the_hole():
     assert full["box_cells_visited"] > 0.99 and full["block_in_box"] == 1.0
     outside = fetch_push(np.full((2, 5, 4), 10.0))
     assert outside == {"box_cells_visited": 0.0, "block_in_box": 0.0}
+
+
+def test_mass_tv_is_zero_for_equal_mass_and_one_for_disjoint_clouds():
+    rng = np.random.default_rng(5)
+    a = rng.uniform(0, 10, size=(2000, 2))
+    assert mass_tv(a, a, 1.0) == 0.0
+    assert mass_tv(a, a[rng.permutation(2000)][:1000], 1.0) < 0.2  # a subsample: cells in the same proportions
+    assert mass_tv(a, a + [20.0, 0.0], 1.0) == 1.0  # shifted by more than the cloud's width: no cell shared
+
+
+def test_mass_tv_of_a_known_split_and_a_reweighting():
+    left, right = np.full((1, 2), 0.5), np.full((1, 2), 3.5)  # the centres of cells (0, 0) and (3, 3)
+    cloud = lambda n_left, n_right: np.concatenate([np.repeat(left, n_left, 0), np.repeat(right, n_right, 0)])
+    assert mass_tv(cloud(100, 0), cloud(50, 50), 1.0) == pytest.approx(0.5)  # half the mass moved
+    assert mass_tv(cloud(75, 25), cloud(500, 500), 1.0) == pytest.approx(0.25)  # 75/25 against 50/50, any sizes
+    assert mass_tv(cloud(75, 25), cloud(75, 25) + 0.4, 1.0) == 0.0  # moved within its cells
+    assert mass_tv(cloud(75, 25), cloud(75, 25) + 0.6, 1.0) == 1.0  # moved into the next cells
+
+
+def test_mass_tv_floor_is_the_tv_of_fresh_draws_and_falls_with_the_sample_size():
+    rng = np.random.default_rng(6)
+    draw = lambda n: np.c_[rng.uniform(-10, 10, n), rng.normal(size=n)]  # a band, cells of side 1
+    target = draw(4000)
+    floor = mass_tv_floor(target, 1.0, 3000)
+    fresh = np.mean([mass_tv(draw(3000), target, 1.0) for _ in range(8)])
+    assert floor == pytest.approx(fresh, rel=0.1)
+    assert mass_tv_floor(target, 1.0, 300) > 2 * floor
+
+
+def test_the_index_reports_the_mass_tv_and_its_floor():
+    rng = np.random.default_rng(7)
+    target = rng.normal(size=(3000, 2))
+    index = TargetIndex(target)
+    policy = rng.normal(size=(2000, 2)) + [0.5, 0.0]
+    m = index.metrics(policy, radius=0.5)
+    assert m["mass_tv"] == mass_tv(policy, target, 0.5)
+    assert m["mass_tv_floor"] == mass_tv_floor(target, 0.5, 2000)
+    assert m["mass_tv"] > 2 * m["mass_tv_floor"]  # half a std off: well above sampling noise
+    assert "stroke_shares" not in m
+
+
+def test_stroke_shares_count_the_states_on_the_drawing_by_their_nearest_stroke():
+    target = np.array([[0.0, 0.0], [0.2, 0.0], [10.0, 0.0]])
+    labels = np.array([0, 0, 1])
+    policy = np.r_[np.zeros((30, 2)), np.full((10, 2), [10.1, 0.0]), np.full((10, 2), 5.0)]
+    m = match_metrics(target, policy, radius=1.0, k=1, stroke_labels=labels, stroke_names=("left", "right"))
+    assert m["stroke_shares"] == {"left": pytest.approx(0.75), "right": pytest.approx(0.25)}
+    assert m["precision"] == pytest.approx(0.8)  # the 10 states at (5, 5) are on no stroke, so in no share
+    off = match_metrics(target, np.full((10, 2), 5.0), radius=1.0, k=1, stroke_labels=labels,
+                        stroke_names=("left", "right"))
+    assert off["stroke_shares"] == {"left": 0.0, "right": 0.0}
+    with pytest.raises(ValueError, match="together"):
+        TargetIndex(target, stroke_labels=labels)
+
+
+def test_the_radius_must_be_positive():
+    with pytest.raises(ValueError, match="radius"):
+        match_metrics(np.zeros((10, 2)), np.zeros((10, 2)), radius=0.0)

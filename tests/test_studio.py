@@ -149,7 +149,10 @@ def test_save_reopen_and_edit_a_drawn_target(app, tmp_path):
     app.targets.name.value = "my-curve"
     press(app.targets.save)
     path = tmp_path / "targets" / "my-curve.npz"
-    assert load_target_file(path).sketch is not None
+    saved = load_target_file(path)
+    assert saved.sketch is not None
+    (curve,) = app.sketch.spec.strokes
+    assert saved.stroke_names == (curve.id,) and (saved.stroke_labels == 0).all()  # one stroke: every sample its own
     press(app.sketch.clear_button)
     assert not app.sketch.spec.strokes
     press(app.targets.load_scripted)

@@ -200,6 +200,25 @@ def test_gradient_penalty_on_a_subset_is_the_penalty_of_those_rows():
         torch.testing.assert_close(got, (grad.norm(dim=1) - 1).pow(2).mean())
 
 
+def test_gradient_penalty_per_length_is_the_penalty_of_features_in_that_unit():
+    """grad_pen_length L: on features x = L u, the same net (its input standardised by L) gets the penalty and the
+    step that the default (per-unit) penalty gives on u, so the discriminator's resolution follows the length."""
+    length = 0.05
+    results = []
+    for scale, grad_pen_length in ((1.0, 1.0), (length, length)):
+        torch.manual_seed(0)
+        disc = Discriminator(torch.zeros(2), torch.full((2,), scale), hidden=16, blocks=2)
+        trainer = DiscriminatorTrainer(disc, lr=1e-2, grad_pen_weight=1.0, grad_pen_length=grad_pen_length)
+        torch.manual_seed(1)
+        target, policy = torch.randn(64, 2) + 2, torch.randn(64, 2)
+        stats = trainer.update(target * scale, policy * scale)
+        results.append((stats["grad_pen"], disc.head.weight.detach().clone()))
+    (pen_unit, head_unit), (pen_scaled, head_scaled) = results
+    assert pen_unit > 1e-3  # the test would be vacuous at a zero penalty
+    torch.testing.assert_close(pen_scaled, pen_unit, rtol=1e-4, atol=1e-6)
+    torch.testing.assert_close(head_scaled, head_unit, rtol=1e-4, atol=1e-6)
+
+
 def test_buffer_ring_wraps_and_recent_samples_only_the_newest():
     buf = ReplayBuffer(capacity=10, obs_dim=1, act_dim=1, feature_dim=1)
 

@@ -56,6 +56,10 @@ class TrainConfig:
     disc_blocks: int = 5
     disc_lr: float = 3e-4
     grad_pen_weight: float = 0.1
+    grad_pen_per_radius: bool = False
+    """Hold the logit's slope near 1 per metric_radius instead of 1 per feature unit: the penalty is
+    (|grad l| metric_radius - 1)^2. Per metre, on an arm's features, it keeps the logit from changing by more than ~1
+    across a whole drawing, too flat to tell a thin curve from the disc inside it. No change where the radius is 1."""
     grad_pen_batch: int | None = 128
     """Target/policy interpolates per gradient-penalty estimate (None: disc_batch). 128 of 512 makes a
     discriminator update 1.6x faster and point-mass matches in as many env steps as with all 512."""

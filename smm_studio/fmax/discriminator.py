@@ -78,10 +78,12 @@ class Discriminator(nn.Module):
 class DiscriminatorTrainer:
     """Owns the discriminator's optimiser and its loss (BCE + gradient penalty)."""
 
-    def __init__(self, disc: Discriminator, lr: float, grad_pen_weight: float, grad_pen_batch: int | None = None):
+    def __init__(self, disc: Discriminator, lr: float, grad_pen_weight: float, grad_pen_batch: int | None = None,
+                 grad_pen_length: float = 1.0):
         self.disc = disc
         self.grad_pen_weight = grad_pen_weight
         self.grad_pen_batch = grad_pen_batch  # interpolates per penalty estimate (None: the whole batch)
+        self.grad_pen_length = grad_pen_length  # the penalty holds the logit's slope near 1 per this many feature units
         self.optim = torch.optim.Adam(disc.parameters(), lr=lr, betas=(0.0, 0.999), fused=True)
         make_adam_state(self.optim)
 
@@ -103,7 +105,7 @@ class DiscriminatorTrainer:
             eps = torch.rand(m, 1)
             mixed = (eps * target[:m] + (1 - eps) * policy[:m]).requires_grad_(True)
             (grad,) = torch.autograd.grad(self.disc(mixed).sum(), mixed, create_graph=True)
-            grad_pen = (grad.norm(dim=1) - 1).pow(2).mean()
+            grad_pen = (grad.norm(dim=1) * self.grad_pen_length - 1).pow(2).mean()
             loss = loss + self.grad_pen_weight * grad_pen
         self.optim.zero_grad(set_to_none=True)
         loss.backward()

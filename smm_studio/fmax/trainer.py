@@ -53,7 +53,8 @@ class FMaxAgent:
         self.disc = Discriminator(self.target_samples.mean(0), std, config.disc_hidden, config.disc_blocks,
                                   config.logit_clamp)
         self.disc_trainer = DiscriminatorTrainer(self.disc, config.disc_lr, config.grad_pen_weight,
-                                                 config.grad_pen_batch)
+                                                 config.grad_pen_batch,
+                                                 config.metric_radius if config.grad_pen_per_radius else 1.0)
         self.support_trees = None  # [(columns, KD-tree of the target's samples there, radius)], built on first use
         self.buffer = ReplayBuffer(config.buffer_size, spec.obs_dim, spec.act_dim, spec.feature_dim)
         self.counters = {"env_steps": 0, "sac_updates": 0, "disc_updates": 0, "wall_s": 0.0, "evals": 0}

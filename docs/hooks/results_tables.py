@@ -1,0 +1,192 @@
+"""Tables of measured figures, rendered from the result records under docs/results/ (an mkdocs hook).
+
+A page writes `{{ table: results/NAME.json }}` for one record's table or `{{ status }}` for the one-row-per-task
+status table; the numbers come from the records, each with its command, date, commit and machine listed under the
+table, so no figure in the docs is typed twice. A record is transcribed (`rows`: one dict per row, `columns`:
+[key, header] pairs), a benchmark's own `--json` output kept by `benchmarks/record.py` (`benchmark`, `result`),
+which RENDERERS turns into rows, or a pointer to a sweep's own results.csv (`csv`, kept under docs/sweeps/).
+`python docs/hooks/results_tables.py --readme` writes the status table into README.md between its markers;
+tests/test_docs.py checks that the README's copy is current.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import re
+import sys
+from pathlib import Path
+
+DOCS = Path(__file__).resolve().parent.parent
+README = DOCS.parent / "README.md"
+# Not after a backtick: a placeholder in inline code is shown, not expanded (the pages that explain them).
+PLACEHOLDER = re.compile(r"(?<!`)\{\{\s*(table|status)\s*(?::\s*([^}\s]+))?\s*\}\}")
+STATUS_TASKS = ("point-mass", "pusher-draw", "pusher-push", "fetch-push")
+STATUS_COLUMNS = (("task", "task"), ("divergence", "divergence"), ("budget", "budget"), ("figure", "measured"),
+                  ("date", "date"), ("command", "reproduce"))
+PROVENANCE = ("command", "date", "commit", "machine", "source")
+README_BEGIN, README_END = "<!-- status table: docs/hooks/results_tables.py --readme -->", "<!-- end status table -->"
+
+
+class RecordError(ValueError):
+    pass
+
+
+def load(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise RecordError(f"{path}: {exc}") from None
+
+
+def _cell(value) -> str:
+    if value is None:
+        return ""
+    return str(value).replace("|", "\\|").replace("\n", " ")
+
+
+def markdown_table(columns, rows) -> str:
+    lines = ["| " + " | ".join(header for _, header in columns) + " |", "|" + "---|" * len(columns)]
+    lines += ["| " + " | ".join(_cell(row.get(key)) for key, _ in columns) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def _sac_throughput(result: dict) -> tuple[list, list]:
+    """benchmarks/sac_throughput.py --json: one row per network setting."""
+    names = sorted({key.split("_", 1)[1] for key in result if key.startswith("ours_update_")})
+    rows = []
+    for name in names:
+        ours, sb3 = result.get(f"ours_{name}"), result.get(f"sb3_{name}")
+        rows.append({
+            "setting": name, "ours": ours, "torch": result.get(f"ours_torch_{name}"),
+            "trainer": result.get(f"ours_trainer_{name}"), "sb3": sb3,
+            "ratio": f"**{ours / sb3:.2f}x**" if ours and sb3 else "",
+            "bound": f"{result.get(f'flop_fraction_{name}', 0):.0%} of {result.get(f'flop_bound_{name}')}/s "
+                     f"at {result.get(f'matmul_gflops_{name}')} GFLOP/s",
+        })
+    columns = [("setting", "network"), ("ours", "ours: SAC updates/s"), ("torch", "torch-call update"),
+               ("trainer", "with the reward pass"), ("sb3", "stable-baselines3"), ("ratio", "ours / sb3"),
+               ("bound", "`SAC.update` vs the float32 FLOP bound")]
+    return columns, rows
+
+
+RENDERERS = {"sac_throughput": _sac_throughput}
+
+
+def _sweep_csv(path: Path) -> tuple[list, list]:
+    """A sweep's results.csv (smm_studio.sweeps.results), in the order it is written: best first."""
+    rows = []
+    with path.open(newline="") as f:
+        for trial in csv.DictReader(f):
+            rows.append({
+                "trial": trial["trial"], "env_steps": f"{int(trial['env_steps']):,}",
+                "final": f"{float(trial['final_precision']):.2f} / {float(trial['final_recall']):.2f}",
+                "best": f"{float(trial['best_score']):.2f} ({int(trial['best_env_steps']):,})",
+            })
+    columns = [("trial", "trial"), ("env_steps", "env steps"), ("final", "final precision / recall"),
+               ("best", "best min(P, R) (at env steps)")]
+    return columns, rows
+
+
+def table_rows(record: dict, docs: Path = DOCS) -> tuple[list, list]:
+    if "rows" in record:
+        return [tuple(c) for c in record["columns"]], record["rows"]
+    if "csv" in record:
+        return _sweep_csv(docs / record["csv"])
+    benchmark = record.get("benchmark")
+    if benchmark not in RENDERERS:
+        raise RecordError(f"no rows and no renderer for benchmark {benchmark!r}")
+    return RENDERERS[benchmark](record["result"])
+
+
+def sources(record: dict, rows: list) -> str:
+    """One line per distinct provenance: which rows, the command, date, commit, machine and where it comes from."""
+    groups: dict[tuple, list[int]] = {}
+    for i, row in enumerate(rows, 1):
+        key = tuple(row.get(k, record.get(k)) for k in PROVENANCE)
+        groups.setdefault(key, []).append(i)
+    lines = []
+    for (command, date, commit, machine, source), numbers in groups.items():
+        which = "all rows" if len(groups) == 1 else "row " + ", ".join(map(str, numbers))
+        parts = [f"`{command}`" if command else None, date, f"commit {commit}" if commit else "commit not recorded",
+                 machine, source]
+        lines.append(f"- {which}: " + "; ".join(p for p in parts if p))
+    return "\n".join(lines)
+
+
+def render_table(path: Path, link: str, docs: Path = DOCS) -> str:
+    record = load(path)
+    try:
+        columns, rows = table_rows(record, docs)
+    except (KeyError, TypeError, ValueError, OSError) as exc:
+        raise RecordError(f"{path}: malformed record ({exc})") from None
+    out = [markdown_table(columns, rows), ""]
+    if record.get("title"):
+        out.append(record["title"] + ".")
+        out.append("")
+    out.append(f"Where each row comes from ([{path.name}]({link})):")
+    out.append("")
+    out.append(sources(record, rows))
+    return "\n".join(out)
+
+
+def status_rows(docs: Path = DOCS) -> list[dict]:
+    rows = []
+    for task in STATUS_TASKS:
+        record = load(docs / "results" / f"{task}.json")
+        marked = [r for r in record["rows"] if r.get("status")]
+        if len(marked) != 1:
+            raise RecordError(f"results/{task}.json: expected one row with \"status\": true, found {len(marked)}")
+        row = {k: marked[0].get(k, record.get(k)) for k in ("divergence", "budget", "figure", "date", "command")}
+        row["command"] = f"`{row['command']}`"
+        rows.append({"task": task, **row})
+    return rows
+
+
+def render_status(docs_link: str, docs: Path = DOCS) -> str:
+    """The status table, each task linked to its results page under docs_link ("docs/" from the README)."""
+    rows = status_rows(docs)
+    for row in rows:
+        row["task"] = f"[{row['task']}]({docs_link}results/{row['task']}.md)"
+    return markdown_table(STATUS_COLUMNS, rows)
+
+
+def readme_with_status(text: str, docs: Path = DOCS) -> str:
+    start, end = text.find(README_BEGIN), text.find(README_END)
+    if start < 0 or end < start:
+        raise RecordError(f"README.md lacks the markers {README_BEGIN!r} ... {README_END!r}")
+    return text[:start + len(README_BEGIN)] + "\n" + render_status("docs/", docs) + "\n" + text[end:]
+
+
+def expand(markdown: str, page_path: str, docs: Path = DOCS) -> str:
+    page_dir = str(Path(page_path).parent) if Path(page_path).parent != Path(".") else ""
+
+    def replace(match: re.Match) -> str:
+        kind, arg = match.group(1), match.group(2)
+        if kind == "status":
+            return render_status("../" * len(Path(page_dir).parts) if page_dir else "", docs)
+        if not arg:
+            raise RecordError(f"{page_path}: {{{{ table }}}} needs a file, e.g. {{{{ table: results/x.json }}}}")
+        return render_table(docs / arg, os.path.relpath(arg, page_dir or "."), docs)
+
+    return PLACEHOLDER.sub(replace, markdown)
+
+
+def on_page_markdown(markdown, page, config, files):  # mkdocs hook
+    from mkdocs.exceptions import PluginError
+
+    try:
+        return expand(markdown, page.file.src_uri, Path(config["docs_dir"]))
+    except RecordError as exc:
+        raise PluginError(str(exc)) from None
+
+
+if __name__ == "__main__":
+    if sys.argv[1:] != ["--readme"]:
+        sys.exit("usage: python docs/hooks/results_tables.py --readme   (rewrite README.md's status table)")
+    new = readme_with_status(README.read_text())
+    tmp = README.with_suffix(".md.tmp")
+    tmp.write_text(new)
+    tmp.replace(README)
+    print("README.md: status table rewritten from docs/results/")

@@ -6,6 +6,7 @@ strict: true
 
 theme:
   name: material
+  font: false  # system fonts: the site reads offline and fetches nothing from elsewhere
   features:
     - navigation.sections
     - navigation.top

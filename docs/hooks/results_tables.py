@@ -53,17 +53,19 @@ def markdown_table(columns, rows) -> str:
 
 
 def _sac_throughput(result: dict) -> tuple[list, list]:
-    """benchmarks/sac_throughput.py --json: one row per network setting."""
-    names = sorted({key.split("_", 1)[1] for key in result if key.startswith("ours_update_")})
+    """benchmarks/sac_throughput.py --json: one row per network setting (64x4, 256x2)."""
+    settings = sorted(key.removeprefix("ours_update_") for key in result if key.startswith("ours_update_"))
+    if not settings:
+        raise RecordError("sac_throughput: no ours_update_* figures")
     rows = []
-    for name in names:
-        ours, sb3 = result.get(f"ours_{name}"), result.get(f"sb3_{name}")
+    for name in settings:
+        ours, sb3 = result[f"ours_{name}"], result.get(f"sb3_{name}")
         rows.append({
             "setting": name, "ours": ours, "torch": result.get(f"ours_torch_{name}"),
-            "trainer": result.get(f"ours_trainer_{name}"), "sb3": sb3,
-            "ratio": f"**{ours / sb3:.2f}x**" if ours and sb3 else "",
-            "bound": f"{result.get(f'flop_fraction_{name}', 0):.0%} of {result.get(f'flop_bound_{name}')}/s "
-                     f"at {result.get(f'matmul_gflops_{name}')} GFLOP/s",
+            "trainer": result[f"ours_trainer_{name}"], "sb3": sb3 if sb3 is not None else "not installed",
+            "ratio": f"**{ours / sb3:.2f}x**" if sb3 else "",
+            "bound": f"{result[f'flop_fraction_{name}']:.0%} of {result[f'flop_bound_{name}']}/s "
+                     f"at {result[f'matmul_gflops_{name}']} GFLOP/s",
         })
     columns = [("setting", "network"), ("ours", "ours: SAC updates/s"), ("torch", "torch-call update"),
                ("trainer", "with the reward pass"), ("sb3", "stable-baselines3"), ("ratio", "ours / sb3"),

@@ -345,8 +345,8 @@ def _add_sweep_parser(sub) -> None:
 
     sweep = sub.add_parser("sweep", help="many runs from one command (grids or a TOML search space) on Ray Tune",
                            epilog="Every trial is a run folder under RUNS_DIR/sweeps/NAME/; results.csv, results.md "
-                                  "and score.png go beside them. See the README's Sweeps section for the TOML spec "
-                                  "and for running on a cluster.")
+                                  "and score.png go beside them. The TOML spec and running on a cluster: "
+                                  "docs/sweeps.md (the documentation's Sweeps and clusters page).")
     sweep.add_argument("spec", nargs="?", type=Path, help="a TOML sweep spec (instead of the grid flags)")
     sweep.add_argument("--env", choices=ENV_NAMES, default=None, help="environment (default: the first target's)")
     sweep.add_argument("--target", nargs="+", default=None, help="targets (a grid)")

@@ -1,5 +1,6 @@
 """Each performance benchmark runs with --smoke (tiny sizes, seconds) and prints its figures. The figures themselves
-are measured on an idle machine and go in the README; CI only checks that the scripts work."""
+are measured on an idle machine and kept under docs/results/ (benchmarks/record.py); CI only checks that the scripts
+work."""
 
 import importlib.util
 import json

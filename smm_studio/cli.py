@@ -291,8 +291,10 @@ def cmd_runs(args) -> int:
             rows.append([s.run_id, s.env, s.target, s.divergence, s.state, f"{s.env_steps:,}",
                          _pr(last.get("precision"), last.get("recall")),
                          _pr(best.get("precision"), best.get("recall"))
-                         + (f" @{best['env_steps']:,}" if best else "")])
-        print(_table(["run", "env", "target", "divergence", "state", "env steps", "latest P/R", "best P/R"], rows))
+                         + (f" @{best['env_steps']:,}" if best else ""),
+                         _pr(last.get("mass_tv"), last.get("mass_tv_floor"))])
+        print(_table(["run", "env", "target", "divergence", "state", "env steps", "latest P/R", "best P/R",
+                      "mass TV/floor"], rows))
         return 0
     runs = []
     for name in args.runs:

@@ -134,9 +134,19 @@ class TargetIndex:
             "mass_tv_floor": self.mass_floor(n, radius),
         }
         if self.stroke_labels is not None:
-            shares = stroke_shares(self.stroke_labels[nearest[:, 0]], on_target, len(self.stroke_names))
-            out["stroke_shares"] = {name: float(s) for name, s in zip(self.stroke_names, shares)}
+            out["stroke_shares"] = self._shares(nearest[:, 0], on_target)
         return out
+
+    def stroke_shares(self, policy: np.ndarray, radius: float) -> dict[str, float]:
+        """Only `metrics(policy, radius)["stroke_shares"]`, for a target with stroke labels."""
+        if self.stroke_labels is None:
+            raise ValueError("this target has no stroke labels")
+        distance, nearest = self.tree.query(np.asarray(policy, np.float64), k=1, workers=1)
+        return self._shares(nearest, distance <= radius)
+
+    def _shares(self, nearest: np.ndarray, on_target: np.ndarray) -> dict[str, float]:
+        shares = stroke_shares(self.stroke_labels[nearest], on_target, len(self.stroke_names))
+        return {name: float(s) for name, s in zip(self.stroke_names, shares)}
 
 
 def knn_kl(p: np.ndarray, q: np.ndarray, k: int = 5) -> float:

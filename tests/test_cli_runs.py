@@ -22,7 +22,7 @@ def make_store(root):
     """Three runs: one evaluated twice (its first evaluation matched best), one training, one never started."""
     a = create_training_run(root, "infinity", divergence="js", run_id="a-infinity-js", env_steps=9600)
     a.append_metrics(row(4800, 0.9, 0.8))
-    a.append_metrics(row(9600, 0.7, 0.6))
+    a.append_metrics(row(9600, 0.7, 0.6, mass_tv=0.3, mass_tv_floor=0.08))
     a.write_status("finished", env_steps=9600, best={"env_steps": 4800, "precision": 0.9, "recall": 0.8})
     b = create_training_run(root, "spiral", run_id="b-spiral-rkl", minutes=2, overrides={"gamma": 0.95})
     b.append_metrics(row(1920, 0.25, 0.125))
@@ -36,12 +36,12 @@ def test_runs_list_shows_every_run_with_latest_and_best_match(tmp_path):
     assert result.returncode == 0, result.stderr
     lines = result.stdout.splitlines()
     assert lines[0].split() == ["run", "env", "target", "divergence", "state", "env", "steps", "latest", "P/R",
-                                "best", "P/R"]
+                                "best", "P/R", "mass", "TV/floor"]
     assert lines[2].split() == ["a-infinity-js", "point-mass", "infinity", "js", "finished", "9,600", "0.700/0.600",
-                                "0.900/0.800", "@4,800"]
+                                "0.900/0.800", "@4,800", "0.300/0.080"]
     assert lines[3].split() == ["b-spiral-rkl", "point-mass", "spiral", "rkl", "stopped", "1,920", "0.250/0.125",
-                                "0.250/0.125", "@1,920"]
-    assert lines[4].split() == ["c-pusher", "pusher-draw", "pusher-sin-trace", "rkl", "created", "0", "-", "-"]
+                                "0.250/0.125", "@1,920", "-"]  # a run from before the mass measure
+    assert lines[4].split() == ["c-pusher", "pusher-draw", "pusher-sin-trace", "rkl", "created", "0", "-", "-", "-"]
     assert "no runs in" in smm("runs", "list", "--runs-dir", tmp_path / "empty").stdout
 
 

@@ -183,6 +183,8 @@ def test_stroke_shares_count_the_states_on_the_drawing_by_their_nearest_stroke()
     off = match_metrics(target, np.full((10, 2), 5.0), radius=1.0, k=1, stroke_labels=labels,
                         stroke_names=("left", "right"))
     assert off["stroke_shares"] == {"left": 0.0, "right": 0.0}
+    index = TargetIndex(target, k=1, stroke_labels=labels, stroke_names=("left", "right"))
+    assert index.stroke_shares(policy, 1.0) == m["stroke_shares"]
     with pytest.raises(ValueError, match="together"):
         TargetIndex(target, stroke_labels=labels)
 

@@ -294,6 +294,33 @@ def test_run_list_monitor_overlay_and_compare_table(app):
     assert run.run_id not in app.monitor.overlays
 
 
+def test_the_mass_measure_and_each_strokes_share_are_shown_for_a_drawn_target(app):
+    from smm_studio.sketch import Blob, SketchSpec, sample_sketch
+    from smm_studio.targets import Target
+
+    spec = SketchSpec("point-mass", samples=1000, strokes=[Blob((-5, 0, 0), 0.3, weight=3.0, id="major"),
+                                                           Blob((5, 0, 0), 0.3, weight=1.0, id="minor")])
+    drawn = sample_sketch(spec, ("x", "y"), np.random.default_rng(0))
+    target = Target(drawn.samples, ("x", "y"), "point-mass", 120, stroke_names=drawn.stroke_names,
+                    stroke_labels=drawn.stroke_labels)
+    run = create_run(app.store, preset_config("fast", "point-mass", env_steps=10_000).to_json(), target)
+    run.write_status("running", env_steps=4000, wall_s=10.0, pid=None)
+    run.append_metrics({"env_steps": 4000, "precision": 0.8, "recall": 0.9, "chamfer": 0.3, "mass_tv": 0.3,
+                        "mass_tv_floor": 0.08})
+    policy = np.r_[np.full((10, 2), [-5.0, 0.0]), np.full((30, 2), [5.0, 0.0]), np.full((10, 2), [0.0, 9.0])]
+    run.save_marginal(4000, policy, np.zeros((1, 120, 2)), keep_snapshot=False)
+    app.monitor.focus(run.run_id)
+    app.monitor.poll()
+    assert "mass TV 0.30 (floor 0.08)" in app.runs.rows[run.run_id].line.content
+    np.testing.assert_allclose(app.monitor.plots["mass"].data[1:], [[0.3], [0.08]])
+    assert app.monitor.shares.visible
+    assert "| major | 0.25 | 0.75 |" in app.monitor.shares.content  # the 10 states at (0, 9) are on no stroke
+    assert "| minor | 0.75 | 0.25 |" in app.monitor.shares.content
+    app.monitor.focus(fake_run(app.store).run_id)  # a scripted target: no strokes
+    app.monitor.poll()
+    assert not app.monitor.shares.visible
+
+
 def test_task_metrics_of_a_push_run_are_plotted_and_listed(app):
     target = make_scripted("pusher-push", n=1000)
     run = create_run(app.store, preset_config("fast", "pusher-push", env_steps=100_000).to_json(), target)

@@ -1,5 +1,6 @@
 """Live monitor: follows the run store from a background thread. Each shown run's state-marginal cloud (own colour)
-and last rollouts on the scene; the focused run's curves and rendered frame; a table comparing the shown runs."""
+and last rollouts on the scene; the focused run's curves, rendered frame and, on a drawn target, each stroke's
+share of its states; a table comparing the shown runs."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import numpy as np
 import viser
 
 from smm_studio.common import UserError
+from smm_studio.metrics import TargetIndex
 from smm_studio.runs import Run, RunSummary
 from smm_studio.studio.context import StudioContext
 from smm_studio.studio.controls import NONE, set_options
@@ -28,6 +30,7 @@ PALETTE = ((31, 119, 180), (44, 160, 44), (148, 103, 189), (23, 190, 207), (227,
 PLOTS = {
     "match": (("precision", "#1c7ed6"), ("recall", "#37b24d")),
     "distance": (("chamfer", "#f59f00"), ("kl_policy_target", "#ae3ec9"), ("kl_target_policy", "#e8590c")),
+    "mass": (("mass_tv", "#5f3dc4"), ("mass_tv_floor", "#868e96")),
     "training": (("disc_loss", "#495057"), ("mean_reward", "#d6336c")),
 }
 # The task measures of envs with an object (smm_studio/task_metrics.py): a plot each, shown for a focused run that
@@ -37,7 +40,7 @@ TASK_PLOTS = {
                   ("final_object_goal_distance", "#c92a2a")),
     "box task": (("block_in_box", "#0b7285"), ("box_cells_visited", "#66a80f")),
 }
-TABLE = ("precision", "recall", "chamfer", "kl_policy_target", "kl_target_policy", "mean_reward", "push_success",
+TABLE = ("precision", "recall", "mass_tv", "mass_tv_floor", "chamfer", "kl_policy_target", "kl_target_policy", "mean_reward", "push_success",
          "block_in_box")
 
 
@@ -75,6 +78,9 @@ class MonitorPanel:
         self.summaries: list[RunSummary] = []
         self._metrics_seen: tuple[str, int] = ("", -1)
         self._frame_seen: tuple[str, int] = ("", -1)
+        self._shares_seen: tuple[str, int] = ("", -1)
+        # run id -> its target's index and stroke weights; None: a target without stroke labels
+        self._stroke_indexes: dict[str, tuple[TargetIndex, np.ndarray] | None] = {}
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         gui = self.server.gui
@@ -92,12 +98,13 @@ class MonitorPanel:
         for name in TASK_PLOTS:
             self.plots[name].visible = False
         self.frame = gui.add_image(np.zeros((8, 8, 3), np.uint8), label="rendered frame", visible=False)
+        self.shares = gui.add_markdown("", visible=False)
         gui.add_markdown("**Shown runs** (tick *Show on the scene* in the run list):")
         self.table = gui.add_markdown("none")
 
         @self.focus_run.on_update
         def _(_) -> None:
-            self._metrics_seen = self._frame_seen = ("", -1)
+            self._metrics_seen = self._frame_seen = self._shares_seen = ("", -1)
 
         @self.show_rollouts.on_update
         def _(_) -> None:
@@ -154,6 +161,7 @@ class MonitorPanel:
             ids += sorted(r for r in self.shown if r not in listed)  # shown runs the list does not hold (sweep trials)
             set_options(self.focus_run, ids, fallback=ids[-1] if ids else None)
             self._update_curves()
+            self._update_shares()
             self._update_table()
         for run_id in sorted(self.shown):
             self._update_overlay(run_id)
@@ -232,6 +240,39 @@ class MonitorPanel:
             table = table[np.isfinite(table).all(axis=1)]
             if len(table):
                 self.plots[name].data = tuple(table.T.copy())
+
+    def _update_shares(self) -> None:
+        """Each stroke's share of the focused run's latest snapshot against the drawing's, where its target was
+        drawn as strokes (the measure `eval` reports: smm_studio.metrics)."""
+        run = self._focused()
+        try:
+            stamp = (run.marginals_dir / "latest.npz").stat().st_mtime_ns if run is not None else -1
+        except OSError:
+            stamp = -1
+        if run is None or stamp < 0:
+            self.shares.visible = False
+            return
+        if self._shares_seen == (run.run_id, stamp):
+            return
+        if run.run_id not in self._stroke_indexes:
+            try:
+                target = run.target()
+            except UserError:
+                target = None
+            self._stroke_indexes[run.run_id] = None if target is None or target.stroke_labels is None else (
+                TargetIndex(target.samples, 1, target.stroke_labels, target.stroke_names), target.stroke_weights())
+        cached, snapshot = self._stroke_indexes[run.run_id], run.latest_marginal()
+        if cached is None or snapshot is None or snapshot["features"].shape[1:] != cached[0].target.shape[1:]:
+            self.shares.visible = False
+            return
+        self._shares_seen = (run.run_id, stamp)
+        index, weights = cached
+        shares = index.stroke_shares(snapshot["features"], float(run.config()["metric_radius"]))
+        lines = [f"**Stroke shares** at {snapshot['env_steps']:,} env steps (of the states on the drawing)",
+                 "", "| stroke | policy | drawing |", "|---|---|---|"]
+        lines += [f"| {name} | {shares[name]:.2f} | {w:.2f} |" for name, w in zip(index.stroke_names, weights)]
+        self.shares.content = "\n".join(lines)
+        self.shares.visible = True
 
     def _update_frame(self) -> None:
         run = self._focused()

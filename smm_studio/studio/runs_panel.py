@@ -78,6 +78,8 @@ class RunRow:
         metrics = s.last_metrics or {}
         match = f" · precision {metrics['precision']:.2f}, recall {metrics['recall']:.2f}" \
             if "precision" in metrics and "recall" in metrics else ""
+        if "mass_tv" in metrics and "mass_tv_floor" in metrics:
+            match += f" · mass TV {metrics['mass_tv']:.2f} (floor {metrics['mass_tv_floor']:.2f})"
         task = describe_task(metrics)
         match += f" · {task}" if task else ""
         if s.best is not None and s.best["env_steps"] != metrics.get("env_steps"):

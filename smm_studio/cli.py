@@ -170,6 +170,9 @@ def cmd_train(args) -> int:
                                   seed=args.seed, minutes=args.minutes, env_steps=args.env_steps,
                                   overrides=dict(args.overrides), run_id=run_id, targets_dir=args.targets_dir)
         config = TrainConfig.from_json(run.config())
+        reach = run.target().reach()
+        if reach.worth_a_warning():
+            print(f"warning: {reach.message()}; no policy can match that share", file=sys.stderr)
     try:
         trainer = Trainer(run, resume=args.resume, config=config)  # may still refuse the run: nothing printed yet
     except BudgetSpentError as exc:

@@ -2,8 +2,9 @@
 
 File format (`.npz`, loaded with allow_pickle=False): `samples` float [N, d]; `feature_names` str [d]; `env` str;
 optional `horizon` int, `sketch` str (the editable sketch spec as JSON), and for a target drawn as strokes
-`stroke_names` str [K] with `stroke_labels` int [N] (the stroke each sample came from, an index into the names). Scripted generators live in the
-top-level `targets/` folder (shipped in the wheel, see `smm_studio.data_dir`), one module each (ENV, HORIZON,
+`stroke_names` str [K] with `stroke_labels` int [N] (the stroke each sample came from, an index into the names).
+A target any share of which lies where the env certainly cannot go (`EnvSpec.reach`) is warned of by
+`reach_report`; one wholly there is refused. Scripted generators live in the top-level `targets/` folder (shipped in the wheel, see `smm_studio.data_dir`), one module each (ENV, HORIZON,
 DEFAULT_N, DESCRIPTION, generate(n, rng)); a user's own generators load from a folder named by `--targets-dir` or
 $SMM_STUDIO_TARGETS_DIR.
 """
@@ -28,6 +29,9 @@ MIN_SAMPLES = 10
 MAX_SAMPLES = 200_000
 MAX_FILE_BYTES = 64 * 1024 * 1024
 MIN_FRACTION_IN_BOUNDS = 0.5
+# Below this a share out of reach is noise at the edge of reach, not worth a word: the paper's push targets put
+# 1.0-1.5% of their tip samples at object centres a few mm past the tip's reach.
+WARN_OUT_OF_REACH = 0.02
 
 
 @dataclass
@@ -43,6 +47,10 @@ class Target:
 
     def __post_init__(self) -> None:
         validate(self)
+
+    def reach(self) -> ReachReport:
+        """Where this target lies out of its env's reach (`reach_report`)."""
+        return reach_report(self.samples, self.env, self.stroke_names, self.stroke_labels)
 
     def stroke_weights(self) -> np.ndarray | None:
         """Each stroke's share of the samples (its weight, as the sketch split the samples); None without labels."""
@@ -104,6 +112,57 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
         os.close(dir_fd)
 
 
+@dataclass(frozen=True)
+class ReachReport:
+    """Where a target lies out of its env's reach (`EnvSpec.reach`)."""
+
+    env: str
+    out: np.ndarray  # [N] bool: the samples out of reach
+    limits: tuple[tuple[str, float], ...]  # (limit description, share of all samples beyond it), those with any
+    strokes: tuple[tuple[str, float], ...]  # (stroke name, share of its own samples out of reach), those with any
+
+    @property
+    def share(self) -> float:
+        return float(self.out.mean())
+
+    def worth_a_warning(self) -> bool:
+        return self.share >= WARN_OUT_OF_REACH
+
+    def message(self) -> str:
+        """E.g. "12% of the target lies out of pusher-draw's reach: 12% farther than ...; strokes: c2 (80% of it)"."""
+        return f"{_percent(self.share)} of the target lies out of {self.env}'s reach: {self.details()}"
+
+    def details(self) -> str:
+        """Each limit's share, then the strokes out of reach."""
+        text = ", ".join(f"{_percent(share)} {description}" for description, share in self.limits)
+        if self.strokes:
+            text += "; strokes: " + ", ".join(f"{name} ({_percent(share)} of it)" for name, share in self.strokes)
+        return text
+
+
+def _percent(share: float) -> str:
+    return f"{share:.0%}" if share >= 0.1 or share == 0 else f"{share:.1%}"
+
+
+def reach_report(samples: np.ndarray, env: str, stroke_names: tuple[str, ...] | None = None,
+                 stroke_labels: np.ndarray | None = None) -> ReachReport:
+    """Which of `samples` [N, d] (env's features) lie out of the env's reach, by limit and, for labelled samples,
+    by stroke."""
+    out, limits = np.zeros(len(samples), bool), []
+    for limit in get_spec(env).reach:
+        beyond = limit.outside(samples)
+        if beyond.any():
+            limits.append((limit.description, float(beyond.mean())))
+        out |= beyond
+    strokes = []
+    if stroke_labels is not None and out.any():
+        for k, name in enumerate(stroke_names):
+            mine = stroke_labels == k
+            if (out & mine).any():
+                strokes.append((name, float(out[mine].mean())))
+    return ReachReport(env, out, tuple(limits), tuple(strokes))
+
+
 def validate(target: Target) -> None:
     """Raise UserError naming the first problem with a target."""
     spec = get_spec(target.env)
@@ -139,6 +198,10 @@ def validate(target: Target) -> None:
     if not 1 <= target.horizon <= 100_000:
         raise UserError(f"target horizon must be between 1 and 100000, got {target.horizon}")
     _validate_strokes(target, n)
+    reach = reach_report(samples, spec.name)
+    if reach.out.all():
+        raise UserError(f"the whole target lies out of env {spec.name}'s reach ({reach.details()}); no policy can "
+                        f"follow it: draw where the robot can go")
     target.samples = samples.astype(np.float64, copy=False)
     target.feature_names = tuple(target.feature_names)
 

@@ -92,6 +92,25 @@ def test_eval_reports_the_mass_and_each_strokes_share_of_a_drawn_target(tmp_path
     assert " major: " in text and "/ 0.7500" in text
 
 
+def test_train_warns_of_a_target_partly_out_of_reach_and_refuses_one_wholly_there(tmp_path):
+    pytest.importorskip("mujoco")
+    from smm_studio.targets import Target
+
+    names = ("tip_x", "tip_y", "tip_z")
+    near, far = np.tile([0.5, -0.6, 0.0], (60, 1)), np.tile([0.85, -0.6, 0.0], (40, 1))  # 0.5 and 0.85 m out
+    Target(np.r_[near, far], names, "pusher-draw", 500).save(tmp_path / "partly.npz")
+    result = smm("train", "--target", tmp_path / "partly.npz", "--env-steps", "160", "--run-dir", tmp_path / "run",
+                 "--no-progress", "--set", "horizon=20", "--set", "num_envs=4", "--set", "warmup_steps=80",
+                 "--set", "steps_per_iter=80", "--set", "eval_every_steps=160", "--set", "eval_episodes=2",
+                 "--set", "initial_disc_updates=1", "--set", "sac_updates_per_iter=1")
+    assert "warning: 40% of the target lies out of pusher-draw's reach: 40% farther than the arm's reach" \
+        in result.stderr
+    np.savez(tmp_path / "far.npz", samples=far, feature_names=np.array(names), env=np.array("pusher-draw"))
+    refused = smm("train", "--target", tmp_path / "far.npz", "--run-dir", tmp_path / "run2", check=False)
+    assert refused.returncode == 2 and "the whole target lies out of env pusher-draw's reach" in refused.stderr
+    assert not (tmp_path / "run2").exists()
+
+
 def test_resume_extends_a_finished_run(tmp_path):
     run_dir = tmp_path / "run"
     smm("train", "--target", "infinity", "--env-steps", "1920", "--run-dir", run_dir, "--no-progress", *TINY)

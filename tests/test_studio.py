@@ -483,6 +483,33 @@ def test_pusher_push_target_built_by_clicks_and_the_episode_builder(app):
     assert np.abs(s[:, 50:, 3:] - [0.30, -0.05]).max() < 0.15
 
 
+def test_a_stroke_drawn_out_of_the_arms_reach_is_marked_and_warned_of(app):
+    pytest.importorskip("mujoco")
+    sk = app.sketch
+    assert app.switch_env(None, "pusher-draw")
+    sk.radius.value = 0.01
+    for x, y in [(0.4, -0.7), (0.5, -0.6), (0.4, -0.5)]:  # in front of the shoulder at (0, -0.6, 0)
+        click(app, x, y, z=5.0)
+    assert "Out of reach" not in sk.status.content
+    press(sk.new_curve)
+    for x, y in [(0.85, -0.2), (0.85, 0.1)]:  # 0.93-1.1 m from the shoulder: past the arm's 0.821 m
+        click(app, x, y, z=5.0)
+    near, far = sk.spec.strokes
+    assert "**Out of reach** (purple): " in sk.status.content and f"{far.id} (100% of it)" in sk.status.content
+    marked = sk.drawing._out_of_reach["tip"]
+    assert marked.visible and 0 < len(marked.points) < len(sk.preview)
+    press(sk.use_button)
+    assert app.target.name == "sketch"  # used, with a warning that names the share and the stroke
+    title, body = app.notifications[-1]
+    assert title == "Part of the target is out of reach" and "farther than the arm's reach" in body
+    assert f"{far.id} (100% of it)" in body and near.id not in body.split("strokes:")[1]
+    assert "**Out of reach:**" in app.targets.info.content
+    for _ in range(3):  # the two clicks and the new curve: back to the reachable stroke alone, nothing marked
+        press(sk.undo_button)
+    assert sk.spec.strokes == [near] and sk.preview is not None
+    assert not sk.drawing._out_of_reach["tip"].visible and "Out of reach" not in sk.status.content
+
+
 @pytest.fixture
 def context(tmp_path):
     """A StudioContext of a test's own: a panel is built on it alone, and cross-panel events are recorded."""

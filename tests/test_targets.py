@@ -14,6 +14,7 @@ from smm_studio.targets import (
     load_target,
     load_target_file,
     make_scripted,
+    reach_report,
     scripted_targets,
     target_from_bytes,
 )
@@ -31,6 +32,7 @@ def npy_bytes(array) -> bytes:
     return buffer.getvalue()
 
 
+PUSHER_PUSH = ("tip_x", "tip_y", "tip_z", "object_x", "object_y")
 GOOD = dict(samples=np.random.default_rng(0).normal(size=(100, 2)), feature_names=np.array(["x", "y"]),
             env=np.array("point-mass"))
 
@@ -91,6 +93,46 @@ def test_stroke_labels_survive_save_and_load_without_pickle(tmp_path):
     np.testing.assert_array_equal(loaded.stroke_labels, labels)
     unlabelled = load_target(str(Target(GOOD["samples"], ("x", "y"), "point-mass", 120).save(tmp_path / "u.npz")))
     assert unlabelled.stroke_names is None and unlabelled.stroke_labels is None and unlabelled.stroke_weights() is None
+
+
+def pusher_draw_target(points, **extra) -> Target:
+    return Target(np.asarray(points, float), ("tip_x", "tip_y", "tip_z"), "pusher-draw", 500, **extra)
+
+
+def test_reach_counts_the_samples_each_limit_puts_out_of_reach():
+    shoulder = np.array([0.0, -0.6, 0.0])
+    inside = shoulder + [[0.5, 0.0, 0.0], [0.821, 0.0, 0.0], [0.0, 0.3, 0.5]]  # the tip's start: fully extended
+    beyond = shoulder + [[0.85, 0.0, 0.0], [0.0, 0.5, -0.7]]  # within the env's bounds, past the arm's reach
+    report = pusher_draw_target(np.repeat(np.r_[inside, beyond], 2, axis=0)).reach()  # 10 samples: the minimum
+    np.testing.assert_array_equal(report.out, [False] * 6 + [True] * 4)
+    assert report.share == pytest.approx(0.4) and report.worth_a_warning()
+    assert report.message() == ("40% of the target lies out of pusher-draw's reach: 40% farther than the arm's "
+                                "reach (0.821 m from the shoulder at (0.0, -0.6, 0.0))")
+    push = Target(np.array([[0.5, -0.6, -0.2, 0.45, -0.05], [0.5, -0.6, -0.4, 0.45, -0.05],
+                            [0.5, -0.6, -0.2, 0.9, -0.05]] * 4), PUSHER_PUSH, "pusher-push", 200).reach()
+    assert [round(share, 3) for _, share in push.limits] == [0.333, 0.333]  # through the table; the object too far
+    assert "below the table top" in push.message() and "cannot push the object" in push.message()
+    fetch = make_scripted("fetch-box")
+    off_table = fetch.samples + [0.0, 1.0, 0.0, 1.0]
+    assert fetch.reach().share == 0.0
+    assert reach_report(off_table, "fetch-push").share == 1.0
+
+
+def test_the_paper_sin_trace_lies_partly_out_of_the_arms_reach():
+    # Radius up to 0.8 around the shoulder's axis and |z| up to 0.3: up to 0.854 from the shoulder.
+    report = make_scripted("pusher-sin-trace").reach()
+    assert 0.10 < report.share < 0.16 and report.worth_a_warning()
+    assert not make_scripted("pusher-push").reach().worth_a_warning()  # ~1% at object centres just past reach
+
+
+def test_reach_names_the_strokes_out_of_reach_and_refuses_a_target_wholly_there():
+    near, far = np.tile([0.5, -0.6, 0.0], (60, 1)), np.tile([0.85, -0.6, 0.0], (40, 1))
+    labels = np.r_[np.zeros(60, int), np.ones(40, int)]
+    report = pusher_draw_target(np.r_[near, far], stroke_names=("c1", "c2"), stroke_labels=labels).reach()
+    assert report.strokes == (("c2", 1.0),)
+    assert report.message().endswith("; strokes: c2 (100% of it)")
+    with pytest.raises(UserError, match=r"whole target lies out of env pusher-draw's reach \(100% farther than the arm's"):
+        pusher_draw_target(far)
 
 
 def test_save_is_atomic_and_keeps_the_old_file_on_failure(tmp_path, monkeypatch):

@@ -16,6 +16,26 @@ from smm_studio.common import UserError
 
 
 @dataclass(frozen=True)
+class ReachLimit:
+    """One place a feature group certainly cannot be: farther than `radius` from `center` (a ball), or outside the
+    box `low`..`high`, over the feature columns `columns`. Warnings name it by `description`."""
+
+    description: str  # completes "x% of the target lies ...", e.g. "farther than 0.821 m from the shoulder"
+    columns: tuple[int, ...]
+    center: tuple[float, ...] | None = None
+    radius: float = 0.0
+    low: tuple[float, ...] | None = None
+    high: tuple[float, ...] | None = None
+
+    def outside(self, samples: np.ndarray) -> np.ndarray:
+        """[N] bool: the samples [N, d] (all features) this limit puts out of reach."""
+        x = np.asarray(samples, np.float64)[:, list(self.columns)]
+        if self.center is not None:
+            return np.linalg.norm(x - np.asarray(self.center), axis=1) > self.radius
+        return ((x < np.asarray(self.low)) | (x > np.asarray(self.high))).any(axis=1)
+
+
+@dataclass(frozen=True)
 class EnvSpec:
     """Static facts about an env, known without building it."""
 
@@ -29,6 +49,7 @@ class EnvSpec:
     default_target: str  # name of the scripted target shown first for this env
     obs_scale: tuple[float, ...] | None = None  # divide observations by this before the networks (None: 1)
     object_columns: tuple[int, ...] | None = None  # the object's x, y features, where reset can place it there
+    reach: tuple[ReachLimit, ...] = ()  # where the features certainly cannot go (targets warn of shares there)
 
     @property
     def feature_dim(self) -> int:

@@ -34,7 +34,7 @@ from smm_studio.envs._mujoco import (
     joint_qpos_address,
     load_model,
 )
-from smm_studio.envs.base import EnvSpec
+from smm_studio.envs.base import EnvSpec, ReachLimit
 from smm_studio.envs.mujoco_gym import MujocoGymEnv
 
 N_SUBSTEPS = 20
@@ -75,6 +75,8 @@ SPEC = EnvSpec(
     # Positions are ~1 m in world coordinates; the block-to-gripper offset is ~0.1 m; speeds are O(1) m/s.
     obs_scale=(1.0,) * 6 + (1.0,) * 3 + (0.1,) * 3 + (1.0,) * 4 + (1.0,) * 6 + (1.0,),
     object_columns=(0, 1),
+    reach=(ReachLimit("off the table top (the block's x in 1.05..1.55, y in 0.40..1.10)", (0, 1),
+                      low=tuple(map(float, _TABLE_LOW)), high=tuple(map(float, _TABLE_HIGH))),),
 )
 
 

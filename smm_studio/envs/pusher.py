@@ -19,7 +19,7 @@ from smm_studio.envs._mujoco import (
     joint_qpos_address,
     load_model,
 )
-from smm_studio.envs.base import EnvSpec
+from smm_studio.envs.base import EnvSpec, ReachLimit
 from smm_studio.envs.mujoco_gym import MujocoGymEnv
 
 FRAME_SKIP = 5
@@ -33,6 +33,10 @@ MIN_OBJECT_OFFSET = 0.17
 
 # Tip reach from forward kinematics over uniformly sampled joint angles: within 0.821 of the shoulder at
 # (0, -0.6, 0), z in (-0.71, 0.52); the bounds below add a margin.
+SHOULDER = (0.0, -0.6, 0.0)
+TIP_REACH = 0.821
+TABLE_Z = -0.325  # Push's table top (assets/pusher_push.xml)
+OBJECT_RADIUS = 0.05  # Push's object, a cylinder
 TIP_LOW = (-0.9, -1.5, -0.8)
 TIP_HIGH = (0.9, 0.3, 0.6)
 # Push: the stock pan range stops the tip at x ~ -0.63, and the table (z = -0.325) stops it from going lower.
@@ -48,6 +52,18 @@ PUSH_CAMERA = CameraView(lookat=(0.45, -0.35, -0.3), distance=1.9, azimuth=160.0
 # O(1) already; joint speeds under random torques have a std of ~2 rad/s (peaks ~9).
 _ARM_OBS_SCALE = (1.0,) * 3 + (1.0,) * ARM_JOINTS + (2.0,) * ARM_JOINTS
 
+# What targets are warned of. The reach is given to the mm (the tip starts at 0.82100001 from the shoulder), so
+# the check allows that mm; the object's centre can be pushed to the tip's reach at its height plus its radius.
+_TIP_BALL = ReachLimit(f"farther than the arm's reach ({TIP_REACH} m from the shoulder at {SHOULDER})", (0, 1, 2),
+                       center=SHOULDER, radius=TIP_REACH + 0.001)
+_OBJECT_REACH = (TIP_REACH**2 - (OBJECT_Z - SHOULDER[2]) ** 2) ** 0.5 + OBJECT_RADIUS
+_PUSH_REACH = (
+    _TIP_BALL,
+    ReachLimit(f"below the table top (tip z < {TABLE_Z})", (2,), low=(TABLE_Z,), high=(np.inf,)),
+    ReachLimit(f"where the arm cannot push the object (its centre {_OBJECT_REACH:.3f} m in x, y from the "
+               f"shoulder)", (3, 4), center=SHOULDER[:2], radius=_OBJECT_REACH + 0.001),
+)
+
 DRAW_SPEC = EnvSpec(
     name="pusher-draw",
     feature_names=("tip_x", "tip_y", "tip_z"),
@@ -58,6 +74,7 @@ DRAW_SPEC = EnvSpec(
     act_dim=ARM_JOINTS,
     default_target="pusher-sin-trace",
     obs_scale=_ARM_OBS_SCALE + (1.0,),
+    reach=(_TIP_BALL,),
 )
 
 PUSH_SPEC = EnvSpec(
@@ -70,6 +87,7 @@ PUSH_SPEC = EnvSpec(
     act_dim=ARM_JOINTS,
     default_target="pusher-push",
     obs_scale=_ARM_OBS_SCALE + (1.0, 1.0, 1.0, 1.0, 1.0),
+    reach=_PUSH_REACH,
 )
 
 

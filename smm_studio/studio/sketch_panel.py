@@ -1,4 +1,5 @@
-"""Sketch panel: the controls that draw strokes by clicking the scene, edit them and preview the target live.
+"""Sketch panel: the controls that draw strokes by clicking the scene, edit them and preview the target live,
+marking the samples the env cannot reach.
 
 The sketch itself is a `SketchEditor` (no viser); `SketchScene` draws it; this module wires controls to both.
 """
@@ -19,7 +20,7 @@ from smm_studio.studio.couplings_panel import CouplingsPanel
 from smm_studio.studio.envview import EnvView
 from smm_studio.studio.sketch_editor import NO_STROKE, SketchEditor, StrokeSettings
 from smm_studio.studio.sketch_scene import SketchScene
-from smm_studio.targets import MAX_SAMPLES, MIN_SAMPLES, Target
+from smm_studio.targets import MAX_SAMPLES, MIN_SAMPLES, Target, reach_report
 
 TOOLS = ("curve", "region", "blob", "off")
 PICK_POINT_SIZES = 6  # a click this many point sizes from a handle picks it
@@ -245,6 +246,9 @@ class SketchPanel:
             self.ctx.notify(client, "Cannot use the sketch as target", str(exc))
             return None
         self.ctx.set_target(target, None)
+        reach = target.reach()
+        if reach.worth_a_warning():
+            self.ctx.notify(client, "Part of the target is out of reach", reach.message())
         return target
 
     # --- drawing ----------------------------------------------------------------------------------------------
@@ -290,13 +294,18 @@ class SketchPanel:
 
     def _preview(self) -> None:
         assert self.view is not None
+        out = None
         try:
-            self.preview, self.preview_error = self.editor.samples(self.view.spec.feature_names), None
-            self.status.content = f"Preview: {len(self.preview)} samples."
+            drawn = self.editor.sampled(self.view.spec.feature_names)
+            self.preview, self.preview_error = drawn.samples, None
+            reach = reach_report(drawn.samples, self.view.name, drawn.stroke_names, drawn.stroke_labels)
+            warning = f" **Out of reach** (purple): {reach.message()}." if reach.worth_a_warning() else ""
+            self.status.content = f"Preview: {len(self.preview)} samples.{warning}"
+            out = reach.out
         except UserError as exc:
             self.preview, self.preview_error = None, str(exc)
             self.status.content = f"Preview: {exc}" if self.editor.spec.strokes else "Nothing drawn yet."
-        self.drawing.draw_preview(self.preview)
+        self.drawing.draw_preview(self.preview, out)
 
 
 def _round(x: float) -> float:

@@ -1,4 +1,5 @@
-"""The sketch on the scene: strokes under `/sketch/strokes/<k>`, the live sample preview, the drag gizmo."""
+"""The sketch on the scene: strokes under `/sketch/strokes/<k>`, the live sample preview (its samples out of the
+env's reach again on top, `/sketch/out_of_reach/<group>`), the drag gizmo."""
 
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ STROKE_COLOR = (40, 40, 40)
 SELECTED_COLOR = (255, 140, 0)
 SUBTRACT_COLOR = (220, 40, 40)
 PREVIEW_COLOR = (250, 160, 40)
+OUT_OF_REACH_COLOR = (120, 0, 170)  # apart from the target (red), the preview (orange) and the runs' palette
 
 
 class SketchScene:
@@ -33,13 +35,15 @@ class SketchScene:
         self.gizmo: viser.TransformControlsHandle | None = None
         self._drawn: dict[int, tuple[str, viser.FrameHandle]] = {}  # stroke index -> (what was drawn, its node)
         self._previews: dict[str, viser.PointCloudHandle] = {}
+        self._out_of_reach: dict[str, viser.PointCloudHandle] = {}
 
     def show_env(self, view: EnvView) -> None:
         """Draw for `view` from now on: forget the strokes drawn (and, for another env, the preview clouds)."""
         if view is not self.view:
-            for cloud in self._previews.values():
-                cloud.remove()
-            self._previews.clear()
+            for clouds in (self._previews, self._out_of_reach):
+                for cloud in clouds.values():
+                    cloud.remove()
+                clouds.clear()
         self.view = view
         for _, root in self._drawn.values():
             root.remove()
@@ -110,11 +114,18 @@ class SketchScene:
                 self.on_drag(np.asarray(gizmo.position), getattr(event, "phase", "end") == "end")
         self.gizmo.position = tuple(float(x) for x in position)
 
-    def draw_preview(self, samples: np.ndarray | None) -> None:
-        """The sample cloud of every group; hidden while the sketch has no samples."""
+    def draw_preview(self, samples: np.ndarray | None, out_of_reach: np.ndarray | None = None) -> None:
+        """The sample cloud of every group; hidden while the sketch has no samples. `out_of_reach` [N] bool marks
+        the samples the env cannot reach, drawn again on top in their own colour."""
         assert self.view is not None
+        self._draw_clouds(self._previews, "preview", samples, PREVIEW_COLOR, 1.0)
+        marked = None if samples is None or out_of_reach is None or not out_of_reach.any() else samples[out_of_reach]
+        self._draw_clouds(self._out_of_reach, "out_of_reach", marked, OUT_OF_REACH_COLOR, 1.5)
+
+    def _draw_clouds(self, clouds: dict[str, viser.PointCloudHandle], name: str, samples: np.ndarray | None,
+                     color: tuple[int, int, int], size: float) -> None:
         for g in self.view.groups:
-            cloud = self._previews.get(g.label)
+            cloud = clouds.get(g.label)
             if samples is None:
                 if cloud is not None:
                     cloud.visible = False
@@ -124,9 +135,9 @@ class SketchScene:
                 cloud.points = points  # in place: one array message, no node churn
                 cloud.visible = True
             else:
-                self._previews[g.label] = self.server.scene.add_point_cloud(
-                    f"/sketch/preview/{g.label}", points, np.array(PREVIEW_COLOR, np.uint8),
-                    point_size=self.view.point_size, precision="float32")
+                clouds[g.label] = self.server.scene.add_point_cloud(
+                    f"/sketch/{name}/{g.label}", points, np.array(color, np.uint8),
+                    point_size=self.view.point_size * size, precision="float32")
 
 
 def _region_mesh(region: Region, z: float | None) -> trimesh.Trimesh | None:

@@ -131,7 +131,10 @@ class TargetsPanel:
             self.info.content = "No target yet."
         else:
             drawn = " · drawn (editable sketch)" if t.sketch else ""
-            self.info.content = f"**{t.name}** · {t.env} · {len(t.samples)} samples · horizon {t.horizon}{drawn}"
+            reach = t.reach()
+            warning = f"\n\n**Out of reach:** {reach.message()}." if reach.worth_a_warning() else ""
+            self.info.content = (f"**{t.name}** · {t.env} · {len(t.samples)} samples · horizon {t.horizon}{drawn}"
+                                 f"{warning}")
 
     def draw(self) -> None:
         """The current target's samples as one red cloud per feature group (replacing the last target's)."""

@@ -9,6 +9,7 @@ theme:
   font: false  # system fonts: the site reads offline and fetches nothing from elsewhere
   features:
     - navigation.sections
+    - navigation.indexes  # a section's index.md is its own page (Results)
     - navigation.top
     - content.code.copy
     - search.highlight

@@ -79,6 +79,18 @@ def test_match_quality_smoke():
     assert "| pusher-push-guided, seed 0, 800 env steps |" in out and "the mean of 2 draws" in out
 
 
+def test_user_drawings_smoke():
+    pytest.importorskip("mujoco")
+    out, figures = run_smoke("user_drawings.py", "--envs", "point-mass", "pusher-draw", "--drawings", "pm-letter-t",
+                             "pd-circle-flat")
+    letter, circle = figures["runs"]
+    assert (letter["drawing"], circle["drawing"]) == ("pm-letter-t", "pd-circle-flat") and circle["env_steps"] >= 800
+    assert 0 <= letter["eval"]["mass_tv_floor"] <= 1 and 0 <= letter["eval"]["mass_tv"] <= 1
+    assert letter["eval"]["stroke_weights"] == {"bar": 0.5, "stem": 0.5}  # two strokes of equal weight
+    assert set(letter["eval"]["stroke_shares"]) == {"bar", "stem"} and len(circle["curve"]) >= 2
+    assert "| pm-letter-t | point-mass | 0, 800 env steps | 800 |" in out and "mass TV (floor)" in out
+
+
 def test_mujoco_env_steps_smoke():
     proc = subprocess.run([sys.executable, str(BENCHMARKS / "mujoco_env_steps.py"), "--smoke"], capture_output=True,
                           text=True, timeout=240, cwd=BENCHMARKS.parent)

@@ -130,3 +130,4 @@ def test_site_builds_strict(tmp_path):
     status = (site / "index.html").read_text()
     assert "{{" not in status and "fetch-push" in status  # the status table was rendered from the records
     assert (site / "reward-shapes.png").stat().st_size > 10_000
+    assert "object_x" in (site / "environments" / "index.html").read_text()  # the env table from the EnvSpecs

@@ -13,6 +13,7 @@ another in this process; the time is the trainer's clock.
     python benchmarks/user_drawings.py --list                      # the drawings
     python benchmarks/user_drawings.py --export-targets DIR        # one target .npz per drawing
     python benchmarks/user_drawings.py --envs point-mass --minutes 2 --seeds 0 1 --json
+    python benchmarks/user_drawings.py --envs pusher-draw --set grad_pen_per_radius=false  # under another setting
     python benchmarks/user_drawings.py --smoke --json              # seconds per env: checks that it runs
 
 In Python (the folder is not a package): `sys.path.insert(0, "benchmarks"); from user_drawings import DRAWINGS,
@@ -32,7 +33,9 @@ from typing import Callable
 
 import numpy as np
 
+from smm_studio.common import UserError
 from smm_studio.envs import get_spec
+from smm_studio.fmax.config import parse_setting
 from smm_studio.sketch import Blob, Curve, Episode, Leg, Region, Ring, SketchSpec, sample_sketch
 from smm_studio.targets import Target
 
@@ -292,9 +295,10 @@ def matched(env: str, row: dict) -> bool:
     return row["precision"] >= 0.9 and row["recall"] >= (0.9 if env == "point-mass" else 0.85)
 
 
-def train_and_evaluate(drawing: Drawing, seed: int, minutes: float, runs_dir: str, smoke: bool) -> dict:
+def train_and_evaluate(drawing: Drawing, seed: int, minutes: float, runs_dir: str, smoke: bool,
+                       settings: dict | None = None) -> dict:
     """One run of the default `fast` preset on the drawing, as `smm-studio train --target DRAWING.npz --seed S
-    --minutes M` builds it, then `smm-studio eval`'s evaluation of its last policy."""
+    --minutes M [--set KEY=VALUE ...]` builds it, then `smm-studio eval`'s evaluation of its last policy."""
     from match_quality import EVAL_EPISODES, evaluate
 
     from smm_studio.fmax.config import preset_config
@@ -303,7 +307,8 @@ def train_and_evaluate(drawing: Drawing, seed: int, minutes: float, runs_dir: st
     from smm_studio.runs.launch import create_run
 
     target = drawing_target(drawing, seed)
-    overrides = dict(divergence="rkl", seed=seed, target_name=drawing.name, horizon=target.horizon, minutes=minutes)
+    overrides = dict(divergence="rkl", seed=seed, target_name=drawing.name, horizon=target.horizon, minutes=minutes,
+                     **(settings or {}))
     if smoke:  # a budget, not hyperparameters (as match_quality.py's): short episodes, two evaluations
         overrides |= dict(minutes=None, env_steps=800, horizon=20, warmup_steps=200, steps_per_iter=200, num_envs=4,
                           eval_every_steps=400, initial_disc_updates=2, sac_updates_per_iter=2, eval_episodes=4,
@@ -355,10 +360,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--minutes", type=float, default=5.0, help="training budget of every run (default 5)")
     parser.add_argument("--runs-dir", type=Path, default=None, help="keep the run folders here (default: a temp dir)")
     parser.add_argument("--json", action="store_true", help="end with one JSON line of every figure")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="settings",
+                        help="a TrainConfig override for every run, as `train --set` (repeatable)")
     parser.add_argument("--smoke", action="store_true",
                         help="tiny env-step budgets on the first drawing of each env (unless --drawings): only "
                              "checks that it runs")
     args = parser.parse_args(argv)
+    try:
+        settings = dict(parse_setting(text) for text in args.settings)
+    except UserError as exc:
+        parser.error(str(exc))
     unknown = [n for n in args.drawings or [] if n not in BY_NAME]
     if unknown:
         parser.error(f"unknown drawings {unknown}; see --list")
@@ -380,7 +391,8 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         for drawing in chosen:
             for seed in args.seeds:
-                result = train_and_evaluate(drawing, seed, args.minutes, str(args.runs_dir or tmp), args.smoke)
+                result = train_and_evaluate(drawing, seed, args.minutes, str(args.runs_dir or tmp), args.smoke,
+                                            settings)
                 results.append(result)
                 e = result["eval"]
                 print(f"{drawing.name} seed {seed}: {result['env_steps']} env steps; precision {e['precision']:.3f}, "

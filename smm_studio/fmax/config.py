@@ -325,9 +325,11 @@ PAPER_COMMON = dict(disc_recent_episodes=None, grad_pen_batch=None, temperature=
 # Tuned on this project's 2-core CPU target (see README "Presets").
 FAST_SCHEDULES: dict[str, dict] = {
     "point-mass": dict(),
+    # The gradient penalty per metric radius: per metre it held the logit too flat across a drawing to tell a thin
+    # curve from the disc inside it, and the tip filled the disc (docs/history/pusher-draw.md).
     "pusher-draw": dict(hidden=(128, 128, 128), buffer_size=50_000, num_envs=10,
                         steps_per_iter=1000, warmup_steps=5000, sac_updates_per_iter=50, eval_every_steps=10_000,
-                        reward_scale=2.0),
+                        reward_scale=2.0, grad_pen_per_radius=True),
     # The push pays off only at the dwell, 50-150 steps later: the paper's discount 0.99 (0.9 never pushed), and
     # temperature 0.25, whose steadier tip reaches the object (2.0: 0 of 50 pushes in 1.84M env steps; 0.25 with
     # 0.99: 30% (paper's target) and 54% (guided) of 50 within 0.1 m, README "Object manipulation"). The paper's

@@ -265,7 +265,8 @@ class Trainer:
         self.config = config if config is not None else TrainConfig.from_json(run.config())
         self.config.validate()
         self.target = run.target()
-        self.target_index = TargetIndex(self.target.samples, self.config.knn_k)  # reused by every evaluation
+        self.target_index = TargetIndex(self.target.samples, self.config.knn_k, self.target.stroke_labels,
+                                        self.target.stroke_names)  # reused by every evaluation
         torch.set_num_threads(self.config.threads)
         torch.manual_seed(self.config.seed)
         self.agent = FMaxAgent(self.config, self.target)

@@ -14,6 +14,9 @@ theme:
     - content.code.copy
     - search.highlight
 
+extra_css:
+  - stylesheets/extra.css
+
 nav:
   - Home: index.md
   - Getting started: getting-started.md
@@ -87,3 +90,4 @@ plugins:
             separate_signature: true
             merge_init_into_class: true
             filters: ["!^_"]
+            show_labels: false  # not "class-attribute instance-attribute" on every TrainConfig field

@@ -13,15 +13,7 @@ TINY = ["--set", "warmup_steps=960", "--set", "eval_every_steps=960", "--set", "
         "--set", "num_envs=8", "--set", "steps_per_iter=480", "--set", "sac_updates_per_iter=10"]
 
 
-def smm(*args, check=True):
-    result = subprocess.run([sys.executable, "-m", "smm_studio", *map(str, args)], capture_output=True, text=True,
-                            timeout=300)
-    if check:
-        assert result.returncode == 0, result.stderr
-    return result
-
-
-def test_train_then_eval_writes_states_metrics_and_plot(tmp_path):
+def test_train_then_eval_writes_states_metrics_and_plot(tmp_path, smm):
     run_dir = tmp_path / "run"
     smm("train", "--env", "point-mass", "--target", "infinity", "--divergence", "js", "--seed", "1",
         "--env-steps", "2880", "--run-dir", run_dir, "--no-progress", *TINY)
@@ -66,7 +58,7 @@ def test_train_then_eval_writes_states_metrics_and_plot(tmp_path):
     assert scores[best["env_steps"]] == max(scores.values())
 
 
-def test_eval_reports_the_mass_and_each_strokes_share_of_a_drawn_target(tmp_path):
+def test_eval_reports_the_mass_and_each_strokes_share_of_a_drawn_target(tmp_path, smm):
     from smm_studio.sketch import Blob, SketchSpec, sample_sketch
     from smm_studio.targets import Target
 
@@ -92,7 +84,7 @@ def test_eval_reports_the_mass_and_each_strokes_share_of_a_drawn_target(tmp_path
     assert " major: " in text and "/ 0.7500" in text
 
 
-def test_train_warns_of_a_target_partly_out_of_reach_and_refuses_one_wholly_there(tmp_path):
+def test_train_warns_of_a_target_partly_out_of_reach_and_refuses_one_wholly_there(tmp_path, smm):
     pytest.importorskip("mujoco")
     from smm_studio.targets import Target
 
@@ -111,7 +103,7 @@ def test_train_warns_of_a_target_partly_out_of_reach_and_refuses_one_wholly_ther
     assert not (tmp_path / "run2").exists()
 
 
-def test_resume_extends_a_finished_run(tmp_path):
+def test_resume_extends_a_finished_run(tmp_path, smm):
     run_dir = tmp_path / "run"
     smm("train", "--target", "infinity", "--env-steps", "1920", "--run-dir", run_dir, "--no-progress", *TINY)
     smm("train", "--run-dir", run_dir, "--resume", "--env-steps", "3840", "--no-progress")
@@ -128,19 +120,19 @@ def test_resume_extends_a_finished_run(tmp_path):
     assert {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()} == before
 
 
-def test_resume_help_says_what_the_budget_means_there():
+def test_resume_help_says_what_the_budget_means_there(smm):
     help_text = " ".join(smm("train", "--help").stdout.split())
     assert "--minutes and --env-steps are the run's new TOTAL budget counted from its start" in help_text
     assert "a budget already spent is an error (exit 2)" in help_text
 
 
-def test_help_lists_exactly_the_commands():
+def test_help_lists_exactly_the_commands(smm):
     usage = smm("--help").stdout.splitlines()[0]  # "usage: smm-studio [-h] {train,eval,...} ..."
     commands = usage[usage.index("{") + 1:usage.index("}")].split(",")
     assert sorted(commands) == ["eval", "render", "runs", "serve", "sweep", "targets", "train"]
 
 
-def test_train_help_names_the_kernel_switch():
+def test_train_help_names_the_kernel_switch(smm):
     assert "SMM_STUDIO_KERNELS=0" in smm("train", "--help").stdout
 
 

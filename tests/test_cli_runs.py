@@ -1,16 +1,9 @@
 """`smm-studio runs list / compare` and `--targets-dir`, on run stores and generator folders made here."""
 
 import os
-import subprocess
-import sys
 import textwrap
 
 from smm_studio.runs.launch import create_training_run
-
-
-def smm(*args, cwd=None, env=None):
-    return subprocess.run([sys.executable, "-m", "smm_studio", *map(str, args)], capture_output=True, text=True,
-                          timeout=120, cwd=cwd, env=env)
 
 
 def row(env_steps, precision, recall, **extra):
@@ -30,7 +23,7 @@ def make_store(root):
     create_training_run(root, env="pusher-draw", run_id="c-pusher")
 
 
-def test_runs_list_shows_every_run_with_latest_and_best_match(tmp_path):
+def test_runs_list_shows_every_run_with_latest_and_best_match(tmp_path, smm):
     make_store(tmp_path / "runs")
     result = smm("runs", "list", "--runs-dir", tmp_path / "runs")
     assert result.returncode == 0, result.stderr
@@ -45,7 +38,7 @@ def test_runs_list_shows_every_run_with_latest_and_best_match(tmp_path):
     assert "no runs in" in smm("runs", "list", "--runs-dir", tmp_path / "empty").stdout
 
 
-def test_runs_compare_puts_settings_and_metrics_side_by_side(tmp_path):
+def test_runs_compare_puts_settings_and_metrics_side_by_side(tmp_path, smm):
     make_store(tmp_path / "runs")
     result = smm("runs", "compare", "a-infinity-js", tmp_path / "runs" / "b-spiral-rkl", "--runs-dir",
                  tmp_path / "runs")
@@ -58,7 +51,7 @@ def test_runs_compare_puts_settings_and_metrics_side_by_side(tmp_path):
     assert "lr" not in table
     assert table["latest precision"] == ["0.7", "0.25"] and table["best precision"] == ["0.9", "0.25"]
     assert table["budget env_steps"] == ["9,600", "-"] and table["budget minutes"] == ["-", "2"]
-    missing = smm("runs", "compare", "nosuch", "--runs-dir", tmp_path / "runs")
+    missing = smm("runs", "compare", "nosuch", "--runs-dir", tmp_path / "runs", check=False)
     assert missing.returncode == 2 and "is not a run folder" in missing.stderr
     assert len(missing.stderr.splitlines()) == 1
 
@@ -79,7 +72,7 @@ GENERATOR = textwrap.dedent('''
 ''')
 
 
-def test_targets_dir_adds_the_users_generators(tmp_path):
+def test_targets_dir_adds_the_users_generators(tmp_path, smm):
     mine = tmp_path / "mine"
     mine.mkdir()
     (mine / "my_ring.py").write_text(GENERATOR)
@@ -97,19 +90,19 @@ def test_targets_dir_adds_the_users_generators(tmp_path):
     assert run.config()["horizon"] == 90 and run.target().samples.shape == (300, 2)
 
 
-def test_targets_dir_errors_name_the_problem(tmp_path):
+def test_targets_dir_errors_name_the_problem(tmp_path, smm):
     bad = tmp_path / "bad"
     bad.mkdir()
     (bad / "infinity.py").write_text(GENERATOR)
     for folder, message in ((tmp_path / "nowhere", "is not a folder"), (bad, "has the name of the built-in")):
-        result = smm("targets", "list", "--targets-dir", folder)
+        result = smm("targets", "list", "--targets-dir", folder, check=False)
         assert result.returncode == 2 and message in result.stderr and len(result.stderr.splitlines()) == 1
     (bad / "infinity.py").unlink()
     (bad / "broken.py").write_text("ENV = 'point-mass'\n")
-    result = smm("targets", "list", "--targets-dir", bad)
+    result = smm("targets", "list", "--targets-dir", bad, check=False)
     assert result.returncode == 2 and "does not define HORIZON, DEFAULT_N, DESCRIPTION, generate" in result.stderr
     (bad / "broken.py").write_text("raise RuntimeError('oops')\n")
-    result = smm("targets", "make", "broken", "--out", tmp_path / "x.npz", "--targets-dir", bad)
+    result = smm("targets", "make", "broken", "--out", tmp_path / "x.npz", "--targets-dir", bad, check=False)
     assert result.returncode == 2 and "failed to load (RuntimeError: oops)" in result.stderr
 
 

@@ -30,18 +30,6 @@ TINY = ["--set", f"warmup_steps={STEP}", "--set", f"steps_per_iter={STEP}", "--s
         "--set", "eval_episodes=4", "--set", "checkpoint_every_s=0.01", "--no-progress"]
 
 
-def smm(*args) -> list[str]:
-    return [sys.executable, "-m", "smm_studio", *map(str, args)]
-
-
-def wait_for(condition, proc: subprocess.Popen, timeout: float = 90.0) -> None:
-    deadline = time.monotonic() + timeout
-    while not condition():
-        assert proc.poll() is None, f"trainer exited early with status {proc.returncode}"
-        assert time.monotonic() < deadline, "timed out"
-        time.sleep(0.05)
-
-
 def hashed_checkpoints(run: Run) -> list[Path]:
     return [p for p in checkpoint_paths(run.checkpoints_dir) if p.with_suffix(".sha256").is_file()]
 
@@ -50,22 +38,20 @@ def steps_of(path: Path) -> int:
     return int(path.stem.split("_")[1])
 
 
-def resume(run: Run, env_steps: int) -> subprocess.CompletedProcess:
-    result = subprocess.run(smm("train", "--resume", "--run-dir", run.path, "--env-steps", env_steps, "--no-progress"),
-                            capture_output=True, text=True, timeout=300)
-    assert result.returncode == 0, result.stderr
-    return result
+def resume(smm, run: Run, env_steps: int) -> subprocess.CompletedProcess:
+    return smm("train", "--resume", "--run-dir", run.path, "--env-steps", env_steps, "--no-progress")
 
 
-def test_sigkill_during_training_then_resume_continues_the_metrics(tmp_path):
+def test_sigkill_during_training_then_resume_continues_the_metrics(tmp_path, smm, wait_for):
     run = Run(tmp_path / "run")
     every_s = 1.0  # several iterations (evaluation rows) per checkpoint, so a kill does lose some work
     with open(tmp_path / "train.log", "wb") as log:
-        proc = subprocess.Popen(smm("train", "--env-steps", 1_000_000, "--run-dir", run.path, *TINY,
+        proc = subprocess.Popen(smm.argv("train", "--env-steps", 1_000_000, "--run-dir", run.path, *TINY,
                                     "--set", f"checkpoint_every_s={every_s}"), stdout=log, stderr=log)
         try:  # kill once two checkpoints exist and the run has moved past the newest
             wait_for(lambda: len(hashed_checkpoints(run)) >= 2
-                     and run.metrics()[-1]["env_steps"] > steps_of(hashed_checkpoints(run)[-1]), proc)
+                     and run.metrics()[-1]["env_steps"] > steps_of(hashed_checkpoints(run)[-1]),
+                     what="two checkpoints", proc=proc)
         finally:
             proc.send_signal(signal.SIGKILL)
             proc.wait()
@@ -76,7 +62,7 @@ def test_sigkill_during_training_then_resume_continues_the_metrics(tmp_path):
     newest = hashed_checkpoints(run)[-1]
     wall_at = {row["env_steps"]: row["wall_s"] for row in before}
 
-    result = resume(run, killed_at + 2 * STEP)
+    result = resume(smm, run, killed_at + 2 * STEP)
     assert f"resumed from {newest.name} at {steps_of(newest)} env steps" in result.stderr
     steps = [row["env_steps"] for row in run.metrics()]
     assert all(a < b for a, b in zip(steps, steps[1:])), steps
@@ -108,7 +94,7 @@ KILL_IN_CHECKPOINT = textwrap.dedent("""
 
 
 @pytest.mark.parametrize("where", ["pt", "sha256"])
-def test_sigkill_during_a_checkpoint_write_falls_back_to_the_previous_one(tmp_path, where):
+def test_sigkill_during_a_checkpoint_write_falls_back_to_the_previous_one(tmp_path, where, smm):
     run = Run(tmp_path / "run")
     killed = subprocess.run([sys.executable, "-c", KILL_IN_CHECKPOINT, where, "train", "--env-steps", "1000000",
                              "--run-dir", str(run.path), *TINY], capture_output=True, text=True, timeout=300)
@@ -122,7 +108,7 @@ def test_sigkill_during_a_checkpoint_write_falls_back_to_the_previous_one(tmp_pa
     found = load_latest_checkpoint(run.checkpoints_dir)
     assert found[0].name == f"ckpt_{2 * STEP:012d}.pt" and found[1]["counters"]["env_steps"] == 2 * STEP
 
-    result = resume(run, 3 * STEP)
+    result = resume(smm, run, 3 * STEP)
     assert f"resumed from ckpt_{2 * STEP:012d}.pt" in result.stderr
     steps = [row["env_steps"] for row in run.metrics()]
     assert all(a < b for a, b in zip(steps, steps[1:])) and steps[-1] >= 3 * STEP

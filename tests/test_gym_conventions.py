@@ -13,17 +13,7 @@ import torch
 from gymnasium.utils.env_checker import check_env
 
 from smm_studio import FMax, FMaxReward, UserError
-from smm_studio.envs.frames import FrameRenderer
 from smm_studio.targets import Target
-
-
-@pytest.fixture(scope="module")
-def gl_backend():
-    try:
-        with FrameRenderer("pusher-draw", 32, 24):
-            pass
-    except UserError as error:
-        pytest.skip(str(error))
 
 
 @pytest.mark.parametrize("gym_id", ["smm_studio/PusherDraw-v0", "smm_studio/PusherPush-v0", "smm_studio/FetchPush-v0"])

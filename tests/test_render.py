@@ -14,16 +14,7 @@ from smm_studio.envs.frames import MAX_MARKERS, FrameRenderer, _select_gl_backen
 from smm_studio.render import render_rollouts
 
 W, H = 96, 72
-
-
-@pytest.fixture(scope="module", autouse=True)
-def gl_backend():
-    """Skip (with the reason) where no OpenGL backend works at all, as on a machine without EGL libraries."""
-    try:
-        with FrameRenderer("pusher-draw", W, H):
-            pass
-    except UserError as error:
-        pytest.skip(str(error))
+pytestmark = pytest.mark.usefixtures("gl_backend")
 
 
 def sin_trace(n: int = 2000) -> np.ndarray:

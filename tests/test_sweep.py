@@ -34,29 +34,11 @@ def write_spec(tmp_path: Path, text: str) -> Path:
     return path
 
 
-def smm(*args, cwd, check=True, **kwargs):
-    result = subprocess.run([sys.executable, "-m", "smm_studio", *map(str, args)], capture_output=True, text=True,
-                            cwd=cwd, timeout=600, **kwargs)
-    if check:
-        assert result.returncode == 0, result.stderr[-3000:]
-    return result
-
-
 def read_json(path: Path) -> dict | None:
     try:
         return json.loads(path.read_text())
     except (OSError, json.JSONDecodeError):
         return None
-
-
-def wait_for(predicate, timeout=240, what="condition"):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.2)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 def pid_gone(pid: int) -> bool:
@@ -76,7 +58,7 @@ def running_pid(run_dir: Path, min_env_steps: int = 0) -> int | None:
     return status["pid"] if status.get("env_steps", 0) > min_env_steps else None
 
 
-def test_local_2x2_sweep_writes_four_run_folders_and_retries_a_killed_trial(tmp_path):
+def test_local_2x2_sweep_writes_four_run_folders_and_retries_a_killed_trial(tmp_path, smm, wait_for):
     pytest.importorskip("ray")
     spec = write_spec(tmp_path, f"""
         env = "point-mass"
@@ -85,12 +67,12 @@ def test_local_2x2_sweep_writes_four_run_folders_and_retries_a_killed_trial(tmp_
         target = ["infinity", "spiral"]
         divergence = ["rkl", "js"]
         {TINY}""")
-    driver = subprocess.Popen([sys.executable, "-m", "smm_studio", "sweep", str(spec), "--name", "grid"],
+    driver = subprocess.Popen(smm.argv("sweep", spec, "--name", "grid"),
                               cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     sweep = tmp_path / "runs" / "sweeps" / "grid"
     victim = sweep / "000-infinity-rkl"
     try:
-        pid = wait_for(lambda: running_pid(victim, 0), what="the first trial's first checkpoint")
+        pid = wait_for(lambda: running_pid(victim, 0), timeout=240, what="the first trial's first checkpoint")
         os.kill(pid, signal.SIGKILL)
         out, err = driver.communicate(timeout=600)
     finally:
@@ -127,14 +109,14 @@ def test_local_2x2_sweep_writes_four_run_folders_and_retries_a_killed_trial(tmp_
     assert (sweep / "results.md").read_text().count("\n| 0") == 4
     assert (sweep / "score.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
-    shown = smm("sweep", "--show", "grid", cwd=tmp_path).stdout.splitlines()
+    shown = smm("sweep", "--show", "grid", cwd=tmp_path, timeout=600).stdout.splitlines()
     assert [line.split()[0] for line in shown[1:5]] == [r["trial"] for r in rows]
     # An ordinary run folder: eval works on it unchanged.
-    metrics = json.loads(smm("eval", victim, "--episodes", "2", "--json", cwd=tmp_path).stdout)
+    metrics = json.loads(smm("eval", victim, "--episodes", "2", "--json", cwd=tmp_path, timeout=600).stdout)
     assert metrics["env_steps"] >= 2880
 
 
-def test_a_killed_driver_resumes_without_rerunning_finished_trials(tmp_path):
+def test_a_killed_driver_resumes_without_rerunning_finished_trials(tmp_path, smm, wait_for):
     pytest.importorskip("ray")
     spec = write_spec(tmp_path, f"""
         env = "point-mass"
@@ -143,11 +125,11 @@ def test_a_killed_driver_resumes_without_rerunning_finished_trials(tmp_path):
         [params]
         seed = [0, 1]
         {TINY}""")
-    driver = subprocess.Popen([sys.executable, "-m", "smm_studio", "sweep", str(spec), "--name", "resumable"],
+    driver = subprocess.Popen(smm.argv("sweep", spec, "--name", "resumable"),
                               cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     sweep = tmp_path / "runs" / "sweeps" / "resumable"
     try:
-        pid = wait_for(lambda: running_pid(sweep / "001-seed1", 0), what="the second trial's first checkpoint")
+        pid = wait_for(lambda: running_pid(sweep / "001-seed1", 0), timeout=240, what="the second trial's first checkpoint")
         first = sweep / "000-seed0"
         assert read_json(first / "status.json")["state"] == "finished"
         finished_metrics = (first / "metrics.jsonl").read_bytes()
@@ -157,7 +139,7 @@ def test_a_killed_driver_resumes_without_rerunning_finished_trials(tmp_path):
         wait_for(lambda: pid_gone(pid), timeout=60, what="the trial process to end with its driver")
     finally:
         driver.kill()
-    smm("sweep", "--resume", "resumable", cwd=tmp_path)
+    smm("sweep", "--resume", "resumable", cwd=tmp_path, timeout=600)
     assert (first / "metrics.jsonl").read_bytes() == finished_metrics
     assert len(read_json(first / "trial.json")["attempts"]) == 1
     second = read_json(sweep / "001-seed1" / "trial.json")["attempts"]
@@ -216,7 +198,7 @@ def test_asha_needs_an_env_step_horizon(tmp_path, monkeypatch, capsys):
     assert "needs [asha] max_t" in capsys.readouterr().err
 
 
-def test_without_ray_sweep_names_the_package_and_exits_2(tmp_path):
+def test_without_ray_sweep_names_the_package_and_exits_2(tmp_path, smm):
     shadow = tmp_path / "shadow"
     (shadow / "ray").mkdir(parents=True)
     (shadow / "ray" / "__init__.py").write_text("raise ImportError('ray is not installed')\n")

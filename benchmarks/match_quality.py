@@ -59,7 +59,7 @@ def train_and_evaluate(task: str, seed: int, minutes: float, runs_dir: str, smok
     from smm_studio.fmax.config import preset_config
     from smm_studio.fmax.trainer import Trainer
     from smm_studio.runs import RunStore
-    from smm_studio.runs.launch import create_run
+    from smm_studio.runs.store import create_run
     from smm_studio.targets import load_target
 
     env, target_name, _ = TASKS[task]

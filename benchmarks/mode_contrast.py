@@ -62,7 +62,7 @@ def train_and_measure(target_name: str, divergence: str, seed: int, minutes: flo
     from smm_studio.fmax.config import preset_config
     from smm_studio.fmax.trainer import Trainer, load_agent, rollout_features
     from smm_studio.runs import RunStore
-    from smm_studio.runs.launch import create_run
+    from smm_studio.runs.store import create_run
     from smm_studio.targets import load_target
 
     torch.set_num_threads(1)

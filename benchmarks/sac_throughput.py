@@ -56,7 +56,7 @@ def make_trainer(env: str, target: str, hidden: tuple[int, ...] | None, tmp: str
     from smm_studio.fmax.config import preset_config
     from smm_studio.fmax.trainer import Trainer
     from smm_studio.runs import RunStore
-    from smm_studio.runs.launch import create_run
+    from smm_studio.runs.store import create_run
     from smm_studio.targets import make_scripted
 
     overrides = dict(sac_batch=BATCH, auto_temperature=False, target_name=target, env_steps=1, **extra)

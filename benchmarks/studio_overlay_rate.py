@@ -23,7 +23,7 @@ import numpy as np
 from studio_common import browser_page, studio_with_training
 
 from smm_studio.fmax.config import preset_config
-from smm_studio.runs.launch import create_run
+from smm_studio.runs.store import create_run
 from smm_studio.targets import make_scripted
 
 POINTS = 20_000

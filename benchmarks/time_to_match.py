@@ -34,7 +34,7 @@ def time_to_match(divergence: str, target_name: str, seed: int, minutes: float |
     from smm_studio.fmax.config import preset_config
     from smm_studio.fmax.trainer import Trainer
     from smm_studio.runs import RunStore
-    from smm_studio.runs.launch import create_run
+    from smm_studio.runs.store import create_run
     from smm_studio.targets import load_target
 
     target = load_target(target_name, env="point-mass", seed=seed)

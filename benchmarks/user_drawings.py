@@ -304,7 +304,7 @@ def train_and_evaluate(drawing: Drawing, seed: int, minutes: float, runs_dir: st
     from smm_studio.fmax.config import preset_config
     from smm_studio.fmax.trainer import Trainer
     from smm_studio.runs import RunStore
-    from smm_studio.runs.launch import create_run
+    from smm_studio.runs.store import create_run
 
     target = drawing_target(drawing, seed)
     overrides = dict(divergence="rkl", seed=seed, target_name=drawing.name, horizon=target.horizon, minutes=minutes,

@@ -2,7 +2,7 @@
 `FMaxReward` gives any gymnasium env a trained run's reward.
 
 Every FMax is a run folder (the same as `smm-studio train` makes and the studio shows), created through
-`smm_studio.runs.launch.create_training_run`, the path the CLI and the studio use too.
+`smm_studio.launch.create_training_run`, the path the CLI and the studio use too.
 """
 
 from __future__ import annotations
@@ -21,12 +21,12 @@ import numpy as np
 import torch
 
 from smm_studio.common import UserError
-from smm_studio.fmax.config import TrainConfig
+from smm_studio.fmax.config import DEFAULT_MINUTES, TrainConfig
 from smm_studio.fmax.trainer import FMaxAgent, Trainer, load_agent, rollout_features
+from smm_studio.launch import create_training_run
 from smm_studio.metrics import match_metrics
 from smm_studio.runs import Run
 from smm_studio.runs.checkpoint import checkpoint_paths
-from smm_studio.runs.launch import DEFAULT_MINUTES, create_training_run
 from smm_studio.targets import Target
 from smm_studio.task_metrics import task_metrics
 

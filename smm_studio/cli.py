@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import os
 import sys
@@ -57,9 +56,8 @@ POLICY_HELP = ("the newest checkpoint's policy, or the best-matching evaluation'
 
 def build_parser() -> argparse.ArgumentParser:
     from smm_studio.envs import ENV_NAMES
-    from smm_studio.fmax.config import PRESETS
+    from smm_studio.fmax.config import DEFAULT_MINUTES, PRESETS
     from smm_studio.fmax.divergence_labels import DIVERGENCE_LABELS
-    from smm_studio.runs.launch import DEFAULT_MINUTES
 
     parser = _Parser(prog="smm-studio", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -146,9 +144,9 @@ def cmd_train(args) -> int:
     from smm_studio.fmax.adam import skip_dynamo_import
     from smm_studio.fmax.config import TrainConfig
     from smm_studio.fmax.trainer import BudgetSpentError, Trainer
-    from smm_studio.runs import Run, RunStore
+    from smm_studio.launch import create_training_run, with_budget
+    from smm_studio.runs import Run
     from smm_studio.runs.checkpoint import checkpoint_paths
-    from smm_studio.runs.launch import create_training_run
 
     skip_dynamo_import()  # this process never compiles
     new_budget = None
@@ -161,7 +159,7 @@ def cmd_train(args) -> int:
                             f"{str(run.path)!r}; only --minutes or --env-steps extend it")
         config = TrainConfig.from_json(run.config())
         if args.minutes or args.env_steps:  # the run's new total budget, counted from its start
-            config = new_budget = dataclasses.replace(config, minutes=args.minutes, env_steps=args.env_steps)
+            config = new_budget = with_budget(config, args.minutes, args.env_steps)
     else:
         if args.resume:
             raise UserError(f"--resume needs an existing run folder; {str(args.run_dir)!r} is not one")

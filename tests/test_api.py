@@ -8,8 +8,9 @@ import torch
 
 import smm_studio
 from smm_studio import FMax, UserError
+from smm_studio.fmax.config import DEFAULT_MINUTES
+from smm_studio.launch import create_training_run
 from smm_studio.runs import Run
-from smm_studio.runs.launch import DEFAULT_MINUTES, create_training_run
 from smm_studio.targets import Target
 
 # A small, fast schedule (a few seconds per 2-3k env steps on one core).

@@ -22,7 +22,7 @@ from test_targets import BAD_FILES
 from smm_studio import UserError
 from smm_studio.fmax.config import preset_config
 from smm_studio.runs import RunStore, safe_name
-from smm_studio.runs.launch import create_run
+from smm_studio.runs.store import create_run
 from smm_studio.targets import MAX_FILE_BYTES, make_scripted
 
 # `python -m smm_studio` spends ~2.5 s importing torch; ~90 cases would take minutes on this 2-core machine. A

@@ -3,7 +3,7 @@
 import os
 import textwrap
 
-from smm_studio.runs.launch import create_training_run
+from smm_studio.launch import create_training_run
 
 
 def row(env_steps, precision, recall, **extra):

@@ -20,7 +20,7 @@ from smm_studio.fmax.config import preset_config
 from smm_studio.fmax.trainer import Trainer
 from smm_studio.runs import Run, RunStore
 from smm_studio.runs.checkpoint import checkpoint_paths, load_best_policy, load_latest_checkpoint, save_checkpoint
-from smm_studio.runs.launch import create_run
+from smm_studio.runs.store import create_run
 from smm_studio.targets import make_scripted
 
 # A checkpoint and an evaluation row after every iteration of STEP env steps.

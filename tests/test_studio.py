@@ -11,7 +11,7 @@ import viser
 
 from smm_studio.fmax.config import preset_config
 from smm_studio.runs import RunStore
-from smm_studio.runs.launch import create_run
+from smm_studio.runs.store import create_run
 from smm_studio.sketch import Curve, Region
 from smm_studio.studio import build_app
 from smm_studio.studio.runs_panel import LOGITS, reward_curve

@@ -11,7 +11,7 @@ import pytest
 import viser
 
 from smm_studio.runs import RunStore
-from smm_studio.runs.launch import create_training_run
+from smm_studio.launch import create_training_run
 from smm_studio.studio import build_app
 from smm_studio.sweeps.results import write_sweep
 from smm_studio.sweeps.spec import spec_from_dict, trial_arguments, trial_name

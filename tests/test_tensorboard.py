@@ -6,7 +6,7 @@ import math
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from smm_studio.fmax.trainer import Trainer
-from smm_studio.runs.launch import create_training_run
+from smm_studio.launch import create_training_run
 
 TINY = dict(warmup_steps=960, eval_every_steps=480, initial_disc_updates=5, num_envs=8, steps_per_iter=480,
             sac_updates_per_iter=5, eval_episodes=4, checkpoint_every_s=1e9)

@@ -13,7 +13,7 @@ from smm_studio.fmax.trainer import (BEST_KEYS, BudgetSpentError, FMaxAgent, Tra
                                      rollout_features)
 from smm_studio.runs import RunStore
 from smm_studio.runs.checkpoint import load_best_policy, save_best_policy
-from smm_studio.runs.launch import create_run
+from smm_studio.runs.store import create_run
 from smm_studio.envs.fetch import TABLE_CENTER
 from smm_studio.targets import Target, make_scripted
 
@@ -257,7 +257,7 @@ def test_bad_anneal_settings_are_refused(settings, message):
 ])
 def test_an_anneal_end_without_its_start_is_refused_for_new_runs_and_old_runs_still_resume(tmp_path, settings,
                                                                                               message):
-    from smm_studio.runs.launch import training_config
+    from smm_studio.launch import training_config
 
     with pytest.raises(UserError, match=re.escape(message)):
         training_config("infinity", overrides=settings)
@@ -361,7 +361,7 @@ def test_group_support_test_catches_a_block_just_past_the_box_that_the_joint_tes
 def test_group_support_radii_per_group_test_only_the_groups_they_name():
     """A mapping {group: radius} tests each named group at its own radius and leaves the others untested; a name
     the env has no group of is refused before a run is made."""
-    from smm_studio.runs.launch import training_config
+    from smm_studio.launch import training_config
 
     target = fetch_grid_target()
     states = torch.tensor([[1.3, 0.7, 1.35, 0.7],  # both on their own samples
@@ -387,7 +387,7 @@ def test_a_support_test_finer_than_the_targets_spacing_is_refused():
     """A support radius below the target's sample spacing would put the target's own samples off its support: a
     5 mm grid's blocks tested at 4 mm all have no other sample within it, at 6 mm they all do; the 10k-sample Fetch
     box rejects 16.5% of its blocks at 3 mm, the 40k-sample one 0.1%."""
-    from smm_studio.runs.launch import training_config
+    from smm_studio.launch import training_config
 
     grid = fetch_grid_target()
     training_config(grid, overrides={"group_support_radius": {"object": 0.006}})
@@ -507,7 +507,7 @@ def test_object_starts_put_a_share_of_training_episodes_blocks_on_jittered_targe
 
 
 def test_object_starts_are_refused_where_the_env_has_no_object():
-    from smm_studio.runs.launch import training_config
+    from smm_studio.launch import training_config
 
     with pytest.raises(UserError, match="object-start-fraction: point-mass has no object to start elsewhere"):
         training_config("infinity", overrides={"object_start_fraction": 0.5})

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import types
 import typing
 from dataclasses import dataclass
@@ -12,6 +13,8 @@ from smm_studio.common import UserError
 from smm_studio.sketch.groups import feature_groups
 
 MATMUL_PRECISIONS = ("auto", "float32", "bfloat16")
+DEFAULT_MINUTES = 5.0
+"""The budget of a run given neither minutes nor env steps (launch.with_budget: CLI, studio, FMax, sweeps)."""
 MAX_TARGET_OFF_SUPPORT = 0.01
 """The most of a target's own samples a support test may reject (TrainConfig.check_support_covers)."""
 
@@ -188,8 +191,8 @@ class TrainConfig:
         for name in ("lr", "disc_lr", "reward_scale", "metric_radius", "checkpoint_every_s"):
             if not getattr(self, name) > 0:
                 raise UserError(f"{name.replace('_', '-')} must be > 0, got {getattr(self, name)}")
-        if self.minutes is not None and not self.minutes > 0:
-            raise UserError(f"--minutes must be > 0, got {self.minutes}")
+        if self.minutes is not None and not 0 < self.minutes < math.inf:
+            raise UserError(f"--minutes must be a finite number > 0, got {self.minutes}")
         if self.env_steps is not None and self.env_steps < 1:
             raise UserError(f"--env-steps must be >= 1, got {self.env_steps}")
         if not 0 < self.gamma < 1 or not 0 < self.tau <= 1:

@@ -373,3 +373,24 @@ class RunStore:
             keep = {os.path.join(root, n) for n in names}
             self._summaries = {k: v for k, v in self._summaries.items() if k in keep or os.path.dirname(k) != root}
         return out
+
+
+def create_run(store: RunStore, config: dict, target: Target, run_id: str | None = None) -> Run:
+    """A new run folder holding `config` as given and its own copy of the target; nothing is started. Use
+    smm_studio.launch.create_training_run, which builds the config from a preset; this is its last step (and
+    tests' shortcut)."""
+    # `is None`, not falsiness: an empty name (from `--run-dir /` or `.`) is refused, not replaced by a new one.
+    run_id = safe_name(run_id, "run name") if run_id is not None else store.new_run_id(
+        config["env"], config["divergence"], config["target_name"]
+    )
+    run = store.run(run_id)
+    if run.path.exists() and (not run.path.is_dir() or any(run.path.iterdir())):
+        raise UserError(f"run folder {str(run.path)!r} already exists and is not empty; choose a new or empty folder")
+    try:
+        run.path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"cannot create run folder {str(run.path)!r}: {exc.strerror}") from None
+    run.write_target(target)
+    run.write_config(config)
+    run.write_status("created", env_steps=0)
+    return run

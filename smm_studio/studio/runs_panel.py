@@ -12,10 +12,10 @@ import viser
 
 from smm_studio.common import UserError
 from smm_studio.envs import renders_frames
-from smm_studio.fmax.config import DIVERGENCE_SETTINGS, PRESETS, parse_settings
+from smm_studio.fmax.config import DEFAULT_MINUTES, DIVERGENCE_SETTINGS, PRESETS, parse_settings
 from smm_studio.fmax.divergences import DIVERGENCES, bound_logits, get_divergence
+from smm_studio.launch import create_training_run, start_training, stop_training
 from smm_studio.runs import Run, RunSummary
-from smm_studio.runs.launch import DEFAULT_MINUTES, create_training_run, start_training, stop_training
 from smm_studio.studio.context import StudioContext
 from smm_studio.studio.controls import assign
 from smm_studio.task_metrics import describe as describe_task

@@ -294,7 +294,7 @@ def trial_arguments(spec: SweepSpec, params: dict) -> dict:
 def trial_config(spec: SweepSpec, params: dict, targets: dict | None = None) -> tuple[TrainConfig, Target]:
     """The validated TrainConfig and the target one trial's run would get, without writing it. `targets` caches
     loaded targets by (name, seed) across calls."""
-    from smm_studio.runs.launch import training_config
+    from smm_studio.launch import training_config
 
     args = trial_arguments(spec, params)
     if targets is not None:

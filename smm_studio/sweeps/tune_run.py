@@ -56,8 +56,8 @@ def run_trial(params: dict, spec_json: dict, sweep_path: str) -> None:
 
     from smm_studio.fmax.adam import skip_dynamo_import
     from smm_studio.fmax.trainer import BudgetSpentError, Trainer
+    from smm_studio.launch import create_training_run
     from smm_studio.runs import Run, RunStore
-    from smm_studio.runs.launch import create_training_run
 
     skip_dynamo_import()  # a trial's process never compiles
     spec = SweepSpec.from_json(spec_json)

@@ -1,4 +1,5 @@
-"""Create runs and start or stop their trainer processes (the studio's and the CLI's shared path)."""
+"""Making a run: the one path from the CLI, the studio, `smm_studio.FMax` and sweeps to a run folder and a
+trainer process. Orchestration above `fmax` (the config, its checks, the trainer) and `runs` (storage only)."""
 
 from __future__ import annotations
 
@@ -10,21 +11,32 @@ import sys
 from pathlib import Path
 
 from smm_studio.common import UserError
-from smm_studio.runs.store import Run, RunStore, pid_alive, safe_name
+from smm_studio.envs import get_spec
+from smm_studio.fmax.config import DEFAULT_MINUTES, TrainConfig, preset_config
+from smm_studio.runs.store import Run, RunStore, create_run, pid_alive
 from smm_studio.targets import Target, load_target
 
-DEFAULT_MINUTES = 5.0
-"""The budget of a run given neither minutes nor env steps (CLI `train`, the studio's Start run, `FMax.learn`)."""
+
+def with_budget(config: TrainConfig, minutes: float | None = None, env_steps: int | None = None) -> TrainConfig:
+    """`config` with a run's budget: the run's TOTAL training time and env steps counted from its start, never
+    more on top. `minutes` and `env_steps` replace the config's budget (both: whichever comes first); neither
+    keeps it, and a config without one gets DEFAULT_MINUTES. The one budget rule of every run: new ones
+    (create_training_run, so `train`, the studio's Start run, FMax(...) and sweeps) and continued ones (`train
+    --resume`, `FMax.learn`); a continued run whose budget is already spent is refused (BudgetSpentError).
+    TrainConfig.validate checks the values."""
+    if minutes is not None or env_steps is not None:
+        return dataclasses.replace(config, minutes=minutes, env_steps=env_steps)
+    if config.minutes is None and config.env_steps is None:
+        return dataclasses.replace(config, minutes=DEFAULT_MINUTES)
+    return config
 
 
 def training_config(target: Target | str | None = None, *, env: str | None = None, divergence: str = "rkl",
                     preset: str = "fast", seed: int = 0, minutes: float | None = None, env_steps: int | None = None,
                     overrides: dict | None = None, targets_dir: str | os.PathLike | None = None):
     """The validated TrainConfig and the Target that `create_training_run` (same arguments) would write; nothing
-    is written (sweeps check every trial's values with it before starting any)."""
-    from smm_studio.envs import get_spec
-    from smm_studio.fmax.config import TrainConfig, preset_config
-    from smm_studio.fmax.divergences import get_divergence
+    is written (sweeps check every trial's values with it before starting any). The one check of a new run."""
+    from smm_studio.fmax.divergences import get_divergence  # torch: only where a run is made
 
     if target is None:
         target = get_spec(env or "point-mass").default_target
@@ -44,9 +56,7 @@ def training_config(target: Target | str | None = None, *, env: str | None = Non
             raise UserError(f"{key} is not an override: choose it with --{key} (the {key} argument)")
     chosen = dict(target_name=target_name, divergence=divergence, horizon=target.horizon, seed=seed,
                   minutes=minutes, env_steps=env_steps)
-    config = preset_config(preset, target.env, **(chosen | overrides))
-    if config.minutes is None and config.env_steps is None:
-        config.minutes = DEFAULT_MINUTES
+    config = with_budget(preset_config(preset, target.env, **(chosen | overrides)))
     config.validate()
     config.check_support_covers(target.samples, target.feature_names)  # also: the group names the target has
     if config.object_start_fraction > 0 and get_spec(config.env).object_columns is None:
@@ -74,7 +84,8 @@ def create_training_run(store: RunStore | str | os.PathLike, target: Target | st
     - `env`: None takes the target's env; otherwise it must be the target's.
     - The horizon is the target's (a scripted spiral trains at its 480 steps, not the env's 120) unless
       `overrides` sets `horizon`.
-    - Budget: `minutes` or `env_steps` (or both: whichever comes first); neither means DEFAULT_MINUTES.
+    - Budget: `minutes` or `env_steps` (or both: whichever comes first); neither means the `minutes` or
+      `env_steps` of `overrides`, else DEFAULT_MINUTES (with_budget).
     - `overrides`: any other TrainConfig fields on top of the preset (type-checked; `env` and `preset` are
       arguments of their own).
     - `run_id`: the folder name inside `store` (default: time, env, target and divergence).
@@ -88,26 +99,6 @@ def create_training_run(store: RunStore | str | os.PathLike, target: Target | st
     if not isinstance(store, RunStore):
         store = RunStore(store)
     return create_run(store, config.to_json(), target, run_id=run_id)
-
-
-def create_run(store: RunStore, config: dict, target: Target, run_id: str | None = None) -> Run:
-    """A new run folder holding `config` as given and its own copy of the target; nothing is started. Use
-    create_training_run, which builds the config from a preset; this is its last step (and tests' shortcut)."""
-    # `is None`, not falsiness: an empty name (from `--run-dir /` or `.`) is refused, not replaced by a new one.
-    run_id = safe_name(run_id, "run name") if run_id is not None else store.new_run_id(
-        config["env"], config["divergence"], config["target_name"]
-    )
-    run = store.run(run_id)
-    if run.path.exists() and (not run.path.is_dir() or any(run.path.iterdir())):
-        raise UserError(f"run folder {str(run.path)!r} already exists and is not empty; choose a new or empty folder")
-    try:
-        run.path.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UserError(f"cannot create run folder {str(run.path)!r}: {exc.strerror}") from None
-    run.write_target(target)
-    run.write_config(config)
-    run.write_status("created", env_steps=0)
-    return run
 
 
 def start_training(run: Run, resume: bool = False) -> subprocess.Popen:

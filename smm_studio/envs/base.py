@@ -47,9 +47,17 @@ class EnvSpec:
     obs_dim: int  # including the normalised time
     act_dim: int
     default_target: str  # name of the scripted target shown first for this env
+    obs_names: tuple[str, ...]  # what each observation entry is, "t/T" last (an exported policy's layout)
+    act_names: tuple[str, ...]  # what each action entry drives
     obs_scale: tuple[float, ...] | None = None  # divide observations by this before the networks (None: 1)
     object_columns: tuple[int, ...] | None = None  # the object's x, y features, where reset can place it there
     reach: tuple[ReachLimit, ...] = ()  # where the features certainly cannot go (targets warn of shares there)
+
+    def __post_init__(self):
+        if len(self.obs_names) != self.obs_dim or self.obs_names[-1:] != ("t/T",):
+            raise ValueError(f"{self.name}: obs_names must name all {self.obs_dim} entries, t/T last")
+        if len(self.act_names) != self.act_dim:
+            raise ValueError(f"{self.name}: act_names must name all {self.act_dim} entries")
 
     @property
     def feature_dim(self) -> int:

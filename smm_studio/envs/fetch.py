@@ -77,6 +77,11 @@ SPEC = EnvSpec(
     object_columns=(0, 1),
     reach=(ReachLimit("off the table top (the block's x in 1.05..1.55, y in 0.40..1.10)", (0, 1),
                       low=tuple(map(float, _TABLE_LOW)), high=tuple(map(float, _TABLE_HIGH))),),
+    obs_names=("grip_x", "grip_y", "grip_z", "grip_vx", "grip_vy", "grip_vz", "block_x", "block_y", "block_z",
+               "block_minus_grip_x", "block_minus_grip_y", "block_minus_grip_z", "block_qw", "block_qx", "block_qy",
+               "block_qz", "block_vx", "block_vy", "block_vz", "block_wx_body", "block_wy_body", "block_wz_body",
+               "t/T"),
+    act_names=("gripper_dx", "gripper_dy"),  # the mocap target's move, ACTION_SCALE m per unit
 )
 
 

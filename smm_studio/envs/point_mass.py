@@ -19,6 +19,8 @@ SPEC = EnvSpec(
     act_dim=2,
     default_target="infinity",
     obs_scale=(10.0, 10.0, 1.0),
+    obs_names=("x", "y", "t/T"),
+    act_names=("dx", "dy"),
 )
 
 

@@ -51,6 +51,12 @@ PUSH_CAMERA = CameraView(lookat=(0.45, -0.35, -0.3), distance=1.9, azimuth=160.0
 # obs = tip xyz, qpos[:7], qvel[:7] (+ object xy and its velocity for Push), t/T. Positions and angles are
 # O(1) already; joint speeds under random torques have a std of ~2 rad/s (peaks ~9).
 _ARM_OBS_SCALE = (1.0,) * 3 + (1.0,) * ARM_JOINTS + (2.0,) * ARM_JOINTS
+# The arm's hinge joints in the MJCF's order (qpos[:7], qvel[:7], ctrl).
+JOINT_NAMES = ("r_shoulder_pan", "r_shoulder_lift", "r_upper_arm_roll", "r_elbow_flex", "r_forearm_roll",
+               "r_wrist_flex", "r_wrist_roll")
+_ARM_OBS_NAMES = (("tip_x", "tip_y", "tip_z") + tuple(f"{j}_angle" for j in JOINT_NAMES)
+                  + tuple(f"{j}_velocity" for j in JOINT_NAMES))
+_ARM_ACT_NAMES = tuple(f"{j}_torque" for j in JOINT_NAMES)
 
 # What targets are warned of. The reach is given to the mm (the tip starts at 0.82100001 from the shoulder), so
 # the check allows that mm; the object's centre can be pushed to the tip's reach at its height plus its radius.
@@ -75,6 +81,8 @@ DRAW_SPEC = EnvSpec(
     default_target="pusher-sin-trace",
     obs_scale=_ARM_OBS_SCALE + (1.0,),
     reach=(_TIP_BALL,),
+    obs_names=_ARM_OBS_NAMES + ("t/T",),
+    act_names=_ARM_ACT_NAMES,
 )
 
 PUSH_SPEC = EnvSpec(
@@ -88,6 +96,8 @@ PUSH_SPEC = EnvSpec(
     default_target="pusher-push",
     obs_scale=_ARM_OBS_SCALE + (1.0, 1.0, 1.0, 1.0, 1.0),
     reach=_PUSH_REACH,
+    obs_names=_ARM_OBS_NAMES + ("object_x", "object_y", "object_vx", "object_vy", "t/T"),
+    act_names=_ARM_ACT_NAMES,
 )
 
 

@@ -6,9 +6,9 @@ reward for any gymnasium env). Both are imported on first use, so `import smm_st
 
 from __future__ import annotations
 
-from smm_studio.common import REPO_ROOT, UserError, data_dir
+from smm_studio.common import REPO_ROOT, VERSION, UserError, data_dir
 
-__version__ = "0.1.0"
+__version__ = VERSION
 
 
 def __getattr__(name: str):

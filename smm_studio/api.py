@@ -147,8 +147,9 @@ class FMax:
                                       overrides=config, targets_dir=targets_dir)
         self._attach(run, None)
 
-    def _attach(self, run: Run, agent: FMaxAgent | None) -> None:
+    def _attach(self, run: Run, agent: FMaxAgent | None, policy: str = "latest") -> None:
         self.run = run
+        self._policy = policy  # which of the run's policies the agent holds ("best" after load(policy="best"))
         self.config = TrainConfig.from_json(run.config())
         self.target = run.target()
         if agent is None:
@@ -224,7 +225,7 @@ class FMax:
                 bar.close()
             with self._lock:
                 self._trainer, self._stop_early = None, False
-        self.config, self.agent = config, trainer.agent
+        self.config, self.agent, self._policy = config, trainer.agent, "latest"
         return self
 
     def stop(self) -> bool:
@@ -308,8 +309,34 @@ class FMax:
             return self
         with torch_state_kept():
             agent = load_agent(run.path, policy)
-        self._attach(run, agent)
+        self._attach(run, agent, policy)
         return self
+
+    def export(self, path: str | os.PathLike | None = None, format: str = "onnx", episodes: int | None = None,
+               seed: int = 12345) -> Path:
+        """Write the policy as a model that runs without smm-studio and return its path: `format` "onnx"
+        (onnxruntime, needs the `export` extra) or "torchscript" (libtorch). `path` must end in .onnx or .pt
+        (default: RUN/export/policy-latest.onnx, or policy-best after `load(policy="best")`); path.json beside it
+        says what the model takes and gives (the same JSON is inside the model).
+
+        The model maps the env's raw observations [n, obs_dim] float32 to the actions the env takes [n, act_dim]
+        (observation scaling inside), deterministically: tanh of the policy's mean, as `predict(obs,
+        deterministic=True)`. Before writing, `episodes` episodes (default: the run's eval_episodes) of that
+        deterministic policy are evaluated at `seed` (as `evaluate(deterministic=True)`); the metadata's
+        "evaluation" holds the figures. Both files are written to temp files and renamed."""
+        from smm_studio.export import (ExportedPolicy, check_exportable, check_format, export_metadata, model_bytes,
+                                       output_path, write_export)
+
+        check_format(format)
+        if episodes is not None and (isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1):
+            raise UserError(f"episodes must be an integer >= 1, got {episodes!r}")
+        check_exportable(self.run)
+        path = output_path(self.run, self._policy, format, path)
+        module = ExportedPolicy(self.agent)
+        metrics, _ = evaluate_agent(self.agent, self.target, episodes or self.config.eval_episodes,
+                                    deterministic=True, seed=seed)
+        metadata = export_metadata(self.agent, self.run, self._policy, format, {"seed": seed} | metrics)
+        return write_export(path, model_bytes(module, format, metadata), metadata)
 
 
 class FMaxReward(gym.Wrapper):

@@ -109,6 +109,21 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--seed", type=int, default=0, help="episode e starts from reset(seed + e)")
     render.add_argument("--policy", choices=("latest", "best"), default="latest", help=POLICY_HELP)
 
+    export = sub.add_parser("export", help="write a run's policy as an ONNX or TorchScript model that runs without "
+                                           "smm-studio (RUN/export/ by default)",
+                            epilog="The model maps the env's raw observations to the actions it takes (deterministic: "
+                                   "tanh of the policy's mean); MODEL.json beside it describes both. ONNX needs the "
+                                   "export extra: pip install 'smm-studio[export]'.")
+    export.add_argument("run_dir", type=Path, help="a run folder")
+    export.add_argument("--format", choices=("onnx", "torchscript"), default="onnx", help="(default: onnx)")
+    export.add_argument("--policy", choices=("latest", "best"), default="latest", help=POLICY_HELP)
+    export.add_argument("--out", type=Path, default=None,
+                        help="the model file, .onnx or .pt (default: RUN/export/policy-POLICY.onnx or .pt)")
+    export.add_argument("--episodes", type=_positive_int, default=None,
+                        help="episodes of the exported (deterministic) policy evaluated into its metadata "
+                             "(default: the run's eval_episodes)")
+    export.add_argument("--seed", type=int, default=12345, help="seeds that evaluation's episodes, as eval --seed")
+
     targets = sub.add_parser("targets", help="list or generate scripted targets")
     tsub = targets.add_subparsers(dest="targets_command", required=True)
     tlist = tsub.add_parser("list", help="list the scripted targets")
@@ -246,6 +261,19 @@ def cmd_render(args) -> int:
     out = render_rollouts(config["env"], config["horizon"], agent.act, run.target().samples, args.out,
                           episodes=args.episodes, seed=args.seed)
     print(out)
+    return 0
+
+
+def cmd_export(args) -> int:
+    from smm_studio.api import FMax
+
+    path = FMax.load(args.run_dir, args.policy).export(args.out, format=args.format, episodes=args.episodes,
+                                                        seed=args.seed)
+    metadata = json.loads(path.with_suffix(".json").read_text())
+    e = metadata["evaluation"]
+    print(f"wrote {path} ({path.stat().st_size / 1024:.0f} KiB) and {path.with_suffix('.json').name}: "
+          f"{metadata['env']} policy at {metadata['env_steps']:,} env steps; deterministic over {e['episodes']} "
+          f"episodes: precision {e['precision']:.3f}, recall {e['recall']:.3f}")
     return 0
 
 
@@ -427,8 +455,8 @@ def cmd_sweep(args) -> int:
     return 0
 
 
-COMMANDS = {"train": cmd_train, "eval": cmd_eval, "render": cmd_render, "targets": cmd_targets, "runs": cmd_runs,
-            "serve": cmd_serve, "sweep": cmd_sweep}
+COMMANDS = {"train": cmd_train, "eval": cmd_eval, "render": cmd_render, "export": cmd_export, "targets": cmd_targets,
+            "runs": cmd_runs, "serve": cmd_serve, "sweep": cmd_sweep}
 
 
 def main(argv: list[str] | None = None) -> int:

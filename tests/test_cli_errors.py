@@ -20,8 +20,10 @@ import pytest
 from test_targets import BAD_FILES
 
 from smm_studio import UserError
-from smm_studio.fmax.config import preset_config
+from smm_studio.fmax.config import TrainConfig, preset_config
+from smm_studio.fmax.trainer import FMaxAgent
 from smm_studio.runs import RunStore, safe_name
+from smm_studio.runs.checkpoint import save_checkpoint
 from smm_studio.runs.store import create_run
 from smm_studio.targets import MAX_FILE_BYTES, make_scripted
 
@@ -107,6 +109,8 @@ def template(tmp_path_factory) -> Path:
     (damaged.checkpoints_dir / "ckpt_000000000960.sha256").write_text("0" * 64)
     (damaged.checkpoints_dir / "best_policy.pt").write_bytes(b"\0" * 100)
     (damaged.checkpoints_dir / "best_policy.sha256").write_text("0" * 64)
+    checkpointed = create_run(store, config, target, run_id="checkpointed")  # a good checkpoint, never evaluated
+    save_checkpoint(checkpointed.checkpoints_dir, 0, FMaxAgent(TrainConfig.from_json(config), target).state_dict())
     create_run(store, config, target, run_id="badconfig").config_path.write_text("{not json")
     create_run(store, config, target, run_id="oldconfig").write_config(config | {"retired_field": 1})
     (create_run(store, config, target, run_id="badtarget").path / "target.npz").write_bytes(os.urandom(500))
@@ -115,6 +119,7 @@ def template(tmp_path_factory) -> Path:
     (root / "notarun").mkdir()
     (root / "notarun" / "notes.txt").write_text("someone's files")
     (root / "adir.npz").mkdir()
+    (root / "adir.onnx").mkdir()
     (root / "afile").write_text("a plain file")
     return root
 
@@ -260,6 +265,22 @@ CLI_CASES = [
     case("render: damaged best policy", ["render", "runs/damaged", "--out", "v.mp4", "--policy", "best"],
          "best_policy.pt' is incomplete or corrupted"),
     case("render --episodes -1", ["render", "runs/fresh", "--out", "v.mp4", "--episodes", "-1"], "got -1"),
+    # export
+    case("export: not a run", ["export", "notarun"], "not a run folder"),
+    case("export: missing folder", ["export", "nowhere"], "not a run folder"),
+    case("export: no checkpoint yet", ["export", "runs/fresh"], "has no checkpoint yet"),
+    case("export: every checkpoint damaged", ["export", "runs/damaged"], "every checkpoint"),
+    case("export: no best policy yet", ["export", "runs/checkpointed", "--policy", "best"], "no evaluated policy yet"),
+    case("export: unknown --format", ["export", "runs/checkpointed", "--format", "tflite"],
+         "invalid choice: 'tflite'"),
+    case("export: --out not .onnx", ["export", "runs/checkpointed", "--out", "policy.pt"],
+         "the onnx model's file name must end in .onnx, got 'policy.pt'"),
+    case("export: torchscript --out not .pt", ["export", "runs/checkpointed", "--format", "torchscript", "--out",
+                                               "policy.onnx"], "must end in .pt"),
+    case("export: --out a folder", ["export", "runs/checkpointed", "--out", "adir.onnx"], "it is a folder"),
+    case("export: --out under a file", ["export", "runs/checkpointed", "--out", "afile/policy.onnx"],
+         "cannot write 'afile/policy.onnx': 'afile' is a file, not a folder"),
+    case("export --episodes 0", ["export", "runs/checkpointed", "--episodes", "0"], "got 0"),
     # targets make
     case("targets make: unknown name", ["targets", "make", "nosuch", "--out", "out.npz"], "unknown target 'nosuch'"),
     case("targets make: --out not .npz", ["targets", "make", "infinity", "--out", "t.txt"], "'t.txt'"),

@@ -1,0 +1,175 @@
+"""A run's policy as a model that runs without smm-studio: ONNX (onnxruntime, in any language) or TorchScript
+(libtorch).
+
+The model takes the env's raw observations [n, obs_dim] float32, as the gymnasium env returns them, and returns the
+actions the env takes, [n, act_dim] in [-1, 1] (the env's action space; the env scales it to its actuators): the
+observation scaling and the time input (config `observe_time`) are inside the graph. The action is the
+deterministic one, tanh of the policy's Gaussian mean. The exported weights are the run's policy, the one `eval`
+and `predict` act with: for presets with `policy_average_steps` (Pusher Push, Fetch Push) the weights' average.
+
+Beside the model, the same name with .json describes it (`export_metadata`); the same JSON is inside the model too
+(ONNX metadata_props, TorchScript extra file), so a model that travels alone still says what it expects.
+`smm_studio.FMax.export` is the way in (the CLI's `export` and the studio's download call it).
+"""
+
+from __future__ import annotations
+
+import copy
+import io
+import json
+import os
+import tempfile
+import warnings
+from pathlib import Path
+
+import torch
+import torch.nn as nn
+
+from smm_studio.common import VERSION, UserError
+from smm_studio.envs import gym_id
+from smm_studio.fmax.trainer import FMaxAgent
+from smm_studio.runs.checkpoint import checkpoint_paths
+from smm_studio.runs.store import Run
+from smm_studio.targets import atomic_write_bytes
+
+FORMATS = {"onnx": ".onnx", "torchscript": ".pt"}
+METADATA_KEY = "smm_studio"  # ONNX metadata_props key; TorchScript extra file METADATA_KEY + ".json"
+ONNX_OPSET = 17
+INSTALL_HINT = "pip install 'smm-studio[export]'"
+
+
+class ExportedPolicy(nn.Module):
+    """An agent's policy from raw env observations to env actions, in one module (copied: later training of the
+    agent does not change it)."""
+
+    def __init__(self, agent: FMaxAgent):
+        super().__init__()
+        policy = agent.policy
+        self.trunk = copy.deepcopy(policy.trunk)
+        self.head = copy.deepcopy(policy.head)
+        self.act_dim = policy.act_dim
+        keep = torch.ones(agent.spec.obs_dim)
+        if not agent.config.observe_time:
+            keep[-1] = 0.0  # as FMaxAgent.scale_obs zeroes the time entry
+        self.register_buffer("obs_scale", agent.obs_scale.clone())
+        self.register_buffer("obs_keep", keep)
+        self.requires_grad_(False).eval()
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        x = obs / self.obs_scale * self.obs_keep
+        return torch.tanh(self.head(self.trunk(x))[..., : self.act_dim])
+
+
+def check_format(format: str) -> None:
+    if format not in FORMATS:
+        raise UserError(f"unknown export format {format!r}; choose one of: {', '.join(FORMATS)}")
+
+
+def output_path(run: Run, policy: str, format: str, path: str | os.PathLike | None) -> Path:
+    """Where the model goes: `path` (its suffix must be the format's), or RUN/export/policy-POLICY.SUFFIX. Refuses
+    a path that cannot be written before anything is computed."""
+    check_format(format)
+    suffix = FORMATS[format]
+    path = run.path / "export" / f"policy-{policy}{suffix}" if path is None else Path(path)
+    if path.suffix != suffix:
+        raise UserError(f"the {format} model's file name must end in {suffix}, got {path.name!r}")
+    if path.is_dir():
+        raise UserError(f"cannot write {str(path)!r}: it is a folder")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tempfile.TemporaryFile(dir=path.parent).close()
+    except FileExistsError as exc:  # mkdir met a file where a folder was to be
+        raise UserError(f"cannot write {str(path)!r}: {str(exc.filename)!r} is a file, not a folder") from None
+    except OSError as exc:
+        raise UserError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from None
+    return path
+
+
+def check_exportable(run: Run) -> None:
+    if not checkpoint_paths(run.checkpoints_dir):
+        raise UserError(f"run {str(run.path)!r} has no checkpoint yet: train it before exporting its policy")
+
+
+def export_metadata(agent: FMaxAgent, run: Run, policy: str, format: str, evaluation: dict | None) -> dict:
+    """What a user of the model needs: the env, the input and output layouts and bounds, the run and the exported
+    policy's own evaluation."""
+    spec, config = agent.spec, agent.config
+    return {
+        "smm_studio_version": VERSION,
+        "format": format,
+        "run_id": run.run_id,
+        "policy": policy,
+        "env": config.env,
+        "gym_id": gym_id(config.env),
+        "horizon": config.horizon,
+        "target": config.target_name,
+        "divergence": config.divergence,
+        "preset": config.preset,
+        "seed": config.seed,
+        "env_steps": int(agent.counters["env_steps"]),
+        "policy_average_steps": config.policy_average_steps,
+        "input": {
+            "name": "obs", "shape": ["batch", spec.obs_dim], "dtype": "float32", "names": list(spec.obs_names),
+            "scale": list(spec.obs_scale or (1.0,) * spec.obs_dim), "time_input": config.observe_time,
+            "about": f"the raw observation as the gymnasium env returns it; make the env with horizon="
+                     f"{config.horizon}, since t/T is the last entry. The model divides by scale"
+                     + ("" if config.observe_time else " and zeroes t/T (this run trained without time)"),
+        },
+        "output": {
+            "name": "action", "shape": ["batch", spec.act_dim], "dtype": "float32", "names": list(spec.act_names),
+            "low": [-1.0] * spec.act_dim, "high": [1.0] * spec.act_dim, "head": "deterministic",
+            "about": "tanh of the policy's Gaussian mean, as predict(obs, deterministic=True) and eval --deterministic: "
+                     "the action the env takes as it is",
+        },
+        "features": {"names": list(spec.feature_names), "low": list(spec.feature_low),
+                     "high": list(spec.feature_high)},
+        "evaluation": evaluation,
+    }
+
+
+def model_bytes(module: ExportedPolicy, format: str, metadata: dict) -> bytes:
+    """The serialised model of `format`, `metadata` inside it."""
+    check_format(format)
+    text = json.dumps(metadata)
+    buffer = io.BytesIO()
+    if format == "torchscript":
+        with warnings.catch_warnings():
+            # torch >= 2.10 deprecates TorchScript in favour of torch.export; libtorch still loads these files.
+            warnings.simplefilter("ignore", DeprecationWarning)
+            torch.jit.save(torch.jit.script(module), buffer, _extra_files={f"{METADATA_KEY}.json": text})
+        return buffer.getvalue()
+    try:
+        import onnx
+    except ImportError:
+        raise UserError(f"ONNX export needs the onnx package: {INSTALL_HINT}") from None
+    with warnings.catch_warnings():
+        # The TorchScript-based exporter: the default one (dynamo) needs onnxscript too, and an MLP gains nothing
+        # from it. It is deprecated from torch 2.9 on, not removed (pyproject pins torch <= 2.13).
+        warnings.simplefilter("ignore", DeprecationWarning)
+        torch.onnx.export(module, (torch.zeros(1, len(module.obs_scale)),), buffer, dynamo=False,
+                          input_names=["obs"], output_names=["action"], opset_version=ONNX_OPSET,
+                          dynamic_axes={"obs": {0: "batch"}, "action": {0: "batch"}})
+    model = onnx.load_model_from_string(buffer.getvalue())
+    onnx.helper.set_model_props(model, {METADATA_KEY: text})
+    model.doc_string = (f"smm-studio policy of run {metadata['run_id']} ({metadata['env']}): raw observations "
+                        f"[batch, {metadata['input']['shape'][1]}] to actions in [-1, 1]; metadata_props "
+                        f"'{METADATA_KEY}' describes it")
+    onnx.checker.check_model(model)
+    return model.SerializeToString()
+
+
+def write_export(path: Path, model: bytes, metadata: dict) -> Path:
+    """The model at `path` and its metadata at path.json, each written to a temp file and renamed; when the second
+    write fails the first file goes too, so no model is left beside another model's metadata."""
+    meta_path = path.with_suffix(".json")
+    try:
+        atomic_write_bytes(path, model)
+        try:
+            atomic_write_bytes(meta_path, (json.dumps(metadata, indent=1) + "\n").encode())
+        except BaseException:
+            path.unlink(missing_ok=True)
+            meta_path.unlink(missing_ok=True)
+            raise
+    except OSError as exc:
+        raise UserError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from None
+    return path

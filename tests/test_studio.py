@@ -321,6 +321,32 @@ def test_the_mass_measure_and_each_strokes_share_are_shown_for_a_drawn_target(ap
     assert not app.monitor.shares.visible
 
 
+def test_a_done_runs_policy_downloads_as_onnx(app):
+    ort = pytest.importorskip("onnxruntime", reason="onnxruntime is not installed (the `export` extra)")
+    from smm_studio.fmax.config import TrainConfig
+    from smm_studio.fmax.trainer import FMaxAgent
+    from smm_studio.runs.checkpoint import save_checkpoint
+
+    run = fake_run(app.store, "running")  # with no live process: interrupted
+    config = TrainConfig.from_json(run.config())
+    config.eval_episodes = 2  # the export evaluates its policy first
+    run.write_config(config.to_json())
+    agent = FMaxAgent(config, run.target())
+    save_checkpoint(run.checkpoints_dir, 4000, agent.state_dict())
+    app.monitor.poll()
+    row = app.runs.rows[run.run_id]
+    assert row.download.disabled
+    assert app.runs.download_policy(None, run.run_id) is None and "interrupted" in last_notice(app)
+    run.write_status("stopped", env_steps=4000, wall_s=10.0, pid=None)
+    app.monitor.poll()
+    assert not row.download.disabled
+    data = app.runs.download_policy(None, run.run_id)  # from Python there is no client to send it to
+    assert data == (run.path / "export" / "policy-latest.onnx").read_bytes()
+    obs = np.array([[1.0, -2.0, 0.5]], np.float32)
+    (action,) = ort.InferenceSession(data, providers=["CPUExecutionProvider"]).run(["action"], {"obs": obs})
+    np.testing.assert_allclose(action, agent.act(obs, deterministic=True), atol=1e-5)
+
+
 def test_task_metrics_of_a_push_run_are_plotted_and_listed(app):
     target = make_scripted("pusher-push", n=1000)
     run = create_run(app.store, preset_config("fast", "pusher-push", env_steps=100_000).to_json(), target)

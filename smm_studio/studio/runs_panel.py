@@ -1,5 +1,5 @@
 """Runs panel: choose divergence (with its reward shape r(l)), preset, seed and budget; start, stop, resume; the
-list of every run in the run store with its state, progress and ETA."""
+list of every run in the run store with its state, progress and ETA, and a download of a done run's policy."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ import numpy as np
 import torch
 import viser
 
+from smm_studio.api import FMax
 from smm_studio.common import UserError
 from smm_studio.envs import renders_frames
 from smm_studio.fmax.config import DEFAULT_MINUTES, DIVERGENCE_SETTINGS, PRESETS, parse_settings
@@ -22,6 +23,7 @@ from smm_studio.task_metrics import describe as describe_task
 
 LOGITS = np.linspace(-4.0, 4.0, 161)
 RESUMABLE = ("stopped", "interrupted", "failed")
+EXPORTABLE = ("finished", "stopped")  # a run whose trainer has written its last checkpoint
 OWN_CONTROLS = {"divergence", "seed", "minutes", "env_steps"}  # TrainConfig fields the panel has widgets for
 
 
@@ -57,6 +59,9 @@ class RunRow:
             self.show = gui.add_checkbox("Show on the scene", False)
             self.stop = gui.add_button("Stop", icon=viser.Icon.PLAYER_STOP)
             self.resume = gui.add_button("Resume", icon=viser.Icon.PLAYER_PLAY)
+            self.download = gui.add_button("Download policy (.onnx)", icon=viser.Icon.DOWNLOAD,
+                                           hint="the latest policy as an ONNX model (as `smm-studio export`), "
+                                                "to run without smm-studio: examples/run_exported_policy.py")
 
         @self.show.on_update
         def _(_) -> None:
@@ -69,6 +74,10 @@ class RunRow:
         @self.resume.on_click
         def _(event: viser.GuiEvent) -> None:
             panel.resume(event.client, self.run_id)
+
+        @self.download.on_click
+        def _(event: viser.GuiEvent) -> None:
+            panel.download_policy(event.client, self.run_id)
 
     def update(self, s: RunSummary) -> None:
         if self.seen is not None and self.seen[0] is s and self.seen[1] == s.state:
@@ -91,6 +100,7 @@ class RunRow:
         assign(self.progress, round(100.0 * s.progress, 1))
         assign(self.stop, s.state != "running", "disabled")
         assign(self.resume, s.state not in RESUMABLE, "disabled")
+        assign(self.download, s.state not in EXPORTABLE, "disabled")
 
 
 class RunsPanel:
@@ -179,6 +189,24 @@ class RunsPanel:
             return
         self.processes[run_id] = start_training(run, resume=True)
         self.show_run(run_id, True)
+
+    def download_policy(self, client: viser.ClientHandle | None, run_id: str) -> bytes | None:
+        """Export a finished or stopped run's latest policy to ONNX (RUN/export/policy-latest.onnx, as `smm-studio
+        export` writes it) and send it to the client; returns the model's bytes (None when refused)."""
+        run = self.ctx.store.run(run_id)
+        state = run.status().get("state")
+        if state not in EXPORTABLE:
+            self.ctx.notify(client, "Cannot export", f"{run_id} is {state}; a {' or '.join(EXPORTABLE)} run exports")
+            return None
+        try:  # evaluates the exported policy into its metadata first: seconds on the MuJoCo envs
+            path = FMax.load(run.path).export()
+        except UserError as exc:
+            self.ctx.notify(client, "Policy not exported", str(exc))
+            return None
+        data = path.read_bytes()
+        if client is not None:
+            client.send_file_download(f"{run_id}-policy.onnx", data)
+        return data
 
     def terminate_all(self, timeout: float = 30.0) -> None:
         """Stop every trainer this studio started and wait for each (tests and benchmarks: in normal use runs

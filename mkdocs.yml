@@ -27,6 +27,7 @@ nav:
   - Environments: environments.md
   - Targets: targets.md
   - Sweeps and clusters: sweeps.md
+  - Exporting a policy: export.md
   - Results:
       - results/index.md
       - Point-mass: results/point-mass.md

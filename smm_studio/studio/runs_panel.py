@@ -198,7 +198,9 @@ class RunsPanel:
         if state not in EXPORTABLE:
             self.ctx.notify(client, "Cannot export", f"{run_id} is {state}; a {' or '.join(EXPORTABLE)} run exports")
             return None
-        try:  # evaluates the exported policy into its metadata first: seconds on the MuJoCo envs
+        self.ctx.notify(client, "Exporting", f"{run_id}: evaluating its policy first (seconds to a minute)",
+                        error=False)
+        try:
             path = FMax.load(run.path).export()
         except UserError as exc:
             self.ctx.notify(client, "Policy not exported", str(exc))

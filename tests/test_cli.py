@@ -129,7 +129,7 @@ def test_resume_help_says_what_the_budget_means_there(smm):
 def test_help_lists_exactly_the_commands(smm):
     usage = smm("--help").stdout.splitlines()[0]  # "usage: smm-studio [-h] {train,eval,...} ..."
     commands = usage[usage.index("{") + 1:usage.index("}")].split(",")
-    assert sorted(commands) == ["eval", "render", "runs", "serve", "sweep", "targets", "train"]
+    assert sorted(commands) == ["eval", "export", "render", "runs", "serve", "sweep", "targets", "train"]
 
 
 def test_train_help_names_the_kernel_switch(smm):

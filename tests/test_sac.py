@@ -219,6 +219,33 @@ def test_gradient_penalty_per_length_is_the_penalty_of_features_in_that_unit():
     torch.testing.assert_close(head_scaled, head_unit, rtol=1e-4, atol=1e-6)
 
 
+def test_a_penalty_per_radius_lets_the_discriminator_tell_a_thin_circle_from_the_disc_inside_it():
+    """Issue 39's arm failure in miniature: target a 1 cm-thin circle of radius 15 cm (metres, as the arm's tip),
+    policy states filling the disc inside it. With the slope held near 1 per metre the logit stays flat (a
+    policy on the disc is rewarded as on the curve); per 5 cm radius it falls from the curve to the disc's centre."""
+    def ring_and_disc(g: torch.Generator, n: int = 4000):
+        a, b = torch.rand(n, generator=g) * 2 * math.pi, torch.rand(n, generator=g) * 2 * math.pi
+        ring = torch.stack([0.15 * a.cos(), 0.15 * a.sin(), torch.zeros(n)], 1) + 0.01 * torch.randn(n, 3, generator=g)
+        r = 0.12 * torch.rand(n, generator=g).sqrt()
+        disc = torch.stack([r * b.cos(), r * b.sin(), 0.01 * torch.randn(n, generator=g)], 1)
+        return ring, disc
+
+    contrasts = {}
+    for length in (1.0, 0.05):
+        torch.manual_seed(0)
+        g = torch.Generator().manual_seed(0)
+        ring, disc_states = ring_and_disc(g)
+        disc = Discriminator(ring.mean(0), ring.std(0).clamp_min(1e-3), hidden=64, blocks=2)
+        trainer = DiscriminatorTrainer(disc, lr=3e-4, grad_pen_weight=0.1, grad_pen_batch=128, grad_pen_length=length)
+        for _ in range(300):
+            trainer.update(ring[torch.randint(0, 4000, (256,), generator=g)],
+                           disc_states[torch.randint(0, 4000, (256,), generator=g)])
+        centre = disc_states[disc_states[:, :2].norm(dim=1) < 0.06]
+        contrasts[length] = (disc.logits_eval(ring).mean() - disc.logits_eval(centre).mean()).item()
+    assert contrasts[1.0] < 0.1
+    assert contrasts[0.05] > 0.4
+
+
 def test_buffer_ring_wraps_and_recent_samples_only_the_newest():
     buf = ReplayBuffer(capacity=10, obs_dim=1, act_dim=1, feature_dim=1)
 

@@ -23,7 +23,7 @@ import json
 import torch
 
 from smm_studio.envs import get_spec
-from smm_studio.fmax.config import preset_config
+from smm_studio.fmax.presets import preset_config
 from smm_studio.fmax.discriminator import Discriminator, DiscriminatorTrainer
 
 from cpu_rate import cpu_rate  # benchmarks/ is on sys.path when run as a script

@@ -56,7 +56,7 @@ def evaluate(run_dir: Path, episodes: int, draws: int) -> dict:
 
 
 def train_and_evaluate(task: str, seed: int, minutes: float, runs_dir: str, smoke: bool, draws: int) -> dict:
-    from smm_studio.fmax.config import preset_config
+    from smm_studio.fmax.presets import preset_config
     from smm_studio.fmax.trainer import Trainer
     from smm_studio.runs import RunStore
     from smm_studio.runs.store import create_run

@@ -59,7 +59,7 @@ def train_and_measure(target_name: str, divergence: str, seed: int, minutes: flo
                       runs_dir: str, smoke: bool) -> dict:
     import torch
 
-    from smm_studio.fmax.config import preset_config
+    from smm_studio.fmax.presets import preset_config
     from smm_studio.fmax.trainer import Trainer, load_agent, rollout_features
     from smm_studio.runs import RunStore
     from smm_studio.runs.store import create_run

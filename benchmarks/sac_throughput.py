@@ -53,7 +53,7 @@ def make_trainer(env: str, target: str, hidden: tuple[int, ...] | None, tmp: str
                  **extra):
     """A real Trainer on a scripted target (fast preset; hidden None keeps the preset's; `extra` config overrides),
     its buffer filled by its own random-action collection."""
-    from smm_studio.fmax.config import preset_config
+    from smm_studio.fmax.presets import preset_config
     from smm_studio.fmax.trainer import Trainer
     from smm_studio.runs import RunStore
     from smm_studio.runs.store import create_run

@@ -22,7 +22,7 @@ import time
 import numpy as np
 from studio_common import browser_page, studio_with_training
 
-from smm_studio.fmax.config import preset_config
+from smm_studio.fmax.presets import preset_config
 from smm_studio.runs.store import create_run
 from smm_studio.targets import make_scripted
 

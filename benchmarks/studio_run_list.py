@@ -22,7 +22,7 @@ from pathlib import Path
 
 
 def make_store(root: Path, n: int) -> list[Path]:
-    from smm_studio.fmax.config import preset_config
+    from smm_studio.fmax.presets import preset_config
     from smm_studio.runs import Run
 
     config = preset_config("fast", "point-mass", target_name="infinity", minutes=3.0).to_json()

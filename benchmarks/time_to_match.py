@@ -31,7 +31,7 @@ RADIUS = 1.0
 
 def time_to_match(divergence: str, target_name: str, seed: int, minutes: float | None, env_steps: int | None,
                   runs_dir: str, smoke: bool, full_budget: bool) -> dict:
-    from smm_studio.fmax.config import preset_config
+    from smm_studio.fmax.presets import preset_config
     from smm_studio.fmax.trainer import Trainer
     from smm_studio.runs import RunStore
     from smm_studio.runs.store import create_run
@@ -105,7 +105,7 @@ def main() -> None:
         args.divergences = [d for d in DIVERGENCE_NAMES if d != "fairl"]
     if args.smoke:
         args.seeds = args.seeds[:1]
-    from smm_studio.fmax.config import preset_config
+    from smm_studio.fmax.presets import preset_config
 
     preset = preset_config("fast", "point-mass")
     print(f"fast preset (point-mass): hidden {list(preset.hidden)}, num_envs {preset.num_envs}, steps_per_iter "

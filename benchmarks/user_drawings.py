@@ -301,7 +301,7 @@ def train_and_evaluate(drawing: Drawing, seed: int, minutes: float, runs_dir: st
     --minutes M [--set KEY=VALUE ...]` builds it, then `smm-studio eval`'s evaluation of its last policy."""
     from match_quality import EVAL_EPISODES, evaluate
 
-    from smm_studio.fmax.config import preset_config
+    from smm_studio.fmax.presets import preset_config
     from smm_studio.fmax.trainer import Trainer
     from smm_studio.runs import RunStore
     from smm_studio.runs.store import create_run

@@ -21,7 +21,8 @@ import numpy as np
 import torch
 
 from smm_studio.common import UserError
-from smm_studio.fmax.config import DEFAULT_MINUTES, TrainConfig
+from smm_studio.fmax.config import TrainConfig
+from smm_studio.fmax.presets import DEFAULT_MINUTES
 from smm_studio.fmax.trainer import FMaxAgent, Trainer, load_agent, rollout_features
 from smm_studio.launch import create_training_run
 from smm_studio.metrics import match_metrics

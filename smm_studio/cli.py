@@ -56,7 +56,7 @@ POLICY_HELP = ("the newest checkpoint's policy, or the best-matching evaluation'
 
 def build_parser() -> argparse.ArgumentParser:
     from smm_studio.envs import ENV_NAMES
-    from smm_studio.fmax.config import DEFAULT_MINUTES, PRESETS
+    from smm_studio.fmax.presets import DEFAULT_MINUTES, PRESETS
     from smm_studio.fmax.divergence_labels import DIVERGENCE_LABELS
 
     parser = _Parser(prog="smm-studio", description=__doc__)
@@ -372,7 +372,7 @@ def cmd_serve(args) -> int:
 
 def _add_sweep_parser(sub) -> None:
     from smm_studio.envs import ENV_NAMES
-    from smm_studio.fmax.config import PRESETS
+    from smm_studio.fmax.presets import PRESETS
 
     sweep = sub.add_parser("sweep", help="many runs from one command (grids or a TOML search space) on Ray Tune",
                            epilog="Every trial is a run folder under RUNS_DIR/sweeps/NAME/; results.csv, results.md "

@@ -12,7 +12,8 @@ from pathlib import Path
 
 from smm_studio.common import UserError
 from smm_studio.envs import get_spec
-from smm_studio.fmax.config import DEFAULT_MINUTES, TrainConfig, preset_config
+from smm_studio.fmax.config import TrainConfig
+from smm_studio.fmax.presets import DEFAULT_MINUTES, preset_config
 from smm_studio.runs.store import Run, RunStore, create_run, pid_alive
 from smm_studio.targets import Target, load_target
 

@@ -8,7 +8,7 @@ import torch
 
 import smm_studio
 from smm_studio import FMax, UserError
-from smm_studio.fmax.config import DEFAULT_MINUTES
+from smm_studio.fmax.presets import DEFAULT_MINUTES
 from smm_studio.launch import create_training_run
 from smm_studio.runs import Run
 from smm_studio.targets import Target

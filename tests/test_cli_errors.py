@@ -20,7 +20,8 @@ import pytest
 from test_targets import BAD_FILES
 
 from smm_studio import UserError
-from smm_studio.fmax.config import TrainConfig, preset_config
+from smm_studio.fmax.config import TrainConfig
+from smm_studio.fmax.presets import preset_config
 from smm_studio.fmax.trainer import FMaxAgent
 from smm_studio.runs import RunStore, safe_name
 from smm_studio.runs.checkpoint import save_checkpoint

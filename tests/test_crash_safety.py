@@ -9,14 +9,13 @@ import signal
 import subprocess
 import sys
 import textwrap
-import time
 from pathlib import Path
 
 import pytest
 import torch
 
 from smm_studio import UserError
-from smm_studio.fmax.config import preset_config
+from smm_studio.fmax.presets import preset_config
 from smm_studio.fmax.trainer import Trainer
 from smm_studio.runs import Run, RunStore
 from smm_studio.runs.checkpoint import checkpoint_paths, load_best_policy, load_latest_checkpoint, save_checkpoint

@@ -1,5 +1,6 @@
 """The package's import graph has no cycle, type-checking-only imports included: read from every module's AST, so a
-panel that imported the app back (even under `if TYPE_CHECKING:`) fails here."""
+panel that imported the app back (even under `if TYPE_CHECKING:`) fails here. Its packages keep their layers: no
+package imports one above it (docs/architecture's order)."""
 
 from __future__ import annotations
 
@@ -72,6 +73,51 @@ def test_smm_studio_has_no_import_cycle():
     assert "smm_studio.studio.app" in graph and "smm_studio.studio.monitor" in graph["smm_studio.studio.app"]
     cycle = find_cycle(graph)
     assert cycle is None, "import cycle: " + " -> ".join(cycle)
+
+
+# Lowest first; a package imports only packages of lower layers. `runs` is storage that `fmax` writes through, so
+# it sits below it; making a run (`launch`) and exporting a policy (`export`) are orchestration above both.
+# `smm_studio` is the package root (it re-exports the API), so modules import `smm_studio.common`, not the root.
+LAYERS = (
+    {"common", "metrics", "task_metrics"},
+    {"envs"},
+    {"targets"},
+    {"sketch", "runs", "plots", "render"},
+    {"fmax"},
+    {"launch", "export"},
+    {"api"},
+    {"sweeps"},
+    {"studio"},
+    {"cli"},
+    {"__main__", "smm_studio"},
+)
+
+
+def package_of(module: str) -> str:
+    """The top-level unit under the package: `smm_studio.fmax.sac` -> `fmax`, `smm_studio` -> `smm_studio`."""
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else parts[0]
+
+
+def upward_imports(graph: dict[str, set[str]]) -> list[str]:
+    """Every import of a package by one of the same or a higher layer, as `module -> module`."""
+    rank = {name: i for i, layer in enumerate(LAYERS) for name in layer}
+    return sorted(f"{m} -> {e}" for m, edges in graph.items() for e in edges
+                  if package_of(m) != package_of(e) and rank[package_of(e)] >= rank[package_of(m)])
+
+
+def test_every_package_has_a_layer_and_imports_only_lower_ones():
+    graph = import_graph(REPO_ROOT, PACKAGE)
+    packages = {package_of(m) for m in graph}
+    assert packages == set().union(*LAYERS), "give each new package its layer in LAYERS"
+    assert upward_imports(graph) == []
+
+
+def test_an_import_of_a_higher_layer_is_caught():
+    graph = {"smm_studio.runs.store": {"smm_studio.fmax.config"}, "smm_studio.fmax.trainer": {"smm_studio.runs.store"},
+             "smm_studio.sweeps.spec": {"smm_studio"}}
+    assert upward_imports(graph) == ["smm_studio.runs.store -> smm_studio.fmax.config",
+                                     "smm_studio.sweeps.spec -> smm_studio"]
 
 
 def test_no_panel_imports_the_app():

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import viser
 
-from smm_studio.fmax.config import preset_config
+from smm_studio.fmax.presets import preset_config
 from smm_studio.runs import RunStore
 from smm_studio.runs.store import create_run
 from smm_studio.sketch import Curve, Region

@@ -210,6 +210,22 @@ def test_without_ray_sweep_names_the_package_and_exits_2(tmp_path, smm):
     assert not (tmp_path / "runs").exists()
 
 
+def test_optional_float_fields_can_be_drawn_from_a_range(tmp_path):
+    """A `float | None` field (support_radius, anneal_start) is as much a float field as `float` is: the sweep spec
+    reads the config's own annotations."""
+    from smm_studio.sweeps.spec import load_spec_file, validate
+
+    spec = load_spec_file(write_spec(tmp_path, """
+        minutes = 1
+        [params]
+        anneal_start = {uniform = [0.2, 0.6]}
+        support_radius = {log_uniform = [0.5, 2.0]}
+        """))
+    validate(spec)
+    assert {k: (d.kind, d.values) for k, d in spec.params.items()} == {
+        "anneal_start": ("uniform", [0.2, 0.6]), "support_radius": ("log_uniform", [0.5, 2.0])}
+
+
 def test_spec_maps_onto_tune_search_space_and_asha(tmp_path):
     pytest.importorskip("ray")
     from ray.tune.schedulers import ASHAScheduler

@@ -8,7 +8,8 @@ import pytest
 import torch
 
 from smm_studio.common import UserError
-from smm_studio.fmax.config import TrainConfig, preset_config
+from smm_studio.fmax.config import TrainConfig
+from smm_studio.fmax.presets import preset_config
 from smm_studio.fmax.trainer import (BEST_KEYS, BudgetSpentError, FMaxAgent, Trainer, load_agent, match_score,
                                      rollout_features)
 from smm_studio.runs import RunStore

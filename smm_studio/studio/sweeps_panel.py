@@ -8,7 +8,7 @@ from typing import Callable
 
 import viser
 
-from smm_studio import UserError
+from smm_studio.common import UserError
 from smm_studio.studio.context import StudioContext
 from smm_studio.studio.controls import NONE, assign, set_options
 from smm_studio.sweeps.results import list_sweeps, results_table, sweeps_root, trial_runs

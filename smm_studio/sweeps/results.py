@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from smm_studio import UserError
+from smm_studio.common import UserError
 from smm_studio.runs.store import Run, atomic_write_json, safe_name
 from smm_studio.sweeps.spec import SweepSpec
 from smm_studio.targets import atomic_write_bytes

@@ -28,12 +28,12 @@ import itertools
 import json
 import math
 import re
-import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from smm_studio import UserError
-from smm_studio.fmax.config import PRESETS, TrainConfig
+from smm_studio.common import UserError
+from smm_studio.fmax.config import TrainConfig, is_float_field
+from smm_studio.fmax.presets import PRESETS
 from smm_studio.targets import Target, load_target
 
 KINDS = ("grid", "choice", "uniform", "log_uniform")
@@ -106,14 +106,6 @@ class SweepSpec:
 
 
 _TRAIN_FIELDS = {f.name: f for f in dataclasses.fields(TrainConfig)}
-_HINTS = typing.get_type_hints(TrainConfig)
-
-
-def _is_float_field(key: str) -> bool:
-    hint = _HINTS.get(key)
-    return hint is float or (typing.get_origin(hint) is typing.Union and float in typing.get_args(hint))
-
-
 def _check_key(key: str, where: str) -> None:
     if key in RESERVED:
         raise UserError(f"{where}: {key!r} cannot be swept; set it with {RESERVED[key]!r} at the top level"
@@ -136,7 +128,7 @@ def _domain(key: str, raw) -> Domain:
     if not isinstance(values, list) or not values:
         raise UserError(f"{where}: {kind} needs a non-empty list of values")
     if kind in ("uniform", "log_uniform"):
-        if key == "target" or not _is_float_field(key):
+        if key == "target" or not is_float_field(key):
             raise UserError(f"{where}: {kind} needs a float field; {key!r} is not one (use grid or choice)")
         if len(values) != 2 or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
             raise UserError(f"{where}: {kind} needs [low, high], two numbers, got {values!r}")

@@ -9,7 +9,7 @@ import sys
 import time
 from pathlib import Path
 
-from smm_studio import UserError
+from smm_studio.common import UserError
 from smm_studio.sweeps.results import (finish_attempt, read_sweep, record_attempt, score_of, write_results,
                                        write_sweep)
 from smm_studio.sweeps.spec import SweepSpec, trial_arguments, trial_name

@@ -28,13 +28,19 @@ from smm_studio.task_metrics import task_metrics
 
 
 def rollout(session: ort.InferenceSession, meta: dict, episodes: int, seed: int) -> np.ndarray:
-    """Matched features of `episodes` episodes, [episodes, horizon, d]; episode e starts from reset(seed + e)."""
+    """Matched features of `episodes` episodes, [episodes, horizon, d]; episode e starts from reset(seed + e). A
+    stochastic model (`smm-studio export --stochastic`) gets fresh standard normal noise every step."""
     env = gym.make(meta["gym_id"], horizon=meta["horizon"])
+    rng = np.random.default_rng(seed)
+    act_dim = meta["output"]["shape"][1]
     features = np.empty((episodes, meta["horizon"], len(meta["features"]["names"])))
     for e in range(episodes):
         obs, _ = env.reset(seed=seed + e)
         for t in range(meta["horizon"]):
-            (action,) = session.run(["action"], {"obs": obs[None]})  # a batch of one: [1, obs_dim] -> [1, act_dim]
+            inputs = {"obs": obs[None]}  # a batch of one: [1, obs_dim] -> [1, act_dim]
+            if "noise" in meta:
+                inputs["noise"] = rng.standard_normal((1, act_dim), dtype=np.float32)
+            (action,) = session.run(["action"], inputs)
             obs, _, _, _, info = env.step(action[0])
             features[e, t] = info["features"]
     env.close()
@@ -45,7 +51,8 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("model", help="an exported .onnx policy")
     parser.add_argument("--episodes", type=int, default=20)
-    parser.add_argument("--seed", type=int, default=0, help="episode e starts from reset(seed + e)")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="episode e starts from reset(seed + e); also seeds a stochastic model's noise")
     parser.add_argument("--target", default=None,
                         help="the target to measure the match against: a .npz (a run's target.npz) or a scripted "
                              "target's name (default: the run's target, when it is a scripted one)")
@@ -54,7 +61,8 @@ def main() -> int:
     session = ort.InferenceSession(args.model, providers=["CPUExecutionProvider"])
     meta = json.loads(session.get_modelmeta().custom_metadata_map["smm_studio"])
     print(f"{meta['env']} policy of run {meta['run_id']} ({meta['policy']}, {meta['env_steps']:,} env steps, "
-          f"{meta['divergence']} on {meta['target']}); {args.episodes} episodes of {meta['horizon']} steps")
+          f"{meta['divergence']} on {meta['target']}, {meta['output']['head']}); {args.episodes} episodes of "
+          f"{meta['horizon']} steps")
     features = rollout(session, meta, args.episodes, args.seed)
 
     figures = task_metrics(meta["env"], features)

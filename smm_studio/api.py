@@ -313,30 +313,32 @@ class FMax:
         self._attach(run, agent, policy)
         return self
 
-    def export(self, path: str | os.PathLike | None = None, format: str = "onnx", episodes: int | None = None,
-               seed: int = 12345) -> Path:
+    def export(self, path: str | os.PathLike | None = None, format: str = "onnx", *, stochastic: bool = False,
+               episodes: int | None = None, seed: int = 12345) -> Path:
         """Write the policy as a model that runs without smm-studio and return its path: `format` "onnx"
         (onnxruntime, needs the `export` extra) or "torchscript" (libtorch). `path` must end in .onnx or .pt
         (default: RUN/export/policy-latest.onnx, or policy-best after `load(policy="best")`); path.json beside it
         says what the model takes and gives (the same JSON is inside the model).
 
         The model maps the env's raw observations [n, obs_dim] float32 to the actions the env takes [n, act_dim]
-        (observation scaling inside), deterministically: tanh of the policy's mean, as `predict(obs,
-        deterministic=True)`. Before writing, `episodes` episodes (default: the run's eval_episodes) of that
-        deterministic policy are evaluated at `seed` (as `evaluate(deterministic=True)`); the metadata's
-        "evaluation" holds the figures. Both files are written to temp files and renamed."""
-        from smm_studio.export import (ExportedPolicy, check_exportable, check_format, export_metadata, model_bytes,
+        (observation scaling inside): deterministically, tanh of the policy's mean, as `predict(obs,
+        deterministic=True)`; or, with `stochastic`, the policy's own sample tanh(mean + std * noise) from a second
+        input `noise` [n, act_dim] of standard normal draws (default path: policy-...-stochastic.onnx). Before
+        writing, `episodes` episodes (default: the run's eval_episodes) of that policy are evaluated at `seed` (as
+        `evaluate(deterministic=not stochastic)`); the metadata's "evaluation" holds the figures. Both files are
+        written to temp files and renamed."""
+        from smm_studio.export import (check_exportable, check_format, export_metadata, exported_module, model_bytes,
                                        output_path, write_export)
 
         check_format(format)
         if episodes is not None and (isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1):
             raise UserError(f"episodes must be an integer >= 1, got {episodes!r}")
         check_exportable(self.run)
-        path = output_path(self.run, self._policy, format, path)
-        module = ExportedPolicy(self.agent)
+        path = output_path(self.run, self._policy, format, path, stochastic)
+        module = exported_module(self.agent, stochastic)
         metrics, _ = evaluate_agent(self.agent, self.target, episodes or self.config.eval_episodes,
-                                    deterministic=True, seed=seed)
-        metadata = export_metadata(self.agent, self.run, self._policy, format, {"seed": seed} | metrics)
+                                    deterministic=not stochastic, seed=seed)
+        metadata = export_metadata(self.agent, self.run, self._policy, format, {"seed": seed} | metrics, stochastic)
         return write_export(path, model_bytes(module, format, metadata), metadata)
 
 

@@ -111,17 +111,21 @@ def build_parser() -> argparse.ArgumentParser:
 
     export = sub.add_parser("export", help="write a run's policy as an ONNX or TorchScript model that runs without "
                                            "smm-studio (RUN/export/ by default)",
-                            epilog="The model maps the env's raw observations to the actions it takes (deterministic: "
-                                   "tanh of the policy's mean); MODEL.json beside it describes both. ONNX needs the "
-                                   "export extra: pip install 'smm-studio[export]'.")
+                            epilog="The model maps the env's raw observations to the actions it takes (deterministic "
+                                   "unless --stochastic: tanh of the policy's mean); MODEL.json beside it describes "
+                                   "both. ONNX needs the export extra: pip install 'smm-studio[export]'.")
     export.add_argument("run_dir", type=Path, help="a run folder")
     export.add_argument("--format", choices=("onnx", "torchscript"), default="onnx", help="(default: onnx)")
     export.add_argument("--policy", choices=("latest", "best"), default="latest", help=POLICY_HELP)
     export.add_argument("--out", type=Path, default=None,
                         help="the model file, .onnx or .pt (default: RUN/export/policy-POLICY.onnx or .pt)")
+    export.add_argument("--stochastic", action="store_true",
+                        help="export the policy's own sampling, the policy whose state marginal was matched: the "
+                             "model takes a second input, noise [batch, act_dim] of standard normal draws, and "
+                             "returns tanh(mean + std * noise) (default: the deterministic tanh(mean))")
     export.add_argument("--episodes", type=_positive_int, default=None,
-                        help="episodes of the exported (deterministic) policy evaluated into its metadata "
-                             "(default: the run's eval_episodes)")
+                        help="episodes of the exported policy evaluated into its metadata (default: the run's "
+                             "eval_episodes)")
     export.add_argument("--seed", type=int, default=12345, help="seeds that evaluation's episodes, as eval --seed")
 
     targets = sub.add_parser("targets", help="list or generate scripted targets")
@@ -267,13 +271,13 @@ def cmd_render(args) -> int:
 def cmd_export(args) -> int:
     from smm_studio.api import FMax
 
-    path = FMax.load(args.run_dir, args.policy).export(args.out, format=args.format, episodes=args.episodes,
-                                                        seed=args.seed)
+    path = FMax.load(args.run_dir, args.policy).export(args.out, format=args.format, stochastic=args.stochastic,
+                                                        episodes=args.episodes, seed=args.seed)
     metadata = json.loads(path.with_suffix(".json").read_text())
     e = metadata["evaluation"]
     print(f"wrote {path} ({path.stat().st_size / 1024:.0f} KiB) and {path.with_suffix('.json').name}: "
-          f"{metadata['env']} policy at {metadata['env_steps']:,} env steps; deterministic over {e['episodes']} "
-          f"episodes: precision {e['precision']:.3f}, recall {e['recall']:.3f}")
+          f"{metadata['env']} policy at {metadata['env_steps']:,} env steps, {metadata['output']['head']}; over "
+          f"{e['episodes']} episodes: precision {e['precision']:.3f}, recall {e['recall']:.3f}")
     return 0
 
 

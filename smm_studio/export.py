@@ -3,9 +3,11 @@
 
 The model takes the env's raw observations [n, obs_dim] float32, as the gymnasium env returns them, and returns the
 actions the env takes, [n, act_dim] in [-1, 1] (the env's action space; the env scales it to its actuators): the
-observation scaling and the time input (config `observe_time`) are inside the graph. The action is the
-deterministic one, tanh of the policy's Gaussian mean. The exported weights are the run's policy, the one `eval`
-and `predict` act with: for presets with `policy_average_steps` (Pusher Push, Fetch Push) the weights' average.
+observation scaling and the time input (config `observe_time`) are inside the graph. The deterministic head's
+action is tanh of the policy's Gaussian mean; the stochastic head takes standard normal `noise` [n, act_dim] as a
+second input and returns tanh(mean + std * noise), the policy's own sample (the one whose state marginal was
+matched). The exported weights are the run's policy, the one `eval` and `predict` act with: for presets with
+`policy_average_steps` (Pusher Push, Fetch Push) the weights' average.
 
 Beside the model, the same name with .json describes it (`export_metadata`); the same JSON is inside the model too
 (ONNX metadata_props, TorchScript extra file), so a model that travels alone still says what it expects.
@@ -27,6 +29,7 @@ import torch.nn as nn
 
 from smm_studio.common import VERSION, UserError
 from smm_studio.envs import gym_id
+from smm_studio.fmax.sac import LOG_STD_MAX, LOG_STD_MIN
 from smm_studio.fmax.trainer import FMaxAgent
 from smm_studio.runs.checkpoint import checkpoint_paths
 from smm_studio.runs.store import Run
@@ -60,17 +63,38 @@ class ExportedPolicy(nn.Module):
         return torch.tanh(self.head(self.trunk(x))[..., : self.act_dim])
 
 
+class StochasticExportedPolicy(ExportedPolicy):
+    """The policy's sampling with the randomness as an input: tanh(mean + exp(log_std) * noise) for noise ~ N(0, 1),
+    as `Policy.act` draws it (zeros give the deterministic action)."""
+
+    def __init__(self, agent: FMaxAgent):
+        super().__init__(agent)
+        self.log_std_min, self.log_std_max = LOG_STD_MIN, LOG_STD_MAX  # attributes: TorchScript reads no globals
+
+    def forward(self, obs: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
+        x = obs / self.obs_scale * self.obs_keep
+        out = self.head(self.trunk(x))
+        log_std = out[..., self.act_dim :].clamp(self.log_std_min, self.log_std_max)
+        return torch.tanh(out[..., : self.act_dim] + log_std.exp() * noise)
+
+
+def exported_module(agent: FMaxAgent, stochastic: bool = False) -> ExportedPolicy:
+    return StochasticExportedPolicy(agent) if stochastic else ExportedPolicy(agent)
+
+
 def check_format(format: str) -> None:
     if format not in FORMATS:
         raise UserError(f"unknown export format {format!r}; choose one of: {', '.join(FORMATS)}")
 
 
-def output_path(run: Run, policy: str, format: str, path: str | os.PathLike | None) -> Path:
-    """Where the model goes: `path` (its suffix must be the format's), or RUN/export/policy-POLICY.SUFFIX. Refuses
-    a path that cannot be written before anything is computed."""
+def output_path(run: Run, policy: str, format: str, path: str | os.PathLike | None, stochastic: bool = False) -> Path:
+    """Where the model goes: `path` (its suffix must be the format's), or RUN/export/policy-POLICY.SUFFIX
+    (policy-POLICY-stochastic.SUFFIX for the stochastic head). Refuses a path that cannot be written before anything
+    is computed."""
     check_format(format)
     suffix = FORMATS[format]
-    path = run.path / "export" / f"policy-{policy}{suffix}" if path is None else Path(path)
+    name = f"policy-{policy}{'-stochastic' if stochastic else ''}{suffix}"
+    path = run.path / "export" / name if path is None else Path(path)
     if path.suffix != suffix:
         raise UserError(f"the {format} model's file name must end in {suffix}, got {path.name!r}")
     if path.is_dir():
@@ -90,10 +114,15 @@ def check_exportable(run: Run) -> None:
         raise UserError(f"run {str(run.path)!r} has no checkpoint yet: train it before exporting its policy")
 
 
-def export_metadata(agent: FMaxAgent, run: Run, policy: str, format: str, evaluation: dict | None) -> dict:
+def export_metadata(agent: FMaxAgent, run: Run, policy: str, format: str, evaluation: dict | None,
+                    stochastic: bool = False) -> dict:
     """What a user of the model needs: the env, the input and output layouts and bounds, the run and the exported
     policy's own evaluation."""
     spec, config = agent.spec, agent.config
+    noise = {"noise": {
+        "name": "noise", "shape": ["batch", spec.act_dim], "dtype": "float32",
+        "about": "independent standard normal draws, new ones every step (zeros give the deterministic action)",
+    }} if stochastic else {}
     return {
         "smm_studio_version": VERSION,
         "format": format,
@@ -115,11 +144,14 @@ def export_metadata(agent: FMaxAgent, run: Run, policy: str, format: str, evalua
                      f"{config.horizon}, since t/T is the last entry. The model divides by scale"
                      + ("" if config.observe_time else " and zeroes t/T (this run trained without time)"),
         },
+        **noise,
         "output": {
             "name": "action", "shape": ["batch", spec.act_dim], "dtype": "float32", "names": list(spec.act_names),
-            "low": [-1.0] * spec.act_dim, "high": [1.0] * spec.act_dim, "head": "deterministic",
-            "about": "tanh of the policy's Gaussian mean, as predict(obs, deterministic=True) and eval --deterministic: "
-                     "the action the env takes as it is",
+            "low": [-1.0] * spec.act_dim, "high": [1.0] * spec.act_dim,
+            "head": "stochastic" if stochastic else "deterministic",
+            "about": ("tanh(mean + std * noise), the policy's own sample, as predict(obs) and eval" if stochastic else
+                      "tanh of the policy's Gaussian mean, as predict(obs, deterministic=True) and eval "
+                      "--deterministic") + ": the action the env takes as it is",
         },
         "features": {"names": list(spec.feature_names), "low": list(spec.feature_low),
                      "high": list(spec.feature_high)},
@@ -146,13 +178,17 @@ def model_bytes(module: ExportedPolicy, format: str, metadata: dict) -> bytes:
         # The TorchScript-based exporter: the default one (dynamo) needs onnxscript too, and an MLP gains nothing
         # from it. It is deprecated from torch 2.9 on, not removed (pyproject pins torch <= 2.13).
         warnings.simplefilter("ignore", DeprecationWarning)
-        torch.onnx.export(module, (torch.zeros(1, len(module.obs_scale)),), buffer, dynamo=False,
-                          input_names=["obs"], output_names=["action"], opset_version=ONNX_OPSET,
-                          dynamic_axes={"obs": {0: "batch"}, "action": {0: "batch"}})
+        inputs = {"obs": torch.zeros(1, len(module.obs_scale))}
+        if isinstance(module, StochasticExportedPolicy):
+            inputs["noise"] = torch.zeros(1, module.act_dim)
+        torch.onnx.export(module, tuple(inputs.values()), buffer, dynamo=False, input_names=list(inputs),
+                          output_names=["action"], opset_version=ONNX_OPSET,
+                          dynamic_axes={name: {0: "batch"} for name in [*inputs, "action"]})
     model = onnx.load_model_from_string(buffer.getvalue())
     onnx.helper.set_model_props(model, {METADATA_KEY: text})
+    noise = f" and noise [batch, {module.act_dim}]" if isinstance(module, StochasticExportedPolicy) else ""
     model.doc_string = (f"smm-studio policy of run {metadata['run_id']} ({metadata['env']}): raw observations "
-                        f"[batch, {metadata['input']['shape'][1]}] to actions in [-1, 1]; metadata_props "
+                        f"[batch, {len(module.obs_scale)}]{noise} to actions in [-1, 1]; metadata_props "
                         f"'{METADATA_KEY}' describes it")
     onnx.checker.check_model(model)
     return model.SerializeToString()

@@ -26,9 +26,9 @@ ATOL = 1e-5
 
 
 def checkpointed_run(store, env: str, run_id: str):
-    """A run of `env` (its fast preset's networks) with one checkpoint of a policy moved away from its random start,
-    where the preset averages the policy an average that differs from the learning policy, and a batch of real
-    observations [n, obs_dim] of that policy's stochastic rollouts."""
+    """A run of `env` (its fast preset's networks) with one checkpoint of a policy moved a little from its random
+    start (its actions stay off tanh's flat ends), where the preset averages the policy an average that differs from
+    the learning policy, and a batch of real observations [n, obs_dim] of that policy's stochastic rollouts."""
     run = create_training_run(store, env=env, env_steps=1000, run_id=run_id)
     with torch_state_kept():  # the trainer sets torch's thread count and seed
         trainer = Trainer(run)
@@ -37,7 +37,7 @@ def checkpointed_run(store, env: str, run_id: str):
     for _ in range(2):  # the first averaging step copies the learning policy; the second move leaves it behind
         with torch.no_grad():
             for p in agent.sac.policy.parameters():
-                p.add_(0.3 * torch.randn(p.shape, generator=generator))
+                p.add_(0.05 * torch.randn(p.shape, generator=generator))
         if agent.policy_average_count == 0:
             agent.update_policy_average(env_steps=1000)
     trainer.checkpoint()
@@ -70,10 +70,11 @@ def need_onnx():
 
 
 @pytest.mark.parametrize("env", ENV_NAMES)
-def test_onnx_and_torchscript_act_as_the_deterministic_policy(env_run, env, tmp_path):
+def test_onnx_and_torchscript_act_as_the_policy_deterministic_and_stochastic(env_run, env, tmp_path):
     run, obs = env_run(env)
     agent = FMax.load(run.path)
     expected = agent.predict(obs, deterministic=True)
+    assert np.median(np.abs(expected)) < 0.5  # off tanh's flat ends, where a wrong graph would still give +-1
     spec = agent.agent.spec
 
     path = agent.export(tmp_path / "policy.pt", format="torchscript", episodes=2)
@@ -99,6 +100,27 @@ def test_onnx_and_torchscript_act_as_the_deterministic_policy(env_run, env, tmp_
     inside = json.loads(session.get_modelmeta().custom_metadata_map[METADATA_KEY])
     assert inside == json.loads(path.with_suffix(".json").read_text()) and inside["format"] == "onnx"
     assert inside["evaluation"] == metadata["evaluation"]  # same policy, same seeded episodes
+
+    # The stochastic head with the noise predict(obs) draws from torch's generator: the policy's own samples.
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(0)
+        sampled = agent.predict(obs)
+        torch.manual_seed(0)
+        noise = torch.randn(len(obs), spec.act_dim).numpy()
+    assert np.abs(sampled - expected).max() > 0.01
+    path = agent.export(tmp_path / "sampled.onnx", stochastic=True, episodes=2)
+    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    (actions,) = session.run(["action"], {"obs": obs, "noise": noise})
+    np.testing.assert_allclose(actions, sampled, rtol=0, atol=ATOL)
+    (actions,) = session.run(["action"], {"obs": obs, "noise": np.zeros_like(noise)})
+    np.testing.assert_allclose(actions, expected, rtol=0, atol=ATOL)
+    stochastic = json.loads(path.with_suffix(".json").read_text())
+    assert stochastic["output"]["head"] == "stochastic" and stochastic["noise"]["shape"] == ["batch", spec.act_dim]
+    assert not stochastic["evaluation"]["deterministic"]
+    scripted = torch.jit.load(str(agent.export(tmp_path / "sampled.pt", "torchscript", stochastic=True, episodes=2)))
+    with torch.no_grad():
+        np.testing.assert_allclose(scripted(torch.from_numpy(obs), torch.from_numpy(noise)).numpy(), sampled,
+                                   rtol=0, atol=ATOL)
 
     if agent.config.policy_average_steps is not None:  # the average is what the run acts with, and what goes out
         with torch.inference_mode():
@@ -135,11 +157,12 @@ def test_a_rollout_of_the_exported_point_mass_policy_matches_eval_deterministic(
 def test_example_runs_the_exported_policy_without_torch(env_run, tmp_path):
     need_onnx()
     run, _ = env_run("pusher-draw")
-    path = FMax.load(run.path).export(tmp_path / "draw.onnx", episodes=2)
+    path = FMax.load(run.path).export(tmp_path / "draw.onnx", stochastic=True, episodes=2)
     result = subprocess.run([sys.executable, REPO_ROOT / "examples" / "run_exported_policy.py", path,
                              "--episodes", "2"], capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert result.returncode == 0, result.stderr
-    assert "pusher-draw policy of run pusher-draw" in result.stdout
+    assert "pusher-draw policy of run pusher-draw (latest, 0 env steps, rkl on pusher-sin-trace, stochastic)" \
+        in result.stdout
     assert "precision" in result.stdout and "recall" in result.stdout  # the scripted target, remade from its seed
     assert result.stdout.strip().endswith("torch imported: False")
 

@@ -13,7 +13,7 @@ another in this process; the time is the trainer's clock.
     python benchmarks/user_drawings.py --list                      # the drawings
     python benchmarks/user_drawings.py --export-targets DIR        # one target .npz per drawing
     python benchmarks/user_drawings.py --envs point-mass --minutes 2 --seeds 0 1 --json
-    python benchmarks/user_drawings.py --envs pusher-draw --set grad_pen_per_radius=false  # under another setting
+    python benchmarks/user_drawings.py --envs pusher-draw --env-steps 250000 --set grad_pen_per_radius=false
     python benchmarks/user_drawings.py --smoke --json              # seconds per env: checks that it runs
 
 In Python (the folder is not a package): `sys.path.insert(0, "benchmarks"); from user_drawings import DRAWINGS,
@@ -295,8 +295,8 @@ def matched(env: str, row: dict) -> bool:
     return row["precision"] >= 0.9 and row["recall"] >= (0.9 if env == "point-mass" else 0.85)
 
 
-def train_and_evaluate(drawing: Drawing, seed: int, minutes: float, runs_dir: str, smoke: bool,
-                       settings: dict | None = None) -> dict:
+def train_and_evaluate(drawing: Drawing, seed: int, minutes: float | None, runs_dir: str, smoke: bool,
+                       settings: dict | None = None, env_steps: int | None = None) -> dict:
     """One run of the default `fast` preset on the drawing, as `smm-studio train --target DRAWING.npz --seed S
     --minutes M [--set KEY=VALUE ...]` builds it, then `smm-studio eval`'s evaluation of its last policy."""
     from match_quality import EVAL_EPISODES, evaluate
@@ -308,6 +308,7 @@ def train_and_evaluate(drawing: Drawing, seed: int, minutes: float, runs_dir: st
 
     target = drawing_target(drawing, seed)
     overrides = dict(divergence="rkl", seed=seed, target_name=drawing.name, horizon=target.horizon, minutes=minutes,
+                     env_steps=env_steps,
                      **(settings or {}))
     if smoke:  # a budget, not hyperparameters (as match_quality.py's): short episodes, two evaluations
         overrides |= dict(minutes=None, env_steps=800, horizon=20, warmup_steps=200, steps_per_iter=200, num_envs=4,
@@ -320,7 +321,7 @@ def train_and_evaluate(drawing: Drawing, seed: int, minutes: float, runs_dir: st
     first = next((r for r in rows if matched(drawing.env, r)), None)
     final = evaluate(run.path, 4 if smoke else EVAL_EPISODES, 1)
     return {"drawing": drawing.name, "env": drawing.env, "kind": drawing.kind, "seed": seed,
-            "budget": f"{config.env_steps} env steps" if smoke else f"{minutes:g} min",
+            "budget": f"{minutes:g} min" if config.env_steps is None else f"{config.env_steps / 1000:g}k env steps",
             "env_steps": rows[-1]["env_steps"] if rows else 0, "wall_s": rows[-1]["wall_s"] if rows else 0.0,
             "match_first_s": first and first["wall_s"], "match_first_env_steps": first and first["env_steps"],
             "matched_at_end": matched(drawing.env, final), "eval": final,
@@ -357,7 +358,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--list", action="store_true", help="list the drawings and exit")
     parser.add_argument("--export-targets", type=Path, metavar="DIR", help="write each drawing's target .npz and exit")
     parser.add_argument("--seeds", nargs="+", type=int, default=[0], help="seeds of the runs and their drawings")
-    parser.add_argument("--minutes", type=float, default=5.0, help="training budget of every run (default 5)")
+    budget = parser.add_mutually_exclusive_group()
+    budget.add_argument("--minutes", type=float, default=None, help="training budget of every run (default 5)")
+    budget.add_argument("--env-steps", type=int, default=None,
+                        help="an env-step budget instead: compares settings fairly on a machine shared with other work")
     parser.add_argument("--runs-dir", type=Path, default=None, help="keep the run folders here (default: a temp dir)")
     parser.add_argument("--json", action="store_true", help="end with one JSON line of every figure")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="settings",
@@ -373,8 +377,12 @@ def main(argv: list[str] | None = None) -> int:
     unknown = [n for n in args.drawings or [] if n not in BY_NAME]
     if unknown:
         parser.error(f"unknown drawings {unknown}; see --list")
-    if not args.minutes > 0:
+    if args.env_steps is None and args.minutes is None:
+        args.minutes = 5.0
+    if args.minutes is not None and not args.minutes > 0:
         parser.error(f"--minutes must be > 0, got {args.minutes}")
+    if args.env_steps is not None and args.env_steps < 1:
+        parser.error(f"--env-steps must be >= 1, got {args.env_steps}")
     chosen = [d for d in DRAWINGS if (args.envs is None or d.env in args.envs)
               and (args.drawings is None or d.name in args.drawings)]
     if args.list:
@@ -392,7 +400,7 @@ def main(argv: list[str] | None = None) -> int:
         for drawing in chosen:
             for seed in args.seeds:
                 result = train_and_evaluate(drawing, seed, args.minutes, str(args.runs_dir or tmp), args.smoke,
-                                            settings)
+                                            settings, args.env_steps)
                 results.append(result)
                 e = result["eval"]
                 print(f"{drawing.name} seed {seed}: {result['env_steps']} env steps; precision {e['precision']:.3f}, "

@@ -40,7 +40,7 @@ def training_config(target: Target | str | None = None, *, env: str | None = Non
     from smm_studio.fmax.divergences import get_divergence  # torch: only where a run is made
 
     if target is None:
-        target = get_spec(env or "point-mass").default_target
+        target = get_spec(env or TrainConfig.env).default_target
     if isinstance(target, Target):
         if env is not None and target.env != env:
             raise UserError(f"target {target.name!r} is for env {target.env!r}, not {env!r}")
@@ -80,7 +80,7 @@ def create_training_run(store: RunStore | str | os.PathLike, target: Target | st
     Every new run is made here (`smm-studio train`, the studio's Start run, `smm_studio.FMax`, sweeps), so all of
     them agree on the preset, the horizon and the default budget:
     - `target`: a Target, a scripted target's name (packaged, or in `targets_dir` / $SMM_STUDIO_TARGETS_DIR) or a
-      `.npz` path; None: the env's default target (point-mass's infinity when `env` is None too). A scripted
+      `.npz` path; None: the env's default target (when `env` is None too, TrainConfig.env's). A scripted
       target is generated with `seed`.
     - `env`: None takes the target's env; otherwise it must be the target's.
     - The horizon is the target's (a scripted spiral trains at its 480 steps, not the env's 120) unless

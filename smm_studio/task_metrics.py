@@ -1,6 +1,11 @@
-"""Task-level success measures for the paper's MuJoCo tasks, computed from evaluated rollouts [E, T, d]."""
+"""Task-level success measures for the paper's MuJoCo tasks, computed from evaluated rollouts [E, T, d], and their
+registry (TASKS): each env's measures, which way each is better, and how the run list says them. Sweeps, the
+studio's monitor and run list, `eval` and the API read it; nothing else lists a task's measures."""
 
 from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -41,19 +46,50 @@ def fetch_push(rollouts: np.ndarray) -> dict[str, float]:
             "block_in_box": float(inside.mean())}
 
 
-TASK_METRICS = {"pusher-push": pusher_push, "fetch-push": fetch_push}
+def describe_push(row: dict) -> str:
+    return (f"push {row['push_success']:.0%} within 0.1 m ({row['push_success_8cm']:.0%} within 0.08), "
+            f"final distance {row['final_object_goal_distance']:.3f} m")
+
+
+def describe_box(row: dict) -> str:
+    return f"block in box {row['block_in_box']:.0%}, cells {row['box_cells_visited']:.0%}"
+
+
+@dataclass(frozen=True)
+class Task:
+    """An env's task measures. `modes` names each (its metrics-row key; the headline first, the rest in the order
+    the studio plots them) with which way is better, "max" or "min" (a sweep's metric)."""
+
+    title: str  # of the studio's plot of the measures
+    measure: Callable[[np.ndarray], dict[str, float]]
+    modes: dict[str, str]
+    describe: Callable[[dict], str]  # a metrics row's measures in words (the run list)
+
+    @property
+    def headline(self) -> str:
+        return next(iter(self.modes))
+
+
+TASKS = {
+    "pusher-push": Task("push task", pusher_push, {"push_success": "max", "push_success_8cm": "max",
+                                                    "final_object_goal_distance": "min"}, describe_push),
+    "fetch-push": Task("box task", fetch_push, {"block_in_box": "max", "box_cells_visited": "max"}, describe_box),
+}
 
 
 def task_metrics(env: str, rollouts: np.ndarray) -> dict[str, float]:
-    """The env's task measures of rollouts [episodes, horizon, features]; {} for envs without an object."""
-    return TASK_METRICS[env](rollouts) if env in TASK_METRICS else {}
+    """The env's task measures of rollouts [episodes, horizon, features]; {} for envs without a task."""
+    return TASKS[env].measure(rollouts) if env in TASKS else {}
+
+
+def task_modes(env: str) -> dict[str, str]:
+    """Each task measure of the env and which way is better ("max" / "min"); {} for envs without a task."""
+    return dict(TASKS[env].modes) if env in TASKS else {}
 
 
 def describe(row: dict) -> str:
     """The task measures of a metrics row in words ("" when the row has none): the run list shows this."""
-    if "push_success" in row:
-        return (f"push {row['push_success']:.0%} within 0.1 m ({row['push_success_8cm']:.0%} within 0.08), "
-                f"final distance {row['final_object_goal_distance']:.3f} m")
-    if "block_in_box" in row:
-        return f"block in box {row['block_in_box']:.0%}, cells {row['box_cells_visited']:.0%}"
+    for task in TASKS.values():
+        if task.headline in row:
+            return task.describe(row)
     return ""

@@ -22,9 +22,10 @@ MAX_TARGET_OFF_SUPPORT = 0.01
 class TrainConfig:
     # what to match
     env: str = "point-mass"
-    """CLI env name."""
+    """CLI env name. This default is every way in's default env (launch, the studio, sweeps)."""
     target_name: str = "infinity"
-    """Scripted target name or the file it came from (the run keeps its own copy as target.npz)."""
+    """Scripted target name or the file it came from (the run keeps its own copy as target.npz). This default is
+    a sweep's target on the default env when its spec names none."""
     divergence: str = "rkl"
     """Divergence id (see smm_studio.fmax.divergences)."""
     horizon: int = 120

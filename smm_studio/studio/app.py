@@ -15,6 +15,7 @@ import numpy as np
 import viser
 
 from smm_studio.common import UserError
+from smm_studio.fmax.config import TrainConfig
 from smm_studio.runs import RunStore
 from smm_studio.sketch import SketchSpec
 from smm_studio.studio.context import StudioContext
@@ -27,7 +28,7 @@ from smm_studio.studio.sweeps_panel import SweepsPanel
 from smm_studio.studio.targets_panel import TargetsPanel
 from smm_studio.targets import Target, make_scripted
 
-DEFAULT_ENV = "point-mass"
+DEFAULT_ENV = TrainConfig.env
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
 
 

@@ -20,6 +20,7 @@ from smm_studio.studio.controls import NONE, set_options
 from smm_studio.studio.envview import EnvView, env_view
 from smm_studio.studio.geometry import to_scene
 from smm_studio.studio.scene import add_segments
+from smm_studio.task_metrics import TASKS
 
 POLL_S = 0.1  # snapshot checks are one stat() per shown run: cheap enough for 10 Hz overlays
 LIST_EVERY = 10  # the run list (each run's last metrics row) and the focused run's curves at 1 Hz
@@ -33,15 +34,11 @@ PLOTS = {
     "mass": (("mass_tv", "#5f3dc4"), ("mass_tv_floor", "#868e96")),
     "training": (("disc_loss", "#495057"), ("mean_reward", "#d6336c")),
 }
-# The task measures of envs with an object (smm_studio/task_metrics.py): a plot each, shown for a focused run that
-# has them.
-TASK_PLOTS = {
-    "push task": (("push_success", "#0b7285"), ("push_success_8cm", "#66a80f"),
-                  ("final_object_goal_distance", "#c92a2a")),
-    "box task": (("block_in_box", "#0b7285"), ("box_cells_visited", "#66a80f")),
-}
-TABLE = ("precision", "recall", "mass_tv", "mass_tv_floor", "chamfer", "kl_policy_target", "kl_target_policy", "mean_reward", "push_success",
-         "block_in_box")
+# Each task's measures (smm_studio/task_metrics.py): a plot each, shown for a focused run that has them.
+TASK_COLORS = ("#0b7285", "#66a80f", "#c92a2a", "#e67700", "#862e9c")
+TASK_PLOTS = {task.title: tuple(zip(task.modes, TASK_COLORS)) for task in TASKS.values()}
+TABLE = ("precision", "recall", "mass_tv", "mass_tv_floor", "chamfer", "kl_policy_target", "kl_target_policy",
+         "mean_reward", *(task.headline for task in TASKS.values()))
 
 
 def _number(value) -> float:

@@ -23,7 +23,7 @@ from smm_studio.common import UserError
 from smm_studio.runs.store import Run, atomic_write_json, safe_name
 from smm_studio.sweeps.spec import SweepSpec
 from smm_studio.targets import atomic_write_bytes
-from smm_studio.task_metrics import task_metrics
+from smm_studio.task_metrics import TASKS, task_metrics
 
 SWEEP_FILE = "sweep.json"
 TRIAL_FILE = "trial.json"
@@ -120,7 +120,7 @@ def trial_row(run: Run, spec: SweepSpec) -> dict:
         "kl_policy_target": final.get("kl_policy_target") if final else None,
         "kl_target_policy": final.get("kl_target_policy") if final else None,
     }
-    marginal = run.latest_marginal() if config.get("env") in ("pusher-push", "fetch-push") else None
+    marginal = run.latest_marginal() if config.get("env") in TASKS else None
     if marginal is not None:
         row |= task_metrics(config["env"], marginal["rollouts"])
     return row

@@ -35,6 +35,7 @@ from smm_studio.common import UserError
 from smm_studio.fmax.config import TrainConfig, is_float_field
 from smm_studio.fmax.presets import PRESETS
 from smm_studio.targets import Target, load_target
+from smm_studio.task_metrics import task_modes
 
 KINDS = ("grid", "choice", "uniform", "log_uniform")
 # Fields a spec may not set: the env and preset are one per sweep, the target goes by its own key.
@@ -42,10 +43,8 @@ RESERVED = {"env": "env", "preset": "preset", "target_name": "target"}
 TOP_LEVEL = {"name", "env", "preset", "minutes", "env_steps", "samples", "scheduler", "metric", "asha",
              "max_concurrent", "max_failures", "params"}
 ASHA_KEYS = {"grace_period", "reduction_factor", "max_t"}
-# Metric -> mode; the match score for every env, the task metrics for the MuJoCo tasks (smm_studio.task_metrics).
+# Metric -> mode; the match score for every env, and the env's task measures (task_metrics.task_modes).
 METRICS = {"score": "max"}
-TASK_METRIC_MODES = {"pusher-push": {"push_success": "max", "final_object_goal_distance": "min"},
-                     "fetch-push": {"box_cells_visited": "max", "block_in_box": "max"}}
 # Validating every combination of discrete values is cheap (no env is built) but bounded.
 MAX_COMBINATIONS_CHECKED = 4096
 
@@ -83,7 +82,7 @@ class SweepSpec:
 
     @property
     def mode(self) -> str:
-        return {**METRICS, **TASK_METRIC_MODES.get(self.env, {})}[self.metric]
+        return {**METRICS, **task_modes(self.env)}[self.metric]
 
     def to_json(self) -> dict:
         return {"env": self.env, "preset": self.preset, "fixed": self.fixed,
@@ -156,7 +155,7 @@ def spec_from_dict(data: dict, where: str = "spec") -> SweepSpec:
     params_raw = data.get("params", {})
     if not isinstance(params_raw, dict):
         raise UserError(f"{where}: params must be a table")
-    env = data.get("env", "point-mass")
+    env = data.get("env", TrainConfig.env)
     preset = data.get("preset", "fast")
     if preset not in PRESETS:
         raise UserError(f"{where}: unknown preset {preset!r}; choose one of: {', '.join(PRESETS)}")
@@ -174,9 +173,9 @@ def spec_from_dict(data: dict, where: str = "spec") -> SweepSpec:
     if fixed.get("minutes") is None and fixed.get("env_steps") is None and not {"minutes", "env_steps"} & set(params):
         raise UserError(f"{where}: set a budget for every trial: minutes = M or env_steps = N")
     if "target" not in params and "target" not in fixed:
-        if env != "point-mass":
+        if env != TrainConfig.env:
             raise UserError(f"{where}: set a target (params.target) for env {env!r}")
-        fixed["target"] = "infinity"
+        fixed["target"] = TrainConfig.target_name
     scheduler = data.get("scheduler")
     if scheduler not in (None, "asha", "none"):
         raise UserError(f"{where}: scheduler must be \"asha\" or absent, got {scheduler!r}")
@@ -189,7 +188,7 @@ def spec_from_dict(data: dict, where: str = "spec") -> SweepSpec:
     if asha and scheduler != "asha":
         raise UserError(f"{where}: [asha] settings need scheduler = \"asha\"")
     metric = data.get("metric", "score")
-    modes = {**METRICS, **TASK_METRIC_MODES.get(env, {})}
+    modes = {**METRICS, **task_modes(env)}
     if metric not in modes:
         raise UserError(f"{where}: metric {metric!r} is not one of {', '.join(modes)} (env {env!r})")
     max_concurrent = data.get("max_concurrent")

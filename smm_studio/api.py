@@ -28,6 +28,7 @@ from smm_studio.launch import create_training_run
 from smm_studio.metrics import match_metrics
 from smm_studio.runs import Run
 from smm_studio.runs.checkpoint import checkpoint_paths
+from smm_studio.runs.store import check_policy
 from smm_studio.targets import Target
 from smm_studio.task_metrics import task_metrics
 
@@ -300,8 +301,7 @@ class FMax:
         """The agent of a run folder (made by FMax, `smm-studio train` or the studio): `policy="latest"` is its
         newest good checkpoint, `"best"` the policy of its best-matching evaluation. `learn` on a loaded agent
         continues the run from its newest checkpoint (with either policy)."""
-        if policy not in ("latest", "best"):
-            raise UserError(f"policy must be 'latest' or 'best', got {policy!r}")
+        check_policy(policy)
         run = Run(run_dir)
         run.config()  # a clear error when this is not a run folder
         self = cls.__new__(cls)

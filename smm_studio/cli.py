@@ -56,8 +56,9 @@ POLICY_HELP = ("the newest checkpoint's policy, or the best-matching evaluation'
 
 def build_parser() -> argparse.ArgumentParser:
     from smm_studio.envs import ENV_NAMES
-    from smm_studio.fmax.presets import DEFAULT_MINUTES, PRESETS
     from smm_studio.fmax.divergence_labels import DIVERGENCE_LABELS
+    from smm_studio.fmax.presets import DEFAULT_MINUTES, PRESETS
+    from smm_studio.runs.store import POLICIES
 
     parser = _Parser(prog="smm-studio", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -100,14 +101,14 @@ def build_parser() -> argparse.ArgumentParser:
                          "mean over the draws, each draw's own listed too (one draw of 50 episodes is noisy)")
     ev.add_argument("--radius", type=_positive_float, default=None, help="precision/recall radius (default: run's)")
     ev.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
-    ev.add_argument("--policy", choices=("latest", "best"), default="latest", help=POLICY_HELP)
+    ev.add_argument("--policy", choices=POLICIES, default="latest", help=POLICY_HELP)
 
     render = sub.add_parser("render", help="render a trained MuJoCo policy's rollouts to a video")
     render.add_argument("run_dir", type=Path, help="a run folder of a MuJoCo env")
     render.add_argument("--out", type=Path, required=True, help="output .mp4 or .gif")
     render.add_argument("--episodes", type=_positive_int, default=1)
     render.add_argument("--seed", type=int, default=0, help="episode e starts from reset(seed + e)")
-    render.add_argument("--policy", choices=("latest", "best"), default="latest", help=POLICY_HELP)
+    render.add_argument("--policy", choices=POLICIES, default="latest", help=POLICY_HELP)
 
     export = sub.add_parser("export", help="write a run's policy as an ONNX or TorchScript model that runs without "
                                            "smm-studio (RUN/export/ by default)",
@@ -116,7 +117,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "both. ONNX needs the export extra: pip install 'smm-studio[export]'.")
     export.add_argument("run_dir", type=Path, help="a run folder")
     export.add_argument("--format", choices=("onnx", "torchscript"), default="onnx", help="(default: onnx)")
-    export.add_argument("--policy", choices=("latest", "best"), default="latest", help=POLICY_HELP)
+    export.add_argument("--policy", choices=POLICIES, default="latest", help=POLICY_HELP)
     export.add_argument("--out", type=Path, default=None,
                         help="the model file, .onnx or .pt (default: RUN/export/policy-POLICY.onnx or .pt)")
     export.add_argument("--stochastic", action="store_true",

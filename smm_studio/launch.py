@@ -14,6 +14,7 @@ from smm_studio.common import UserError
 from smm_studio.envs import get_spec
 from smm_studio.fmax.config import TrainConfig
 from smm_studio.fmax.presets import DEFAULT_MINUTES, preset_config
+from smm_studio.fmax.support import check_support_covers
 from smm_studio.runs.store import Run, RunStore, create_run, pid_alive
 from smm_studio.targets import Target, load_target
 
@@ -59,7 +60,7 @@ def training_config(target: Target | str | None = None, *, env: str | None = Non
                   minutes=minutes, env_steps=env_steps)
     config = with_budget(preset_config(preset, target.env, **(chosen | overrides)))
     config.validate()
-    config.check_support_covers(target.samples, target.feature_names)  # also: the group names the target has
+    check_support_covers(config, target.samples, target.feature_names)  # also: the group names the target has
     if config.object_start_fraction > 0 and get_spec(config.env).object_columns is None:
         raise UserError(f"object-start-fraction: {config.env} has no object to start elsewhere")
     # New runs only: a saved run that set one of them (once silently ignored) still resumes as it trained.

@@ -97,6 +97,8 @@ def test_learn_evaluate_predict_save_load(tmp_path):
     assert loaded.evaluate(episodes=4) == metrics
     best = FMax.load(tmp_path / "demo", policy="best")
     assert best.env_steps in steps
+    with pytest.raises(UserError, match="policy must be one of 'latest', 'best', got 'newest'"):
+        FMax.load(tmp_path / "demo", policy="newest")
     assert_same_globals(before, torch_globals())
 
     copy = agent.save(tmp_path / "elsewhere" / "copy")

@@ -96,7 +96,7 @@ def test_the_best_matching_evaluation_keeps_its_policy(tmp_path):
     assert best["env_steps"] == rows[scores.index(max(scores))]["env_steps"]
     assert match_score(best) == max(scores)
     agent = load_agent(run.path, "best")
-    with pytest.raises(ValueError, match="'newest'"):
+    with pytest.raises(UserError, match="policy must be one of 'latest', 'best', got 'newest'"):
         load_agent(run.path, "newest")
     assert agent.counters["env_steps"] == best["env_steps"]
     for name, value in agent.sac.policy.state_dict().items():

@@ -11,11 +11,8 @@ import typing
 from dataclasses import dataclass
 
 from smm_studio.common import UserError
-from smm_studio.sketch.groups import feature_groups
 
 MATMUL_PRECISIONS = ("auto", "float32", "bfloat16")
-MAX_TARGET_OFF_SUPPORT = 0.01
-"""The most of a target's own samples a support test may reject (TrainConfig.check_support_covers)."""
 
 
 @dataclass
@@ -240,49 +237,6 @@ class TrainConfig:
                             f"got {self.matmul_precision!r}")
         if self.num_envs > self.steps_per_iter:
             raise UserError("num-envs cannot exceed steps-per-iter")
-
-    def support_tests(self, feature_names: tuple[str, ...] | list[str]) -> list[tuple[list[int], float]]:
-        """The support term's tests as (feature columns, radius): the joint's, then each tested group's."""
-        tests = []
-        if self.support_radius is not None:
-            tests.append((list(range(len(feature_names))), self.support_radius))
-        if self.group_support_radius is None:
-            return tests
-        groups = feature_groups(feature_names)
-        radii = self.group_support_radius
-        if isinstance(radii, dict):
-            names = {g.name for g in groups}
-            unknown = sorted(set(radii) - names)
-            if unknown:
-                raise UserError(f"group-support-radius names no feature group {', '.join(map(repr, unknown))}; "
-                                f"this env's groups: {', '.join(repr(g.name) for g in groups)}")
-            return tests + [(list(g.columns), radii[g.name]) for g in groups if g.name in radii]
-        return tests + [(list(g.columns), radii) for g in groups]
-
-    def support_trees(self, samples, feature_names: tuple[str, ...] | list[str]) -> list:
-        """The support tests as (feature columns, KD-tree of the target's samples there, radius)."""
-        import numpy as np
-        from scipy.spatial import cKDTree
-
-        samples = np.asarray(samples)
-        return [(columns, cKDTree(samples[:, columns]), radius)
-                for columns, radius in self.support_tests(feature_names)]
-
-    def check_support_covers(self, samples, feature_names: tuple[str, ...] | list[str]) -> None:
-        """Each support test passes all but MAX_TARGET_OFF_SUPPORT of the target's own samples, each tested against
-        the others: a radius below the samples' spacing would put the target itself off its support, and the reward
-        would drive the policy away from states the target wants."""
-        import numpy as np
-
-        for columns, tree, radius in self.support_trees(samples, feature_names):
-            nearest_other = tree.query(tree.data, k=2, distance_upper_bound=radius, workers=1)[0][:, 1]
-            off = float(np.mean(np.isinf(nearest_other)))
-            if off > MAX_TARGET_OFF_SUPPORT:
-                names = ", ".join(feature_names[c] for c in columns)
-                raise UserError(f"the support test of {names} at radius {radius:g} puts {off:.1%} of the target's "
-                                f"own samples off the support (at most {MAX_TARGET_OFF_SUPPORT:.0%} allowed): its "
-                                f"{tree.n} samples are too sparse there; give the target more samples or the test a "
-                                f"larger radius")
 
     def to_json(self) -> dict:
         return dataclasses.asdict(self)

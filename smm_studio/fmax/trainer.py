@@ -29,9 +29,10 @@ from smm_studio.fmax.config import TrainConfig
 from smm_studio.fmax.discriminator import Discriminator, DiscriminatorTrainer
 from smm_studio.fmax.divergences import bound_logits, get_divergence
 from smm_studio.fmax.sac_fast import FastSAC, wide_dtype
+from smm_studio.fmax.support import support_excess, support_trees
 from smm_studio.metrics import TargetIndex
 from smm_studio.runs.checkpoint import load_best_policy, load_latest_checkpoint, save_best_policy, save_checkpoint
-from smm_studio.runs.store import Run
+from smm_studio.runs.store import Run, check_policy
 from smm_studio.targets import Target
 from smm_studio.task_metrics import task_metrics
 
@@ -125,16 +126,8 @@ class FMaxAgent:
         support_radius of a target sample, each feature group's within group_support_radius of that group's
         samples) of the distance past the test's radius; 0 on the support (elsewhere p_target = 0)."""
         if self.support_trees is None:
-            self.support_trees = self.config.support_trees(self.target_samples.numpy(), self.spec.feature_names)
-        features = features.numpy()
-        excess = np.zeros(len(features))
-        for columns, tree, radius in self.support_trees:
-            distance, _ = tree.query(features[:, columns], k=1, distance_upper_bound=radius, workers=1)
-            off = np.isinf(distance)  # nothing within the radius; the bound keeps the common case fast
-            if off.any():
-                far, _ = tree.query(features[off][:, columns], k=1, workers=1)
-                excess[off] += np.maximum(far - radius, 0.0)
-        return torch.from_numpy(excess).float()
+            self.support_trees = support_trees(self.config, self.target_samples.numpy(), self.spec.feature_names)
+        return torch.from_numpy(support_excess(self.support_trees, features.numpy())).float()
 
     # -- checkpoint state ------------------------------------------------------------------------------------
     def state_dict(self) -> dict:
@@ -181,8 +174,7 @@ def match_score(row: dict) -> float:
 def load_agent(run_dir: str | Path, policy: str = "latest") -> FMaxAgent:
     """The agent of a run at its newest good checkpoint, or (policy="best") with the policy of its best-matching
     evaluation (`counters["env_steps"]` then says when that was)."""
-    if policy not in ("latest", "best"):
-        raise ValueError(f"policy must be 'latest' or 'best', got {policy!r}")
+    check_policy(policy)
     run = Run(run_dir)
     agent = FMaxAgent(TrainConfig.from_json(run.config()), run.target())
     if policy == "best":

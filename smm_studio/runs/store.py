@@ -26,6 +26,8 @@ from smm_studio.common import UserError
 from smm_studio.targets import Target, atomic_write_bytes, load_target_file, npz_bytes
 
 STATES = ("created", "running", "finished", "stopped", "failed", "interrupted")
+POLICIES = ("latest", "best")
+"""A run's policies by name: its newest good checkpoint's, its best-matching evaluation's (checkpoints/)."""
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$")
 
 
@@ -37,6 +39,12 @@ def safe_name(name: str, what: str = "name") -> str:
             f"invalid {what} {name!r}: use 1-100 letters, digits, '.', '_' or '-', starting with a letter or digit"
         )
     return name
+
+
+def check_policy(policy: str) -> None:
+    """Refuse a policy name that is not one of POLICIES (`FMax.load`, `load_agent`; the CLI's --policy choices)."""
+    if policy not in POLICIES:
+        raise UserError(f"policy must be one of {', '.join(map(repr, POLICIES))}, got {policy!r}")
 
 
 def atomic_write_json(path: Path, obj) -> None:

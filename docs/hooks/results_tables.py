@@ -73,7 +73,32 @@ def _sac_throughput(result: dict) -> tuple[list, list]:
     return columns, rows
 
 
-RENDERERS = {"sac_throughput": _sac_throughput}
+def _user_drawings(result: dict) -> tuple[list, list]:
+    """benchmarks/user_drawings.py --json: one row per drawing, seed and setting."""
+    rows = []
+    for run in result["runs"]:
+        e = run["eval"]
+        first = "never" if run["match_first_s"] is None else \
+            f"{run['match_first_s']:.0f} s ({run['match_first_env_steps'] / 1000:.0f}k)"
+        shares = e.get("stroke_shares") or {}
+        gap = max((abs(shares[n] - w) for n, w in (e.get("stroke_weights") or {}).items()), default=None) \
+            if len(shares) > 1 else None
+        rows.append({
+            "drawing": run["drawing"], "kind": run["kind"], "env": run["env"],
+            "setting": ", ".join(f"{k}={v}" for k, v in run.get("settings", {}).items()) or "preset",
+            "budget": f"seed {run['seed']}, {run['budget']}", "first": first,
+            "end": f"{'**' if run['matched_at_end'] else ''}{e['precision']:.2f} / {e['recall']:.2f}"
+                   f"{'**' if run['matched_at_end'] else ''}",
+            "tv": f"{e['mass_tv']:.2f} ({e['mass_tv_floor']:.2f})", "gap": "-" if gap is None else f"{gap:.2f}",
+        })
+    columns = [("drawing", "drawing"), ("kind", "kind"), ("env", "env"), ("setting", "setting"),
+               ("budget", "seed, budget"), ("first", "first training evaluation at the goal"),
+               ("end", "last policy: precision / recall (bold: at the goal)"), ("tv", "mass TV (floor)"),
+               ("gap", "worst stroke-share gap")]
+    return columns, rows
+
+
+RENDERERS = {"sac_throughput": _sac_throughput, "user_drawings": _user_drawings}
 
 
 def _sweep_csv(path: Path) -> tuple[list, list]:

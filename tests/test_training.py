@@ -475,6 +475,29 @@ def test_pusher_draw_tip_moves_onto_a_blob(tmp_path):
     assert max(r["recall"] for r in second_half) > 0.3
 
 
+@pytest.mark.slow
+def test_pusher_draw_traces_a_thin_circle_with_the_penalty_per_radius(tmp_path):
+    """Issue 39: on a 1 cm-thin circle of radius 15 cm, the default Pusher Draw preset (the gradient penalty per
+    metric radius) puts far more of the tip's states on the curve within 50k env steps than the same preset with the
+    penalty per metre, whose tip wanders the disc inside it. Last evaluation's precision over seeds 0-2
+    (2026-12-20): 0.35-0.44 per radius, 0.05-0.07 per metre."""
+    rng = np.random.default_rng(0)
+    angle = rng.uniform(0, 2 * np.pi, 4000)
+    circle = np.stack([0.45 + 0.15 * np.cos(angle), -0.6 + 0.15 * np.sin(angle), np.zeros_like(angle)], 1)
+    target = Target(samples=circle + rng.normal(0, 0.01, circle.shape), feature_names=("tip_x", "tip_y", "tip_z"),
+                    env="pusher-draw", horizon=500, name="circle")
+    assert preset_config("fast", "pusher-draw").grad_pen_per_radius  # the preset's own setting is the one tested
+    precision = {}
+    for per_radius in (False, True):
+        config = preset_config("fast", "pusher-draw", target_name="circle", env_steps=50_000, eval_every_steps=10_000,
+                               eval_episodes=8, checkpoint_every_s=1e9, grad_pen_per_radius=per_radius)
+        run = create_run(RunStore(tmp_path), config.to_json(), target)
+        Trainer(run).train()
+        precision[per_radius] = run.metrics()[-1]["precision"]
+    assert precision[True] > 0.2
+    assert precision[True] > precision[False] + 0.15
+
+
 def test_object_starts_put_a_share_of_training_episodes_blocks_on_jittered_target_samples(tmp_path):
     """object_start_fraction: that share of the envs' training episodes start with the block at a random target
     sample's block position plus Gaussian jitter, the others (NaN) as the env starts; training collects from them."""

@@ -1,4 +1,4 @@
-"""Match quality of the paper's five tasks (and the guided push) after a training budget: the README's results table.
+"""Match quality of the paper's five tasks (and the guided push) after a training budget: the results pages' tables (docs/results/).
 
 For each task and seed, one `Trainer` run with the default `fast` preset exactly as `smm-studio train --env ENV
 --target TARGET --divergence rkl --seed S --minutes M` builds it, then the same evaluation as `smm-studio eval RUN`
@@ -23,7 +23,7 @@ import json
 import tempfile
 from pathlib import Path
 
-# task -> (env, target, default minutes: the README's budgets)
+# task -> (env, target, default minutes: the results pages' budgets)
 TASKS = {
     "infinity": ("point-mass", "infinity", 5.0),
     "spiral": ("point-mass", "spiral", 10.0),

@@ -1,6 +1,6 @@
 """Wall-clock time until a point-mass run first matches its target: precision and recall >= 0.9 at radius 1.0.
 
-For each divergence (default rkl; `--divergences all` for every entry of the README's table), target (infinity,
+For each divergence (default rkl; `--divergences all` for every entry of the point-mass results table), target (infinity,
 spiral) and seed, one `Trainer` run with the default `fast` preset exactly as `smm-studio train --env point-mass
 --target NAME --divergence D --seed S` builds it (hyperparameters are read from the preset, never set here; only the
 radius the goal is defined at, 1.0, and the budget are given). A run stops at the first evaluation that meets the goal,
@@ -70,7 +70,7 @@ def budget_text(args) -> str:
 
 
 def print_markdown(runs: list[dict], budget: str) -> None:
-    """The README's table: one row per divergence and target, seeds side by side."""
+    """The point-mass results table: one row per divergence and target, seeds side by side."""
     print(f"| divergence | target | first match (s; env steps), per seed | precision / recall after {budget} |")
     print("|---|---|---|---|")
     keys = dict.fromkeys((r["divergence"], r["target"]) for r in runs)
@@ -95,7 +95,7 @@ def main() -> None:
                         "that means the same on a busy machine)")
     parser.add_argument("--full-budget", action="store_true", help="train every run for its whole budget")
     parser.add_argument("--jobs", type=int, default=1, help="runs trained at once (one core each)")
-    parser.add_argument("--markdown", action="store_true", help="end with the README's results table")
+    parser.add_argument("--markdown", action="store_true", help="end with the point-mass results table (markdown)")
     parser.add_argument("--json", action="store_true", help="end with one JSON line of every figure")
     parser.add_argument("--smoke", action="store_true", help="a tiny env-step budget: only checks that it runs")
     args = parser.parse_args()

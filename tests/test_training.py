@@ -175,7 +175,7 @@ def test_an_averaged_policy_is_what_evaluations_use_and_checkpoints_keep(tmp_pat
 
 def test_averaging_leaves_the_learning_policy_as_it_trains_without(tmp_path):
     """Collection uses the learning policy, so one seed trains the same learning policy with or without an average
-    (README Presets)."""
+    (docs/concepts.md#presets)."""
     learning = []
     for average in (None, 1000):
         config = preset_config("fast", "point-mass", horizon=40, target_name="blob", env_steps=2400,

@@ -122,13 +122,13 @@ class TrainConfig:
     learning policy's weights over about this many env steps (an exponential one, uniform over the steps so far
     while they are fewer); None: the learning policy itself. Collection always uses the learning policy. The
     adversarial game does not settle, so the learning policy's match swings between evaluations and a budget's
-    last policy is a random point of that swing; the average is not (README "Object manipulation")."""
+    last policy is a random point of that swing; the average is not (docs/results/pusher-push.md#the-preset)."""
     anneal_start: float | None = None
     """From this fraction of the run's budget on (env steps or minutes, whichever is nearer its end), the SAC and
     discriminator learning rates fall linearly to lr_final_fraction of their values at the budget's end, and a fixed
     temperature to temperature_final_fraction of its own (None: constant). A budget extended by a resume stretches
     the schedule over the new budget. Meant to let the adversarial game settle by the budget's end; on Fetch (0.5)
-    the last policies were no steadier than at a constant rate (README "A learning-rate anneal for Fetch")."""
+    the last policies were no steadier than at a constant rate (docs/history/fetch-push.md)."""
     lr_final_fraction: float = 0.1
     temperature_final_fraction: float = 1.0
     # bookkeeping

@@ -30,36 +30,26 @@ PAPER_COMMON = dict(disc_recent_episodes=None, grad_pen_batch=None, temperature=
                     lr=3e-4, disc_lr=3e-4, tau=0.005, gamma=0.99,
                     initial_disc_updates=1000, num_envs=1, eval_deterministic=True)
 
-# Tuned on this project's 2-core CPU target (see README "Presets").
+# Tuned on this project's 2-core CPU target. Why each setting is what it is, with the runs behind it:
+# docs/concepts.md#presets and each task's results page (docs/results/<task>.md#the-preset).
 FAST_SCHEDULES: dict[str, dict] = {
     "point-mass": dict(),
     # The gradient penalty per metric radius: per metre it held the logit too flat across a drawing to tell a thin
-    # curve from the disc inside it, and the tip filled the disc (docs/history/pusher-draw.md).
+    # curve from the disc inside it (docs/history/pusher-draw.md).
     "pusher-draw": dict(hidden=(128, 128, 128), buffer_size=50_000, num_envs=10,
                         steps_per_iter=1000, warmup_steps=5000, sac_updates_per_iter=50, eval_every_steps=10_000,
                         reward_scale=2.0, grad_pen_per_radius=True),
-    # The push pays off only at the dwell, 50-150 steps later: the paper's discount 0.99 (0.9 never pushed), and
-    # temperature 0.25, whose steadier tip reaches the object (2.0: 0 of 50 pushes in 1.84M env steps; 0.25 with
-    # 0.99: 30% (paper's target) and 54% (guided) of 50 within 0.1 m, README "Object manipulation"). The paper's
-    # target has no samples of the push itself, so every state on the way is off target: a logit floor of -2 makes
-    # that valley shallow enough to cross (pushes from ~600k env steps instead of ~1M). The learning policy swings
-    # between pushing and approach-only from one evaluation to the next: its weights averaged over 100k env steps
-    # pushed in 46% of training evaluations over the last 220k of 1.47M env steps against 34% (seed 0, the same
-    # learning trajectory), and 50% of 150 `eval` episodes against 36%.
+    # The push pays off only at the dwell, 50-150 steps later: the paper's discount and a low temperature; a logit
+    # floor makes the off-target states on the way to the push a valley shallow enough to cross; the weights'
+    # average steadies a policy that swings between pushing and approaching (docs/results/pusher-push.md).
     "pusher-push": dict(hidden=(128, 128, 128), buffer_size=50_000, num_envs=10,
                         steps_per_iter=1000, warmup_steps=5000, sac_updates_per_iter=50, eval_every_steps=10_000,
                         reward_scale=1.0, gamma=0.99, temperature=0.25, reward_logit_min=-2.0,
                         policy_average_steps=100_000),
-    # Why each setting (figures: README "Object manipulation"). The support term: rkl's log-ratio is -inf off the
-    # target, and the discriminator's logit barely falls at the box's edge, so a state 3 cm from every target sample
-    # (the group test: the block or the gripper 1 cm from its own samples) gets -10. Temperature 0.5: at 2.0 the 2-D
-    # policy stayed near uniform and its random pushes carried the block out; 0.25 kept less in the box at three
-    # seeds of three and visited fewer cells at two (the issue's 50 episodes). The weights' average over ~50k env
-    # steps: the learning policy swings by up to 25 points between evaluations. Discount 0.95: a lost block's cost
-    # counts ~20 steps ahead instead of ~10 (0.9 kept 89-96.5% in the box, 0.95 92-99.8%; 0.97 visited too few cells).
-    # No time input with half the training episodes' blocks started on the target: leaving time out kept more in
-    # the box, the starts visited more cells, each alone at the other's cost; together both goals held at seeds 0-4
-    # in 30 minutes (95.0-97.1% in the box, 67.2-76.8% of cells) where the preset before missed the box.
+    # The support term (rkl's log ratio is -inf off the box, the logit barely falls at its edge), per feature group;
+    # a temperature low enough that random pushes do not carry the block out; the weights' average; a discount that
+    # sees a lost block's cost; no time input and half the episodes started on the target, for the box's cells
+    # (docs/results/fetch-push.md).
     "fetch-push": dict(hidden=(256, 256), buffer_size=50_000, num_envs=10,
                        steps_per_iter=1000, warmup_steps=5000, sac_updates_per_iter=50, eval_every_steps=10_000,
                        reward_scale=1.0, eval_episodes=10, support_radius=0.03, group_support_radius=0.01,
@@ -72,14 +62,10 @@ METRIC_RADIUS = {"point-mass": 1.0, "pusher-draw": 0.05, "pusher-push": 0.05, "f
 
 
 # Per divergence, under both presets (they shape the estimator, not the schedule). Forward KL's reward u = e^l is
-# ~0 wherever the target has no mass, so nothing keeps the policy on the target (README "Divergences"): the support
-# term does, at the env's match radius, and the logit cap keeps e^l from swamping SAC where target mass is missing.
-# Measured on point-mass infinity (seed 0, env steps): cap 2 + support matched (0.96 / 0.96) at 115k env steps,
-# as fast as reverse KL; without the support term (caps 1-3, reward scale 1-15) precision stayed below 0.8.
-# chi2's reward e^{2l} - 1 is forward KL's kind (mass-covering, -1 wherever the target has none): the same cure,
-# capped at e^2 - 1. neyman's 2 - 2e^{-l} falls to -4.4e4 at the logit clamp: floored at 2 - 2e. Measured on
-# point-mass (seed 0, 150k env steps): chi2 0.06 / 0.11 -> 0.97 / 0.77 on infinity; neyman infinity 0.89 / 0.87
-# -> 0.85 / 0.98 (floor -2: 0.81 / 0.95); README "Results".
+# ~0 wherever the target has no mass, so nothing keeps the policy on the target: the support term does, at the
+# env's match radius, and the logit cap keeps e^l from swamping SAC where target mass is missing. chi2's e^{2l} - 1
+# is of forward KL's kind: the same cure. neyman's 2 - 2e^{-l} plunges at the logit clamp: floored. The runs:
+# docs/concepts.md#divergences and docs/history/point-mass.md.
 DIVERGENCE_SETTINGS: dict[str, dict] = {
     "fkl": dict(reward_logit_max=2.0, support_radius="metric_radius"),
     "chi2": dict(reward_logit_max=1.0, support_radius="metric_radius"),

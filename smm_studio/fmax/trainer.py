@@ -166,8 +166,8 @@ def match_score(row: dict) -> float:
     """How well an evaluation matched, higher is better: minus the kNN KL divergences both ways, so the mass of the
     policy's marginal counts, not only where it reaches. Precision and recall at a radius see support alone: a
     Pusher Push policy that ends at the goal in a quarter of its episodes covers the goal's dwell samples as well as
-    one that always does (over two 30-minute runs, success correlates 0.81 and 0.76 with this score, 0.71 and 0.64
-    with min(precision, recall); README "Object manipulation")."""
+    one that always does (push success follows this score more closely than min(precision, recall) over two
+    30-minute runs: docs/history/pusher-push.md)."""
     return -(row["kl_target_policy"] + row["kl_policy_target"])
 
 

@@ -55,6 +55,7 @@ def test_bad_choices_are_refused_before_any_folder_is_made(tmp_path, kwargs, mes
     assert not (tmp_path / "runs").exists()
 
 
+@pytest.mark.slow
 def test_learn_evaluate_predict_save_load(tmp_path):
     before = torch_globals()
     agent = FMax(target=blob(), divergence="js", seed=3, run_dir=tmp_path / "demo", **TINY)

@@ -24,6 +24,7 @@ def run_smoke(script: str, *extra: str) -> tuple[str, dict]:
     return proc.stdout, json.loads(lines[-1])
 
 
+@pytest.mark.slow
 def test_sac_throughput_smoke():
     out, figures = run_smoke("sac_throughput.py")
     for setting in ("64x4", "256x2"):
@@ -45,12 +46,14 @@ def test_rollout_throughput_smoke():
     assert "collect/raw" in out
 
 
+@pytest.mark.slow
 def test_disc_update_smoke():
     out, figures = run_smoke("disc_update.py")
     assert figures["updates_per_s_point-mass_paper"] > 0 and figures["reward_rows_per_s_pusher-draw"] > 0
     assert "updates/s" in out and "rows/s" in out
 
 
+@pytest.mark.slow
 def test_time_to_match_smoke():
     out, figures = run_smoke("time_to_match.py", "--targets", "infinity")
     (run,) = figures["runs"]
@@ -59,6 +62,7 @@ def test_time_to_match_smoke():
     assert "median time to precision and recall" in out
 
 
+@pytest.mark.slow
 def test_studio_run_list_smoke():
     out, figures = run_smoke("studio_run_list.py")
     assert figures["runs"] == 50 and figures["ticks"] == 3
@@ -66,6 +70,7 @@ def test_studio_run_list_smoke():
     assert figures["uncached_summaries_median_ms"] > 0 and "run-list tick" in out
 
 
+@pytest.mark.slow
 def test_match_quality_smoke():
     out, figures = run_smoke("match_quality.py", "--tasks", "pusher-push-guided", "fetch-push", "--draws", "2")
     push, fetch = figures["runs"]
@@ -79,6 +84,7 @@ def test_match_quality_smoke():
     assert "| pusher-push-guided, seed 0, 800 env steps |" in out and "the mean of 2 draws" in out
 
 
+@pytest.mark.slow
 def test_user_drawings_smoke():
     pytest.importorskip("mujoco")
     out, figures = run_smoke("user_drawings.py", "--envs", "point-mass", "pusher-draw", "--drawings", "pm-letter-t",
@@ -101,6 +107,7 @@ def test_mujoco_env_steps_smoke():
     assert all(float(value) > 0 for row in rows for value in row.split()[1:])
 
 
+@pytest.mark.slow
 def test_sweep_scaling_smoke():
     pytest.importorskip("ray")
     out, figures = run_smoke("sweep_scaling.py")
@@ -109,6 +116,7 @@ def test_sweep_scaling_smoke():
     assert len(figures["overhead_s"]) == 3 and "Ray overhead per trial" in out
 
 
+@pytest.mark.slow
 @pytest.mark.browser
 @pytest.mark.skipif(not CHROMIUM.exists(), reason="needs Debian chromium at /usr/bin/chromium")
 def test_studio_overlay_rate_smoke():
@@ -118,6 +126,7 @@ def test_studio_overlay_rate_smoke():
     assert "cloud frames/s received" in out
 
 
+@pytest.mark.slow
 @pytest.mark.browser
 @pytest.mark.skipif(not CHROMIUM.exists(), reason="needs Debian chromium at /usr/bin/chromium")
 def test_studio_click_latency_smoke():

@@ -13,6 +13,7 @@ TINY = ["--set", "warmup_steps=960", "--set", "eval_every_steps=960", "--set", "
         "--set", "num_envs=8", "--set", "steps_per_iter=480", "--set", "sac_updates_per_iter=10"]
 
 
+@pytest.mark.slow
 def test_train_then_eval_writes_states_metrics_and_plot(tmp_path, smm):
     run_dir = tmp_path / "run"
     smm("train", "--env", "point-mass", "--target", "infinity", "--divergence", "js", "--seed", "1",
@@ -58,6 +59,7 @@ def test_train_then_eval_writes_states_metrics_and_plot(tmp_path, smm):
     assert scores[best["env_steps"]] == max(scores.values())
 
 
+@pytest.mark.slow
 def test_eval_reports_the_mass_and_each_strokes_share_of_a_drawn_target(tmp_path, smm):
     from smm_studio.sketch import Blob, SketchSpec, sample_sketch
     from smm_studio.targets import Target
@@ -84,6 +86,7 @@ def test_eval_reports_the_mass_and_each_strokes_share_of_a_drawn_target(tmp_path
     assert " major: " in text and "/ 0.7500" in text
 
 
+@pytest.mark.slow
 def test_train_warns_of_a_target_partly_out_of_reach_and_refuses_one_wholly_there(tmp_path, smm):
     pytest.importorskip("mujoco")
     from smm_studio.targets import Target
@@ -103,6 +106,7 @@ def test_train_warns_of_a_target_partly_out_of_reach_and_refuses_one_wholly_ther
     assert not (tmp_path / "run2").exists()
 
 
+@pytest.mark.slow
 def test_resume_extends_a_finished_run(tmp_path, smm):
     run_dir = tmp_path / "run"
     smm("train", "--target", "infinity", "--env-steps", "1920", "--run-dir", run_dir, "--no-progress", *TINY)

@@ -41,6 +41,7 @@ def resume(smm, run: Run, env_steps: int) -> subprocess.CompletedProcess:
     return smm("train", "--resume", "--run-dir", run.path, "--env-steps", env_steps, "--no-progress")
 
 
+@pytest.mark.slow
 def test_sigkill_during_training_then_resume_continues_the_metrics(tmp_path, smm, wait_for):
     run = Run(tmp_path / "run")
     every_s = 1.0  # several iterations (evaluation rows) per checkpoint, so a kill does lose some work
@@ -92,6 +93,7 @@ KILL_IN_CHECKPOINT = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("where", ["pt", "sha256"])
 def test_sigkill_during_a_checkpoint_write_falls_back_to_the_previous_one(tmp_path, where, smm):
     run = Run(tmp_path / "run")

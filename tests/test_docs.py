@@ -86,6 +86,7 @@ def test_every_shown_command_parses(page):
             pytest.fail(f"{page.name}: `smm-studio {shlex.join(argv)}` does not parse (exit {exc.code})")
 
 
+@pytest.mark.slow
 def test_getting_started_runs_as_written(tmp_path):
     tested = marked_blocks((DOCS / "getting-started.md").read_text())
     assert [lang for lang, _ in tested] == ["bash", "python"]
@@ -117,6 +118,7 @@ def test_the_generator_on_the_targets_page_makes_a_target(tmp_path):
 
 @pytest.mark.skipif(importlib.util.find_spec("mkdocs") is None,
                     reason="needs the docs extra (scripts/install.sh installs it)")
+@pytest.mark.slow
 def test_site_builds_strict(tmp_path):
     env = {**os.environ, "NO_MKDOCS_2_WARNING": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
            "PYTHONPATH": os.pathsep.join([str(REPO_ROOT), os.environ.get("PYTHONPATH", "")])}

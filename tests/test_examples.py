@@ -3,9 +3,12 @@
 import subprocess
 import sys
 
+import pytest
+
 from smm_studio import REPO_ROOT, FMax
 
 
+@pytest.mark.slow
 def test_fmax_quickstart_trains_evaluates_and_loads(tmp_path):
     result = subprocess.run([sys.executable, REPO_ROOT / "examples" / "fmax_quickstart.py", "--quick",
                              "--runs-dir", tmp_path], capture_output=True, text=True, timeout=600, cwd=tmp_path)

@@ -58,6 +58,7 @@ def running_pid(run_dir: Path, min_env_steps: int = 0) -> int | None:
     return status["pid"] if status.get("env_steps", 0) > min_env_steps else None
 
 
+@pytest.mark.slow
 def test_local_2x2_sweep_writes_four_run_folders_and_retries_a_killed_trial(tmp_path, smm, wait_for):
     pytest.importorskip("ray")
     spec = write_spec(tmp_path, f"""
@@ -116,6 +117,7 @@ def test_local_2x2_sweep_writes_four_run_folders_and_retries_a_killed_trial(tmp_
     assert metrics["env_steps"] >= 2880
 
 
+@pytest.mark.slow
 def test_a_killed_driver_resumes_without_rerunning_finished_trials(tmp_path, smm, wait_for):
     pytest.importorskip("ray")
     spec = write_spec(tmp_path, f"""

@@ -54,6 +54,7 @@ def test_training_moves_the_state_marginal_onto_the_infinity_target(tmp_path, di
     assert run.status()["state"] == "finished"
 
 
+@pytest.mark.slow
 def test_bfloat16_wide_layers_still_match_a_blob(tmp_path):
     """Mixed precision (forced, so it runs on CPUs without AMX too) on 128-wide nets moves the policy onto the blob
     6 units from its start. 19.2k env steps is a short, noisy run for 128-wide nets: over 4 seeds each, bfloat16 and
@@ -70,6 +71,7 @@ def test_bfloat16_wide_layers_still_match_a_blob(tmp_path):
     assert max(r["precision"] for r in second_half) > 0.3
 
 
+@pytest.mark.slow
 def test_run_folder_has_everything_and_reloads(tmp_path):
     run = train_blob(tmp_path, "rkl", env_steps=4800)
     assert (run.path / "config.json").is_file() and (run.path / "target.npz").is_file()
@@ -88,6 +90,7 @@ def test_run_folder_has_everything_and_reloads(tmp_path):
     assert status["state"] == "finished" and status["env_steps"] == agent.counters["env_steps"]
 
 
+@pytest.mark.slow
 def test_the_best_matching_evaluation_keeps_its_policy(tmp_path):
     run = train_blob(tmp_path, "rkl", env_steps=9600)
     rows = run.metrics()
@@ -140,6 +143,7 @@ def test_policy_average_weighs_env_steps_exponentially_after_a_uniform_start():
     assert plain.policy is plain.sac.policy
 
 
+@pytest.mark.slow
 def test_an_averaged_policy_is_what_evaluations_use_and_checkpoints_keep(tmp_path):
     config = preset_config("fast", "point-mass", horizon=40, target_name="blob", env_steps=4800,
                            policy_average_steps=2000, **FAST | {"eval_every_steps": 10**6})
@@ -173,6 +177,7 @@ def test_an_averaged_policy_is_what_evaluations_use_and_checkpoints_keep(tmp_pat
     assert all(torch.equal(fresh.policy.state_dict()[k], learning[k]) for k in learning)
 
 
+@pytest.mark.slow
 def test_averaging_leaves_the_learning_policy_as_it_trains_without(tmp_path):
     """Collection uses the learning policy, so one seed trains the same learning policy with or without an average
     (docs/concepts.md#presets)."""
@@ -203,6 +208,7 @@ def test_observe_time_decides_whether_the_networks_see_the_time_entry(tmp_path, 
     assert np.array_equal(actions[0], actions[1]) == (not observe_time)
 
 
+@pytest.mark.slow
 def test_how_often_a_run_evaluates_does_not_change_what_it_learns(tmp_path):
     """Evaluations seed their own random numbers from the run's seed and env steps, so two eval schedules train the
     same networks, and the evaluation both make at the same env steps is the same."""
@@ -266,6 +272,7 @@ def test_an_anneal_end_without_its_start_is_refused_for_new_runs_and_old_runs_st
     assert Trainer(saved).config.anneal_start is None  # written before the refusal: it loads as it trained
 
 
+@pytest.mark.slow
 def test_an_annealed_run_trains_at_the_lower_rates_the_budget_sets(tmp_path):
     """The rates the metrics rows report fall with the env steps spent, and updates use them (the C++ kernel
     keeps its own copy of the learning rate)."""
@@ -455,6 +462,7 @@ def test_forward_kl_training_covers_the_infinity_target(tmp_path):
     assert min(r["precision"] for r in rows[len(rows) // 2:]) > 0.8
 
 
+@pytest.mark.slow
 def test_pusher_draw_tip_moves_onto_a_blob(tmp_path):
     """A MuJoCo task: the default Pusher Draw preset brings the arm's tip onto a 3 cm blob 0.3-0.4 m from where the
     random-action tip goes, in 30k env steps (~30 s of CPU). Over seeds 0-2 (2026-12-20) the lowest chamfer of the

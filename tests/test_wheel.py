@@ -16,6 +16,8 @@ import pytest
 
 from smm_studio import REPO_ROOT
 
+pytestmark = pytest.mark.slow  # builds the wheel and installs it into a fresh venv
+
 # What a build needs from the checkout (anything else, such as runs/ or a stale build/, stays out).
 SOURCES = ("pyproject.toml", "setup.py", "MANIFEST.in", "README.md", "smm_studio", "assets", "targets")
 

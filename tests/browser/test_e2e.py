@@ -56,6 +56,7 @@ def studio(tmp_path):
     server.stop()
 
 
+@pytest.mark.slow
 def test_draw_a_curve_train_on_it_and_see_the_overlay(studio):
     from playwright.sync_api import sync_playwright
 

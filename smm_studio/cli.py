@@ -90,18 +90,19 @@ def build_parser() -> argparse.ArgumentParser:
                        help="override any TrainConfig field, e.g. --set reward_scale=2 (repeatable)")
     train.add_argument("--no-progress", action="store_true", help="no progress bar (for logs)")
 
-    ev = sub.add_parser("eval", help="roll out a trained policy and measure its match to the target")
-    ev.add_argument("run_dir", type=Path, help="a run folder")
-    ev.add_argument("--episodes", type=_positive_int, default=50)
-    ev.add_argument("--deterministic", action="store_true", help="mean actions (default: stochastic rollouts)")
-    ev.add_argument("--seed", type=int, default=12345,
-                    help="seeds the evaluation episodes' starts and the policy's action noise")
-    ev.add_argument("--draws", type=_positive_int, default=1,
-                    help="independent draws of --episodes each, at seeds SEED, SEED+1, ...: every metric is the "
-                         "mean over the draws, each draw's own listed too (one draw of 50 episodes is noisy)")
-    ev.add_argument("--radius", type=_positive_float, default=None, help="precision/recall radius (default: run's)")
-    ev.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
-    ev.add_argument("--policy", choices=POLICIES, default="latest", help=POLICY_HELP)
+    evaluate = sub.add_parser("eval", help="roll out a trained policy and measure its match to the target")
+    evaluate.add_argument("run_dir", type=Path, help="a run folder")
+    evaluate.add_argument("--episodes", type=_positive_int, default=50)
+    evaluate.add_argument("--deterministic", action="store_true", help="mean actions (default: stochastic rollouts)")
+    evaluate.add_argument("--seed", type=int, default=12345,
+                          help="seeds the evaluation episodes' starts and the policy's action noise")
+    evaluate.add_argument("--draws", type=_positive_int, default=1,
+                          help="independent draws of --episodes each, at seeds SEED, SEED+1, ...: every metric is "
+                               "the mean over the draws, each draw's own listed too (one draw of 50 episodes is noisy)")
+    evaluate.add_argument("--radius", type=_positive_float, default=None,
+                          help="precision/recall radius (default: run's)")
+    evaluate.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
+    evaluate.add_argument("--policy", choices=POLICIES, default="latest", help=POLICY_HELP)
 
     render = sub.add_parser("render", help="render a trained MuJoCo policy's rollouts to a video")
     render.add_argument("run_dir", type=Path, help="a run folder of a MuJoCo env")
@@ -130,10 +131,10 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("--seed", type=int, default=12345, help="seeds that evaluation's episodes, as eval --seed")
 
     targets = sub.add_parser("targets", help="list or generate scripted targets")
-    tsub = targets.add_subparsers(dest="targets_command", required=True)
-    tlist = tsub.add_parser("list", help="list the scripted targets")
-    tlist.add_argument("--targets-dir", type=Path, default=None, help=TARGETS_DIR_HELP)
-    make = tsub.add_parser("make", help="write a scripted target to a .npz file")
+    target_commands = targets.add_subparsers(dest="targets_command", required=True)
+    target_list = target_commands.add_parser("list", help="list the scripted targets")
+    target_list.add_argument("--targets-dir", type=Path, default=None, help=TARGETS_DIR_HELP)
+    make = target_commands.add_parser("make", help="write a scripted target to a .npz file")
     make.add_argument("name", help="a scripted target (see `targets list`)")
     make.add_argument("--targets-dir", type=Path, default=None, help=TARGETS_DIR_HELP)
     make.add_argument("--out", type=Path, required=True)
@@ -141,10 +142,11 @@ def build_parser() -> argparse.ArgumentParser:
     make.add_argument("--seed", type=int, default=0, help="seed of the generator")
 
     runs = sub.add_parser("runs", help="list or compare the runs in a run store")
-    rsub = runs.add_subparsers(dest="runs_command", required=True)
-    rlist = rsub.add_parser("list", help="every run: env, target, divergence, state, env steps, latest and best match")
-    rlist.add_argument("--runs-dir", type=Path, default=Path("runs"), help="the run store (default: runs/)")
-    compare = rsub.add_parser("compare", help="a side-by-side table of runs' settings and latest metrics")
+    run_commands = runs.add_subparsers(dest="runs_command", required=True)
+    run_list = run_commands.add_parser("list", help="every run: env, target, divergence, state, env steps, latest "
+                                                    "and best match")
+    run_list.add_argument("--runs-dir", type=Path, default=Path("runs"), help="the run store (default: runs/)")
+    compare = run_commands.add_parser("compare", help="a side-by-side table of runs' settings and latest metrics")
     compare.add_argument("runs", nargs="+", metavar="RUN", help="run folders, or run ids inside --runs-dir")
     compare.add_argument("--runs-dir", type=Path, default=Path("runs"), help="where run ids are looked up")
 
@@ -307,8 +309,9 @@ def _table(header: list[str], rows: list[list[str]]) -> str:
     return "\n".join("  ".join(str(cell).ljust(w) for cell, w in zip(line, widths)).rstrip() for line in lines)
 
 
-def _pr(precision, recall) -> str:
-    return "-" if precision is None else f"{precision:.3f}/{recall:.3f}"
+def _pair(first, second) -> str:
+    """Two figures as "0.812/0.640" (precision/recall, mass TV/floor); "-" where there are none."""
+    return "-" if first is None else f"{first:.3f}/{second:.3f}"
 
 
 def cmd_runs(args) -> int:
@@ -323,10 +326,10 @@ def cmd_runs(args) -> int:
         for s in summaries:
             last, best = s.last_metrics or {}, s.best or {}
             rows.append([s.run_id, s.env, s.target, s.divergence, s.state, f"{s.env_steps:,}",
-                         _pr(last.get("precision"), last.get("recall")),
-                         _pr(best.get("precision"), best.get("recall"))
+                         _pair(last.get("precision"), last.get("recall")),
+                         _pair(best.get("precision"), best.get("recall"))
                          + (f" @{best['env_steps']:,}" if best else ""),
-                         _pr(last.get("mass_tv"), last.get("mass_tv_floor"))])
+                         _pair(last.get("mass_tv"), last.get("mass_tv_floor"))])
         print(_table(["run", "env", "target", "divergence", "state", "env steps", "latest P/R", "best P/R",
                       "mass TV/floor"], rows))
         return 0
@@ -345,16 +348,16 @@ def cmd_runs(args) -> int:
                        if len({json.dumps(c.get(k), sort_keys=True) for c in configs}) > 1)
     metric_keys = [k for k in dict.fromkeys(k for last in lasts for k in last)
                    if all(isinstance(last.get(k, 0), (int, float)) for last in lasts)]
-    rows = [[("budget " + k) if k in ("minutes", "env_steps") else k, *(_cell(c.get(k)) for c in configs)]
+    rows = [[("budget " + k) if k in ("minutes", "env_steps") else k, *(_value_text(c.get(k)) for c in configs)]
             for k in settings + differing]
     rows.append(["state", *(run.status().get("state", "created") for run in runs)])
-    rows += [[f"latest {k}", *(_cell(last.get(k)) for last in lasts)] for k in metric_keys]
-    rows += [[f"best {k}", *(_cell(best.get(k)) for best in bests)] for k in ("precision", "recall", "env_steps")]
+    rows += [[f"latest {k}", *(_value_text(last.get(k)) for last in lasts)] for k in metric_keys]
+    rows += [[f"best {k}", *(_value_text(best.get(k)) for best in bests)] for k in ("precision", "recall", "env_steps")]
     print(_table(["", *(run.run_id for run in runs)], rows))
     return 0
 
 
-def _cell(value) -> str:
+def _value_text(value) -> str:
     if value is None:
         return "-"
     if isinstance(value, float):

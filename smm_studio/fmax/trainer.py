@@ -88,15 +88,15 @@ class FMaxAgent:
     def anneal(self, budget_spent: float) -> None:
         """Set the learning rates and a fixed temperature for this fraction of the budget spent
         (config.anneal_start; nothing when it is None)."""
-        cfg = self.config
-        if cfg.anneal_start is None:
+        config = self.config
+        if config.anneal_start is None:
             return
-        ramp = max(0.0, (min(budget_spent, 1.0) - cfg.anneal_start) / (1.0 - cfg.anneal_start))
-        lr_factor = 1.0 + (cfg.lr_final_fraction - 1.0) * ramp
-        self.sac.set_learning_rate(cfg.lr * lr_factor)
-        self.disc_trainer.set_learning_rate(cfg.disc_lr * lr_factor)
-        if not cfg.auto_temperature:
-            temperature = cfg.temperature * (1.0 + (cfg.temperature_final_fraction - 1.0) * ramp)
+        ramp = max(0.0, (min(budget_spent, 1.0) - config.anneal_start) / (1.0 - config.anneal_start))
+        lr_factor = 1.0 + (config.lr_final_fraction - 1.0) * ramp
+        self.sac.set_learning_rate(config.lr * lr_factor)
+        self.disc_trainer.set_learning_rate(config.disc_lr * lr_factor)
+        if not config.auto_temperature:
+            temperature = config.temperature * (1.0 + (config.temperature_final_fraction - 1.0) * ramp)
             self.sac.log_alpha.data.fill_(math.log(temperature))
 
     @torch.no_grad()
@@ -277,10 +277,12 @@ class Trainer:
                 self.agent.load_state_dict(state)
                 self.rng.bit_generator.state = state["np_rng"]
             if not self._budget_left():
-                c, cfg = self.agent.counters, self.config
-                budget = f"{cfg.env_steps} env steps" if cfg.env_steps is not None else f"{cfg.minutes:g} minutes"
+                counters, config = self.agent.counters, self.config
+                budget = (f"{config.env_steps} env steps" if config.env_steps is not None
+                          else f"{config.minutes:g} minutes")
                 raise BudgetSpentError(f"run {str(run.path)!r} has already spent its budget ({budget}): it has "
-                                       f"trained {c['env_steps']} env steps in {c['wall_s'] / 60:.2f} minutes")
+                                       f"trained {counters['env_steps']} env steps in "
+                                       f"{counters['wall_s'] / 60:.2f} minutes")
             run.truncate_metrics(self.agent.counters["env_steps"])  # 0 when no checkpoint: starting over
             try:
                 best = load_best_policy(run.checkpoints_dir)
@@ -309,17 +311,18 @@ class Trainer:
 
     def budget_spent(self) -> float:
         """The fraction of the budget spent: of its env steps or its minutes, whichever is nearer its end."""
-        c, cfg = self.agent.counters, self.config
+        counters, config = self.agent.counters, self.config
         spent = [0.0]
-        if cfg.env_steps is not None:
-            spent.append(c["env_steps"] / cfg.env_steps)
-        if cfg.minutes is not None:
-            spent.append(c["wall_s"] / (cfg.minutes * 60))
+        if config.env_steps is not None:
+            spent.append(counters["env_steps"] / config.env_steps)
+        if config.minutes is not None:
+            spent.append(counters["wall_s"] / (config.minutes * 60))
         return max(spent)
 
     def _status(self, state: str, **extra) -> None:
-        c = self.agent.counters
-        self.run.write_status(state, pid=os.getpid(), env_steps=c["env_steps"], wall_s=c["wall_s"], best=self.best,
+        counters = self.agent.counters
+        self.run.write_status(state, pid=os.getpid(), env_steps=counters["env_steps"], wall_s=counters["wall_s"],
+                              best=self.best,
                               total_env_steps=self.config.env_steps,
                               deadline_s=self.config.minutes * 60 if self.config.minutes else None, **extra)
 
@@ -347,72 +350,73 @@ class Trainer:
         """The next training episodes' object starts for env.reset (config.object_start_fraction): in a random
         object_start_fraction of the envs a random target sample's object x, y plus Gaussian jitter, NaN (the
         env's own start) in the others; None when the fraction is 0."""
-        cfg, columns = self.config, self.agent.spec.object_columns
-        if cfg.object_start_fraction == 0:
+        config, columns = self.config, self.agent.spec.object_columns
+        if config.object_start_fraction == 0:
             return None
-        n = cfg.num_envs
+        n = config.num_envs
         samples = self.agent.target_samples.numpy()[:, list(columns)]
-        starts = samples[self.rng.integers(len(samples), size=n)] + self.rng.normal(0.0, cfg.object_start_noise,
+        starts = samples[self.rng.integers(len(samples), size=n)] + self.rng.normal(0.0, config.object_start_noise,
                                                                                    (n, 2))
-        starts[self.rng.random(n) >= cfg.object_start_fraction] = np.nan
+        starts[self.rng.random(n) >= config.object_start_fraction] = np.nan
         return starts
 
     def train_phase(self, disc_updates: int) -> dict[str, torch.Tensor]:
-        agent, cfg = self.agent, self.config
+        agent, config = self.agent, self.config
         stats: dict[str, torch.Tensor] = {}
         targets = agent.target_samples
-        recent = None if cfg.disc_recent_episodes is None else cfg.disc_recent_episodes * cfg.num_envs * cfg.horizon
+        recent = (None if config.disc_recent_episodes is None
+                  else config.disc_recent_episodes * config.num_envs * config.horizon)
         agent.anneal(self.budget_spent())
         for _ in range(disc_updates):
-            policy = (agent.buffer.sample(cfg.disc_batch) if recent is None else
-                      agent.buffer.sample_recent(cfg.disc_batch, recent))["next_features"]
-            target = targets[torch.randint(0, len(targets), (cfg.disc_batch,))]
+            policy = (agent.buffer.sample(config.disc_batch) if recent is None else
+                      agent.buffer.sample_recent(config.disc_batch, recent))["next_features"]
+            target = targets[torch.randint(0, len(targets), (config.disc_batch,))]
             stats = agent.disc_trainer.update(target, policy)
         agent.counters["disc_updates"] += disc_updates
-        if cfg.sac_updates_per_iter == 0:
+        if config.sac_updates_per_iter == 0:
             return stats
         # All of this phase's minibatches at once: one discriminator pass for every reward (it is fixed here).
-        batch = agent.buffer.sample(cfg.sac_updates_per_iter * cfg.sac_batch)
+        batch = agent.buffer.sample(config.sac_updates_per_iter * config.sac_batch)
         rewards = agent.rewards(batch["next_features"])
         stats |= self.sac_updates(batch, rewards)
-        agent.update_policy_average(cfg.steps_per_iter)
+        agent.update_policy_average(config.steps_per_iter)
         stats["mean_reward"] = rewards.mean()
         return stats
 
     def sac_updates(self, batch: dict[str, torch.Tensor], rewards: torch.Tensor) -> dict[str, torch.Tensor]:
         """One SAC update per `sac_batch` rows of a phase's replay sample; the last update's statistics."""
-        cfg, stats = self.config, {}
-        for i in range(len(rewards) // cfg.sac_batch):
-            part = slice(i * cfg.sac_batch, (i + 1) * cfg.sac_batch)
+        config, stats = self.config, {}
+        for i in range(len(rewards) // config.sac_batch):
+            part = slice(i * config.sac_batch, (i + 1) * config.sac_batch)
             stats = self.agent.sac.update(batch["obs"][part], batch["action"][part], rewards[part],
                                           batch["next_obs"][part])
             self.agent.counters["sac_updates"] += 1
         return stats
 
     def evaluate(self, stats: dict[str, torch.Tensor]) -> dict:
-        agent, cfg = self.agent, self.config
-        c = agent.counters
-        frame = self.run.frame_path() if cfg.render_frames and renders_frames(cfg.env) else None
+        agent, config = self.agent, self.config
+        counters = agent.counters
+        frame = self.run.frame_path() if config.render_frames and renders_frames(config.env) else None
         # Seeded by the run's seed and env steps, not from training's random streams: how often and how much a run
         # evaluates does not change what it learns.
-        seed = int(np.random.SeedSequence([cfg.seed, c["env_steps"]]).generate_state(1)[0] >> 1)
-        rollouts = rollout_features(agent, cfg.eval_episodes, cfg.eval_deterministic, seed=seed, frame_path=frame)
+        seed = int(np.random.SeedSequence([config.seed, counters["env_steps"]]).generate_state(1)[0] >> 1)
+        rollouts = rollout_features(agent, config.eval_episodes, config.eval_deterministic, seed=seed, frame_path=frame)
         features = rollouts.reshape(-1, rollouts.shape[-1])
-        row = {"env_steps": c["env_steps"], "sac_updates": c["sac_updates"], "disc_updates": c["disc_updates"],
-               "wall_s": round(c["wall_s"], 3)}
-        row |= self.target_index.metrics(features, cfg.metric_radius)
-        row |= task_metrics(cfg.env, rollouts)
+        row = {"env_steps": counters["env_steps"], "sac_updates": counters["sac_updates"],
+               "disc_updates": counters["disc_updates"], "wall_s": round(counters["wall_s"], 3)}
+        row |= self.target_index.metrics(features, config.metric_radius)
+        row |= task_metrics(config.env, rollouts)
         row |= {k: float(v) for k, v in stats.items()}
         row["temperature"] = float(agent.sac.log_alpha.exp())
         row["lr"] = agent.sac.q_optim.param_groups[0]["lr"]
-        c["evals"] += 1
+        counters["evals"] += 1
         self.run.append_metrics(row)
         self._write_tensorboard(row)
         if self.best is None or match_score(row) > match_score(self.best):
             self.best = {k: row[k] for k in BEST_KEYS}
             save_best_policy(self.run.checkpoints_dir, {"policy": agent.policy.state_dict(), **self.best})
-        self.run.save_marginal(c["env_steps"], features, rollouts,
-                               keep_snapshot=c["evals"] % cfg.snapshot_every_evals == 0)
+        self.run.save_marginal(counters["env_steps"], features, rollouts,
+                               keep_snapshot=counters["evals"] % config.snapshot_every_evals == 0)
         return row
 
     def _write_tensorboard(self, row: dict) -> None:
@@ -430,7 +434,7 @@ class Trainer:
 
     def train(self) -> dict | None:
         """The loop. Returns the last metrics row."""
-        cfg, agent, c = self.config, self.agent, self.agent.counters
+        config, counters = self.config, self.agent.counters
         # Signals reach only the main thread; elsewhere (a notebook's worker, a server) request_stop() stops it.
         in_main_thread = threading.current_thread() is threading.main_thread()
         previous = ({s: signal.signal(s, self.request_stop) for s in (signal.SIGTERM, signal.SIGINT)}
@@ -438,31 +442,31 @@ class Trainer:
         self._status("running")
         obs = self.env.reset(seed=int(self.rng.integers(2**31)), object_starts=self.object_starts())
         last_row, stats = None, {}
-        last_eval_steps = c["env_steps"]
+        last_eval_steps = counters["env_steps"]
         last_checkpoint = time.monotonic()
         clock = time.monotonic()
         try:
             with frozen_gc():
                 while self._budget_left() and not self.stop_requested:
-                    warming_up = c["env_steps"] < cfg.warmup_steps
-                    obs = self.collect(obs, cfg.warmup_steps - c["env_steps"] if warming_up else cfg.steps_per_iter,
-                                       random=warming_up)
-                    if c["env_steps"] >= cfg.warmup_steps:
-                        first = c["sac_updates"] == 0 and c["disc_updates"] == 0
-                        stats = self.train_phase(cfg.initial_disc_updates if first else cfg.disc_updates_per_iter)
+                    warming_up = counters["env_steps"] < config.warmup_steps
+                    steps = config.warmup_steps - counters["env_steps"] if warming_up else config.steps_per_iter
+                    obs = self.collect(obs, steps, random=warming_up)
+                    if counters["env_steps"] >= config.warmup_steps:
+                        first = counters["sac_updates"] == 0 and counters["disc_updates"] == 0
+                        stats = self.train_phase(config.initial_disc_updates if first else config.disc_updates_per_iter)
                     now = time.monotonic()
-                    c["wall_s"] += now - clock
+                    counters["wall_s"] += now - clock
                     clock = now
-                    if stats and c["env_steps"] - last_eval_steps >= cfg.eval_every_steps:
+                    if stats and counters["env_steps"] - last_eval_steps >= config.eval_every_steps:
                         last_row = self.evaluate(stats)
-                        last_eval_steps = c["env_steps"]
+                        last_eval_steps = counters["env_steps"]
                         self._status("running")
                     if self.on_progress:
-                        self.on_progress(c, last_row)
-                    if time.monotonic() - last_checkpoint >= cfg.checkpoint_every_s:
+                        self.on_progress(counters, last_row)
+                    if time.monotonic() - last_checkpoint >= config.checkpoint_every_s:
                         self.checkpoint()
                         last_checkpoint = time.monotonic()
-            if stats and last_eval_steps != c["env_steps"]:
+            if stats and last_eval_steps != counters["env_steps"]:
                 last_row = self.evaluate(stats)
             self.checkpoint()
             self._status("stopped" if self.stop_requested and self._budget_left() else "finished")

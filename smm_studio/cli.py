@@ -220,7 +220,7 @@ def cmd_eval(args) -> int:
     from smm_studio.fmax.trainer import load_agent
     from smm_studio.plots import save_marginal_png
     from smm_studio.runs import Run
-    from smm_studio.targets import atomic_write_bytes, npz_bytes
+    from smm_studio.files import atomic_write_bytes, npz_bytes
 
     run = Run(args.run_dir)
     run.config()  # a clear error when this is not a run folder

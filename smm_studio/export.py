@@ -30,10 +30,10 @@ import torch.nn as nn
 from smm_studio.common import VERSION, UserError
 from smm_studio.envs import gym_id
 from smm_studio.fmax.sac import LOG_STD_MAX, LOG_STD_MIN
+from smm_studio.files import atomic_write_bytes
 from smm_studio.fmax.trainer import FMaxAgent
 from smm_studio.runs.checkpoint import checkpoint_paths
 from smm_studio.runs.store import Run
-from smm_studio.targets import atomic_write_bytes
 
 FORMATS = {"onnx": ".onnx", "torchscript": ".pt"}
 METADATA_KEY = "smm_studio"  # ONNX metadata_props key; TorchScript extra file METADATA_KEY + ".json"

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from smm_studio.targets import atomic_write_bytes
+from smm_studio.files import atomic_write_bytes
 
 
 def _feature_pairs(d: int) -> list[tuple[int, int]]:

@@ -260,7 +260,7 @@ def test_resume_of_a_run_killed_before_its_first_checkpoint_keeps_metrics_monoto
 KILL_IN_ATOMIC_WRITE = textwrap.dedent("""
     import os, signal, sys
     from pathlib import Path
-    from smm_studio.targets import atomic_write_bytes
+    from smm_studio.files import atomic_write_bytes
     os.fsync = lambda fd: os.kill(os.getpid(), signal.SIGKILL)
     atomic_write_bytes(Path(sys.argv[1]), b"new" * 1_000_000)
 """)

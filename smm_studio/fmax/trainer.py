@@ -215,7 +215,7 @@ def save_frame(env, path: Path) -> None:
     import imageio.v3 as iio
 
     from smm_studio.envs.frames import FrameRenderer
-    from smm_studio.targets import atomic_write_bytes
+    from smm_studio.files import atomic_write_bytes
 
     with FrameRenderer(env.spec.name, width=320, height=240) as renderer:
         frame = renderer.render(env, 0)

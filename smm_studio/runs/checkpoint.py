@@ -16,7 +16,7 @@ from pathlib import Path
 import torch
 
 from smm_studio.common import UserError
-from smm_studio.targets import atomic_write_bytes
+from smm_studio.files import atomic_write_bytes
 
 KEEP = 2
 BEST_POLICY = "best_policy.pt"

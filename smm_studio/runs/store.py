@@ -23,7 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from smm_studio.common import UserError
-from smm_studio.targets import Target, atomic_write_bytes, load_target_file, npz_bytes
+from smm_studio.files import atomic_write_bytes, atomic_write_json, npz_bytes
+from smm_studio.targets import Target, load_target_file
 
 STATES = ("created", "running", "finished", "stopped", "failed", "interrupted")
 POLICIES = ("latest", "best")
@@ -45,10 +46,6 @@ def check_policy(policy: str) -> None:
     """Refuse a policy name that is not one of POLICIES (`FMax.load`, `load_agent`; the CLI's --policy choices)."""
     if policy not in POLICIES:
         raise UserError(f"policy must be one of {', '.join(map(repr, POLICIES))}, got {policy!r}")
-
-
-def atomic_write_json(path: Path, obj) -> None:
-    atomic_write_bytes(path, (json.dumps(obj, indent=1) + "\n").encode())
 
 
 def pid_alive(pid: int | None) -> bool:

@@ -20,9 +20,9 @@ from pathlib import Path
 import numpy as np
 
 from smm_studio.common import UserError
-from smm_studio.runs.store import Run, atomic_write_json, safe_name
+from smm_studio.files import atomic_write_bytes, atomic_write_json
+from smm_studio.runs.store import Run, safe_name
 from smm_studio.sweeps.spec import SweepSpec
-from smm_studio.targets import atomic_write_bytes
 from smm_studio.task_metrics import TASKS, task_metrics
 
 SWEEP_FILE = "sweep.json"

@@ -79,7 +79,7 @@ class TrainConfig:
     policy samples there only extrapolates); this adds -off_support_reward x the policy's mass outside the support
     to the minimised quantity, which is 0 at the match, so the optimum is unchanged."""
     group_support_radius: float | dict[str, float] | None = None
-    """Each feature group (Fetch's object and gripper, see smm_studio.sketch.groups) must also lie within this of
+    """Each feature group (Fetch's object and gripper, see smm_studio.envs.groups) must also lie within this of
     the target's samples of that group alone, or the state gets off_support_reward (None: no group test). A number
     tests every group at that radius; a mapping {group name: radius} tests the groups it names, each at its own
     (a group whose samples are denser can take a finer one). A group's marginal has fewer dimensions than the joint

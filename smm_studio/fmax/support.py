@@ -9,8 +9,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from smm_studio.common import UserError
+from smm_studio.envs.groups import feature_groups
 from smm_studio.fmax.config import TrainConfig
-from smm_studio.sketch.groups import feature_groups
 
 MAX_TARGET_OFF_SUPPORT = 0.01
 """The most of a target's own samples a support test may reject (check_support_covers)."""

@@ -4,7 +4,7 @@ Pure functions over numpy; no viser. `SketchSpec` round-trips through JSON and i
 (`Target.sketch`) so a drawn target can be reopened and edited.
 """
 
-from smm_studio.sketch.groups import FeatureGroup, feature_groups
+from smm_studio.envs.groups import FeatureGroup, feature_groups
 from smm_studio.sketch.sample import SketchSamples, sample_sketch, sketch_to_samples
 from smm_studio.sketch.shapes import catmull_rom
 from smm_studio.sketch.spec import Blob, Curve, Episode, Leg, Region, Ring, SketchSpec

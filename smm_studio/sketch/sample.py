@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from smm_studio.common import UserError
-from smm_studio.sketch.groups import FeatureGroup, feature_groups
+from smm_studio.envs.groups import FeatureGroup, feature_groups
 from smm_studio.sketch.shapes import sample_curve, sample_region
 from smm_studio.sketch.spec import Blob, Curve, Episode, Region, Ring, SketchSpec, Stroke, stroke_label
 

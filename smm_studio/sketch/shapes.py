@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from smm_studio.common import UserError
-from smm_studio.sketch.groups import AXES, FeatureGroup
+from smm_studio.envs.groups import AXES, FeatureGroup
 from smm_studio.sketch.spec import Curve, Region
 
 MIN_ACCEPTANCE = 1e-3  # rejection sampling below this acceptance means a degenerate or carved-away shape

@@ -10,7 +10,7 @@ import trimesh
 
 from smm_studio.envs import ENV_NAMES, get_spec, make_vector_env, vector_env_class
 from smm_studio.envs.base import EnvSpec
-from smm_studio.sketch.groups import FeatureGroup, feature_groups
+from smm_studio.envs.groups import FeatureGroup, feature_groups
 from smm_studio.studio.geometry import SurfaceHits, group_bounds
 
 

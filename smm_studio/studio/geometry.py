@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
-from smm_studio.sketch.groups import FeatureGroup
+from smm_studio.envs.groups import FeatureGroup
 
 
 def ray_plane(origin: np.ndarray, direction: np.ndarray, normal: np.ndarray, offset: float) -> np.ndarray | None:

@@ -1,4 +1,5 @@
-"""Feature groups: the matched feature columns split into parts that live in the 3-D scene.
+"""Feature groups: the matched feature columns split into parts that live in the 3-D scene (a fact of each env's
+features: the support term tests them, the sketch draws in them, the studio places them).
 
 A feature name `<group>_<axis>` (or `<group>.<axis>`) with axis x, y or z belongs to that group; a bare `x`, `y`
 or `z` belongs to the unnamed group "". So point-mass (x, y) is one planar group, and Pusher Push

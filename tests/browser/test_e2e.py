@@ -30,14 +30,6 @@ pytestmark = [
 ]
 
 
-def wait_for(condition, timeout: float, what: str) -> None:
-    deadline = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
-        time.sleep(0.1)
-
-
 def assert_not_blank(path: Path) -> None:
     from PIL import Image
 
@@ -57,7 +49,7 @@ def studio(tmp_path):
 
 
 @pytest.mark.slow
-def test_draw_a_curve_train_on_it_and_see_the_overlay(studio):
+def test_draw_a_curve_train_on_it_and_see_the_overlay(studio, wait_for):
     from playwright.sync_api import sync_playwright
 
     ARTIFACTS.mkdir(exist_ok=True)

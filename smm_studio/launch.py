@@ -22,9 +22,10 @@ from smm_studio.targets import Target, load_target
 def with_budget(config: TrainConfig, minutes: float | None = None, env_steps: int | None = None) -> TrainConfig:
     """`config` with a run's budget: the run's TOTAL training time and env steps counted from its start, never
     more on top. `minutes` and `env_steps` replace the config's budget (both: whichever comes first); neither
-    keeps it, and a config without one gets DEFAULT_MINUTES. The one budget rule of every run: new ones
-    (create_training_run, so `train`, the studio's Start run, FMax(...) and sweeps) and continued ones (`train
-    --resume`, `FMax.learn`); a continued run whose budget is already spent is refused (BudgetSpentError).
+    keeps it, and a config without one gets DEFAULT_MINUTES. The budget rule of new runs (create_training_run, so
+    `train`, the studio's Start run, FMax(...) and sweeps) and of `train --resume`; a continued run whose budget
+    is already spent is refused (BudgetSpentError). `FMax.learn(minutes=M)` alone means M *more* (each call of
+    stable-baselines3's learn trains that much too), so it sets the total from the checkpoint's counters itself.
     TrainConfig.validate checks the values."""
     if minutes is not None or env_steps is not None:
         return dataclasses.replace(config, minutes=minutes, env_steps=env_steps)

@@ -321,7 +321,7 @@ def train_and_evaluate(drawing: Drawing, seed: int, minutes: float | None, runs_
     first = next((r for r in rows if matched(drawing.env, r)), None)
     final = evaluate(run.path, 4 if smoke else EVAL_EPISODES, 1)
     return {"drawing": drawing.name, "env": drawing.env, "kind": drawing.kind, "seed": seed, "settings": settings or {},
-            "budget": f"{minutes:g} min" if config.env_steps is None else f"{config.env_steps / 1000:g}k env steps",
+            "budget": f"{minutes:g} min" if config.env_steps is None else f"{config.env_steps:,} env steps",
             "env_steps": rows[-1]["env_steps"] if rows else 0, "wall_s": rows[-1]["wall_s"] if rows else 0.0,
             "match_first_s": first and first["wall_s"], "match_first_env_steps": first and first["env_steps"],
             "matched_at_end": matched(drawing.env, final), "eval": final,

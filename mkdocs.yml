@@ -34,6 +34,7 @@ nav:
       - Pusher Draw: results/pusher-draw.md
       - Pusher Push: results/pusher-push.md
       - Fetch Push: results/fetch-push.md
+      - User drawings: results/user-drawings.md
   - Performance: performance.md
   - Reliability: reliability.md
   - Development: development.md

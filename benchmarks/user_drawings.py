@@ -308,8 +308,7 @@ def train_and_evaluate(drawing: Drawing, seed: int, minutes: float | None, runs_
 
     target = drawing_target(drawing, seed)
     overrides = dict(divergence="rkl", seed=seed, target_name=drawing.name, horizon=target.horizon, minutes=minutes,
-                     env_steps=env_steps,
-                     **(settings or {}))
+                     env_steps=env_steps) | (settings or {})  # as `train --set`: a setting overrides any of these
     if smoke:  # a budget, not hyperparameters (as match_quality.py's): short episodes, two evaluations
         overrides |= dict(minutes=None, env_steps=800, horizon=20, warmup_steps=200, steps_per_iter=200, num_envs=4,
                           eval_every_steps=400, initial_disc_updates=2, sac_updates_per_iter=2, eval_episodes=4,

@@ -1,6 +1,7 @@
 """benchmarks/user_drawings.py's suite: as broad as issue 39 asks, every drawing a valid target within reach, and
 `--export-targets` writes them as target files with their stroke labels."""
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -52,3 +53,26 @@ def test_export_targets_writes_loadable_labelled_files(tmp_path):
     assert letter.stroke_names == ("bar", "stem")
     np.testing.assert_array_equal(letter.samples, drawing_target(next(d for d in DRAWINGS
                                                                       if d.name == "pm-letter-t")).samples)
+
+
+@pytest.mark.parametrize("args, message", [(["--set", "grad_pen_per_radius"], "KEY=VALUE"),
+                                           (["--env-steps", "0"], "--env-steps must be >= 1"),
+                                           (["--minutes", "2", "--env-steps", "1000"], "not allowed with")])
+def test_bad_budgets_and_settings_are_refused_with_exit_2(args, message):
+    proc = subprocess.run([sys.executable, str(BENCHMARKS / "user_drawings.py"), *args, "--list"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and message in proc.stderr, proc.stderr
+
+
+def test_settings_and_an_env_step_budget_reach_the_runs(tmp_path):
+    from user_drawings import BY_NAME, train_and_evaluate
+
+    result = train_and_evaluate(BY_NAME["pm-letter-t"], 0, None, str(tmp_path), smoke=False,
+                                settings={"grad_pen_per_radius": True, "warmup_steps": 200, "steps_per_iter": 200,
+                                          "eval_every_steps": 400, "eval_episodes": 4, "horizon": 20,
+                                          "checkpoint_every_s": 1e9},
+                                env_steps=800)
+    (run,) = tmp_path.iterdir()
+    config = json.loads((run / "config.json").read_text())
+    assert config["grad_pen_per_radius"] is True and config["env_steps"] == 800 and config["minutes"] is None
+    assert result["budget"] == "800 env steps" and result["settings"]["grad_pen_per_radius"] is True

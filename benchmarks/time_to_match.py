@@ -3,12 +3,12 @@
 For each divergence (default rkl; `--divergences all` for every entry of the point-mass results table), target (infinity,
 spiral) and seed, one `Trainer` run with the default `fast` preset exactly as `smm-studio train --env point-mass
 --target NAME --divergence D --seed S` builds it (hyperparameters are read from the preset, never set here; only the
-radius the goal is defined at, 1.0, and the budget are given). A run stops at the first evaluation that meets the goal,
+radius the goal is defined at, 1.0, and the budget are given; `--set KEY=VALUE` overrides one to compare). A run stops at the first evaluation that meets the goal,
 or with `--full-budget` trains its whole budget (`--minutes`, or `--env-steps`, which means the same on a busy
 machine) and also reports its last evaluation. Reports the trainer's own
 clock (`wall_s` of that metrics row: collection, updates and evaluations, not process start-up) and the env steps it
 took; the median over seeds. `--jobs N` trains N runs at once (one thread each, the preset's); the times need an
-otherwise idle core per job to mean much.
+otherwise idle machine to mean much (a run keeps two cores busy under parallel_discriminator).
 
     python benchmarks/time_to_match.py                       # rkl, 3 seeds x 2 targets, up to 4 minutes each
     python benchmarks/time_to_match.py --targets infinity --seeds 0 1 2 --minutes 3
@@ -30,7 +30,7 @@ RADIUS = 1.0
 
 
 def time_to_match(divergence: str, target_name: str, seed: int, minutes: float | None, env_steps: int | None,
-                  runs_dir: str, smoke: bool, full_budget: bool) -> dict:
+                  runs_dir: str, smoke: bool, full_budget: bool, settings: dict) -> dict:
     from smm_studio.fmax.presets import preset_config
     from smm_studio.fmax.trainer import Trainer
     from smm_studio.runs import RunStore
@@ -39,7 +39,7 @@ def time_to_match(divergence: str, target_name: str, seed: int, minutes: float |
 
     target = load_target(target_name, env="point-mass", seed=seed)
     overrides = dict(divergence=divergence, seed=seed, target_name=target_name, metric_radius=RADIUS, minutes=minutes,
-                     env_steps=env_steps)
+                     env_steps=env_steps, **settings)
     if target.horizon is not None:
         overrides["horizon"] = target.horizon
     if smoke:  # a budget, not hyperparameters: a few iterations and one evaluation
@@ -94,11 +94,16 @@ def main() -> None:
     budget.add_argument("--env-steps", type=int, help="give up on a run after this many env steps instead (a budget "
                         "that means the same on a busy machine)")
     parser.add_argument("--full-budget", action="store_true", help="train every run for its whole budget")
-    parser.add_argument("--jobs", type=int, default=1, help="runs trained at once (one core each)")
+    parser.add_argument("--jobs", type=int, default=1, help="runs trained at once")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="a config override for every run (repeatable): compare a change to the preset")
     parser.add_argument("--markdown", action="store_true", help="end with the point-mass results table (markdown)")
     parser.add_argument("--json", action="store_true", help="end with one JSON line of every figure")
     parser.add_argument("--smoke", action="store_true", help="a tiny env-step budget: only checks that it runs")
     args = parser.parse_args()
+    from smm_studio.fmax.config import parse_setting
+
+    settings = dict(parse_setting(text) for text in args.set)
     if args.minutes is None and args.env_steps is None:
         args.minutes = 4.0
     if args.divergences == ["all"]:
@@ -107,14 +112,15 @@ def main() -> None:
         args.seeds = args.seeds[:1]
     from smm_studio.fmax.presets import preset_config
 
-    preset = preset_config("fast", "point-mass")
-    print(f"fast preset (point-mass): hidden {list(preset.hidden)}, num_envs {preset.num_envs}, steps_per_iter "
+    preset = preset_config("fast", "point-mass", **settings)
+    print(f"fast preset (point-mass{', ' + ', '.join(args.set) if args.set else ''}): hidden {list(preset.hidden)}, num_envs {preset.num_envs}, steps_per_iter "
           f"{preset.steps_per_iter}, sac_updates_per_iter {preset.sac_updates_per_iter}, disc_updates_per_iter "
           f"{preset.disc_updates_per_iter}, disc_batch {preset.disc_batch}, grad_pen_batch {preset.grad_pen_batch}, "
-          f"eval_every_steps {preset.eval_every_steps}, threads {preset.threads}", flush=True)
+          f"eval_every_steps {preset.eval_every_steps}, threads {preset.threads}, parallel_discriminator "
+          f"{preset.parallel_discriminator}", flush=True)
     out: dict = {"runs": []}
     with tempfile.TemporaryDirectory() as tmp, ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        jobs = [(d, t, s, args.minutes, args.env_steps, tmp, args.smoke, args.full_budget)
+        jobs = [(d, t, s, args.minutes, args.env_steps, tmp, args.smoke, args.full_budget, settings)
                 for d in args.divergences for t in args.targets for s in args.seeds]
         for result in pool.map(time_to_match, *zip(*jobs)):
             out["runs"].append(result)

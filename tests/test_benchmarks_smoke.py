@@ -63,6 +63,19 @@ def test_time_to_match_smoke():
 
 
 @pytest.mark.slow
+def test_iteration_profile_smoke():
+    """Every part of a run is timed, on both threads: the parts add up to the run's CPU."""
+    out, figures = run_smoke("iteration_profile.py", "--envs", "point-mass")
+    (run,) = figures["runs"]
+    assert run["env"] == "point-mass" and run["parallel_discriminator"] and run["env_steps"] >= 2000
+    parts = run["parts_cpu_s"]
+    assert parts["disc_update"] > 0 and parts["sac_update"] > 0 and parts["eval_rollouts"] > 0
+    assert sum(parts.values()) == pytest.approx(run["cpu_s"], rel=0.01)
+    assert run["cpu_s"] > run["main_thread_cpu_s"]  # the discriminator's thread did some of it
+    assert "disc_wait" in out
+
+
+@pytest.mark.slow
 def test_studio_run_list_smoke():
     out, figures = run_smoke("studio_run_list.py")
     assert figures["runs"] == 50 and figures["ticks"] == 3

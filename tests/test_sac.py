@@ -179,7 +179,7 @@ def test_reward_logits_equal_eval_mode_forward():
     got = disc.logits_eval(features, chunk=1024)
     torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-5)
     assert disc.training
-    torch.testing.assert_close(disc.logits_eval(features, chunk=7), got, rtol=1e-6, atol=1e-6)
+    torch.testing.assert_close(disc.logits_eval(features, chunk=7), got, rtol=1e-5, atol=1e-5)  # float32 sums, blocked otherwise
 
 
 def test_gradient_penalty_on_a_subset_is_the_penalty_of_those_rows():
@@ -190,11 +190,10 @@ def test_gradient_penalty_on_a_subset_is_the_penalty_of_those_rows():
     for m, rows in ((None, 64), (16, 16), (1000, 64)):
         trainer = DiscriminatorTrainer(disc, lr=1e-3, grad_pen_weight=1.0, grad_pen_batch=m)
         state = {k: v.clone() for k, v in disc.state_dict().items()}
-        torch.manual_seed(3)
+        trainer.generator.manual_seed(3)
         got = trainer.update(target, policy)["grad_pen"]
         disc.load_state_dict(state)  # undo the step for the reference (train-mode BatchNorm: batch statistics)
-        torch.manual_seed(3)
-        eps = torch.rand(rows, 1)
+        eps = torch.rand(rows, 1, generator=torch.Generator().manual_seed(3))
         mixed = (eps * target[:rows] + (1 - eps) * policy[:rows]).requires_grad_(True)
         (grad,) = torch.autograd.grad(disc(mixed).sum(), mixed)
         torch.testing.assert_close(got, (grad.norm(dim=1) - 1).pow(2).mean())
@@ -261,9 +260,9 @@ def test_buffer_ring_wraps_and_recent_samples_only_the_newest():
     sample = buf.sample(2000)
     assert set(sample["obs"][:, 0].tolist()) == set(range(3, 13))
     assert all(torch.equal(sample["obs"], sample[k]) for k in ReplayBuffer.FIELDS)
-    recent = buf.sample_recent(2000, recent=4)
-    assert set(recent["next_features"][:, 0].tolist()) == {9, 10, 11, 12}
-    assert set(buf.sample_recent(500, recent=100)["obs"][:, 0].tolist()) == set(range(3, 13))  # capped at size
+    assert set(buf.sample_features(2000)[:, 0].tolist()) == set(range(3, 13))
+    assert set(buf.sample_recent_features(2000, recent=4)[:, 0].tolist()) == {9, 10, 11, 12}
+    assert set(buf.sample_recent_features(500, recent=100)[:, 0].tolist()) == set(range(3, 13))  # capped at size
     restored = ReplayBuffer(capacity=10, obs_dim=1, act_dim=1, feature_dim=1)
     restored.load_state_dict(buf.state_dict())
     assert (restored.pos, restored.size) == (3, 10) and torch.equal(restored.data["obs"], buf.data["obs"])

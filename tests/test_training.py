@@ -303,6 +303,36 @@ def test_rewards_are_recomputed_from_the_current_discriminator(tmp_path):
     features = trainer.agent.buffer.data["next_features"][:256]
     before = trainer.agent.rewards(features).clone()
     trainer.train_phase(disc_updates=20)
+    # On its own thread a phase's discriminator updates reach the rewards at the next phase: one phase's lag.
+    assert np.allclose(before.numpy(), trainer.agent.rewards(features).numpy())
+    trainer.train_phase(disc_updates=20)
+    assert not np.allclose(before.numpy(), trainer.agent.rewards(features).numpy())
+    trainer.wait_for_discriminator()
+
+
+def test_the_discriminators_thread_leaves_a_run_reproducible(tmp_path):
+    """On its own thread the discriminator draws from its own random stream and its updates are joined at fixed
+    points, so how the two threads interleave does not change what a run learns."""
+    nets = []
+    for attempt in range(2):
+        config = preset_config("fast", "point-mass", horizon=40, target_name="blob", env_steps=2880, **FAST)
+        assert config.parallel_discriminator
+        trainer = Trainer(create_run(RunStore(tmp_path), config.to_json(), blob_target()))
+        trainer.train()
+        assert trainer.disc_thread is None  # joined and shut down on return
+        nets.append([*trainer.agent.sac.policy.parameters(), *trainer.agent.disc.parameters()])
+    assert all(torch.equal(a, b) for a, b in zip(*nets))
+
+
+def test_without_the_thread_a_phases_rewards_come_from_its_own_discriminator_updates(tmp_path):
+    config = preset_config("fast", "point-mass", horizon=40, target_name="blob", env_steps=960,
+                           parallel_discriminator=False, **FAST)
+    trainer = Trainer(create_run(RunStore(tmp_path), config.to_json(), blob_target()))
+    trainer.collect(trainer.env.reset(seed=0), 960, random=True)
+    features = trainer.agent.buffer.data["next_features"][:256]
+    before = trainer.agent.rewards(features).clone()
+    trainer.train_phase(disc_updates=20)
+    assert trainer.agent.reward_disc is trainer.agent.disc
     assert not np.allclose(before.numpy(), trainer.agent.rewards(features).numpy())
 
 
@@ -331,6 +361,7 @@ def test_forward_kl_preset_rewards_off_support_states_with_the_support_term():
     agent = FMaxAgent(config, blob_target())
     with torch.no_grad():  # a discriminator that calls everything very target-like
         agent.disc.head.bias.fill_(50.0)
+    agent.refresh_reward_disc()
     rewards = agent.rewards(torch.tensor([[6.0, 0.0], [6.5, 0.3], [30.0, 30.0], [0.0, 0.0]]))
     expected_on = config.reward_scale * float(np.exp(2.0))
     torch.testing.assert_close(rewards, torch.tensor([expected_on, expected_on, -5.0 * config.reward_scale,
@@ -360,6 +391,7 @@ def test_group_support_test_catches_a_block_just_past_the_box_that_the_joint_tes
         agent = FMaxAgent(config, target)
         with torch.no_grad():  # a discriminator that calls everything very target-like: rkl's r = l at the clamp
             agent.disc.head.bias.fill_(50.0)
+        agent.refresh_reward_disc()
         rewards[joint, group] = (agent.rewards(states) / config.reward_scale).tolist()
     assert rewards[0.03, None] == pytest.approx([10.0, 10.0, -5.0])
     assert rewards[0.03, 0.005] == pytest.approx([10.0, -5.0, -5.0])
@@ -383,6 +415,7 @@ def test_group_support_radii_per_group_test_only_the_groups_they_name():
         agent = FMaxAgent(config, target)
         with torch.no_grad():
             agent.disc.head.bias.fill_(50.0)
+        agent.refresh_reward_disc()
         rewards[name] = (agent.rewards(states) / config.reward_scale).tolist()
     assert rewards["object"] == pytest.approx([10.0, -5.0, 10.0])
     assert rewards["gripper"] == pytest.approx([10.0, 10.0, -5.0])
@@ -421,6 +454,7 @@ def test_off_support_slope_makes_the_penalty_grow_with_the_distance_past_the_sup
     agent = FMaxAgent(config, target)
     with torch.no_grad():
         agent.disc.head.bias.fill_(50.0)
+    agent.refresh_reward_disc()
     rewards = (agent.rewards(states) / config.reward_scale).tolist()
     assert rewards == pytest.approx([10.0, -5.5, -7.5, -7.5 - 4.5], abs=1e-4)
     with pytest.raises(UserError, match="off-support-slope must be >= 0, got -1"):
@@ -435,6 +469,7 @@ def test_chi2_and_neyman_presets_bound_their_exponential_rewards():
     agent = FMaxAgent(chi2, blob_target())
     with torch.no_grad():
         agent.disc.head.bias.fill_(50.0)
+    agent.refresh_reward_disc()
     torch.testing.assert_close(agent.rewards(states), chi2.reward_scale * torch.tensor([np.exp(2.0) - 1, -5.0], dtype=torch.float32),
                                rtol=1e-5, atol=1e-5)
     neyman = preset_config("fast", "point-mass", divergence="neyman", horizon=40, target_name="blob")
@@ -442,6 +477,7 @@ def test_chi2_and_neyman_presets_bound_their_exponential_rewards():
     agent = FMaxAgent(neyman, blob_target())
     with torch.no_grad():  # everything very policy-like
         agent.disc.head.bias.fill_(-50.0)
+    agent.refresh_reward_disc()
     torch.testing.assert_close(agent.rewards(states), neyman.reward_scale * torch.full((2,), 2 - 2 * np.e, dtype=torch.float32),
                                rtol=1e-5, atol=1e-5)
 

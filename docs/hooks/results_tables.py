@@ -98,7 +98,28 @@ def _user_drawings(result: dict) -> tuple[list, list]:
     return columns, rows
 
 
-RENDERERS = {"sac_throughput": _sac_throughput, "user_drawings": _user_drawings}
+def _iteration_profile(result: dict) -> tuple[list, list]:
+    """benchmarks/iteration_profile.py --json: one row per env and variant, where the time goes."""
+    rows = []
+    for run in result["runs"]:
+        groups, shares = run["groups"], run["shares"]
+        rows.append({
+            "env": run["env"], "variant": ", ".join(f"{k}={v}" for k, v in run["settings"].items()) or "preset",
+            "thread": "own thread" if run["parallel_discriminator"] else "training thread",
+            "wall": f"**{run['wall_ms_per_1k_steps']:.0f}**", "cpu": f"{run['cpu_ms_per_1k_steps']:.0f}",
+            "rate": f"{run['env_steps_per_wall_s']:.0f}",
+            "groups": ", ".join(f"{g} {groups[g]:.0%}" for g in ("discriminator", "sac", "collect", "evaluate")),
+            "parts": f"disc update {shares['disc_update']:.0%}, reward pass {shares['reward_pass']:.0%}, "
+                     f"SAC update {shares['sac_update']:.0%}, env step {shares['env_step']:.0%}",
+        })
+    columns = [("env", "env"), ("variant", "variant"), ("thread", "discriminator on"),
+               ("wall", "wall ms per 1000 env steps"), ("cpu", "CPU ms per 1000"), ("rate", "env steps/s"),
+               ("groups", "share of the CPU"), ("parts", "of which")]
+    return columns, rows
+
+
+RENDERERS = {"sac_throughput": _sac_throughput, "user_drawings": _user_drawings,
+             "iteration_profile": _iteration_profile}
 
 
 def _sweep_csv(path: Path) -> tuple[list, list]:

@@ -36,11 +36,14 @@ class ReplayBuffer:
         idx = torch.randint(0, self.size, (batch_size,), generator=generator)
         return {key: value[idx] for key, value in self.data.items()}
 
-    def sample_recent(self, batch_size: int, recent: int) -> dict[str, torch.Tensor]:
-        """A minibatch from the newest `recent` transitions only (near on-policy, for the discriminator)."""
+    def sample_features(self, batch_size: int) -> torch.Tensor:
+        """The next_features of `batch_size` random transitions (the discriminator's negatives)."""
+        return self.data["next_features"][torch.randint(0, self.size, (batch_size,))]
+
+    def sample_recent_features(self, batch_size: int, recent: int) -> torch.Tensor:
+        """The next_features of `batch_size` transitions drawn from the newest `recent` only (near on-policy)."""
         recent = min(recent, self.size)
-        idx = (self.pos - 1 - torch.randint(0, recent, (batch_size,))) % self.capacity
-        return {key: value[idx] for key, value in self.data.items()}
+        return self.data["next_features"][(self.pos - 1 - torch.randint(0, recent, (batch_size,))) % self.capacity]
 
     def state_dict(self) -> dict:
         return {"data": {k: v[: self.size].clone() for k, v in self.data.items()}, "pos": self.pos, "size": self.size}

@@ -146,6 +146,10 @@ class TrainConfig:
     env_threads: int = 1
     """Threads that step the MuJoCo envs' MjData (training and evaluation). Physics is most of Fetch Push's time: a
     run that has the machine to itself trains faster with one per core; two runs side by side gain nothing."""
+    parallel_discriminator: bool = True
+    """Fit the discriminator on a thread of its own while this one runs the SAC phase, on rewards from the
+    discriminator as the previous phase's updates left it (a lag of one phase, steps_per_iter env steps): a run
+    then keeps two cores busy. False: one after the other, the paper's order (docs/concepts.md#two-cores)."""
 
     def _check_types(self) -> None:
         """Every field holds its annotated type (values from --set or config.json are untyped JSON)."""

@@ -79,8 +79,11 @@ class DiscriminatorTrainer:
     """Owns the discriminator's optimiser and its loss (BCE + gradient penalty)."""
 
     def __init__(self, disc: Discriminator, lr: float, grad_pen_weight: float, grad_pen_batch: int | None = None,
-                 grad_pen_length: float = 1.0):
+                 grad_pen_length: float = 1.0, seed: int = 0):
         self.disc = disc
+        # Its own random stream: the updates may run on a thread beside SAC's, and draws from torch's shared
+        # generator would then interleave in whatever order the threads run.
+        self.generator = torch.Generator().manual_seed(seed)
         self.grad_pen_weight = grad_pen_weight
         self.grad_pen_batch = grad_pen_batch  # interpolates per penalty estimate (None: the whole batch)
         self.grad_pen_length = grad_pen_length  # the penalty holds the logit's slope near 1 per this many feature units
@@ -102,7 +105,7 @@ class DiscriminatorTrainer:
             # The batches are random draws, so their first rows are a random subset: an unbiased, cheaper estimate
             # of the same penalty (its double backward is most of an update's cost).
             m = n if self.grad_pen_batch is None else min(n, self.grad_pen_batch)
-            eps = torch.rand(m, 1)
+            eps = torch.rand(m, 1, generator=self.generator)
             mixed = (eps * target[:m] + (1 - eps) * policy[:m]).requires_grad_(True)
             (grad,) = torch.autograd.grad(self.disc(mixed).sum(), mixed, create_graph=True)
             grad_pen = (grad.norm(dim=1) * self.grad_pen_length - 1).pow(2).mean()

@@ -7,6 +7,7 @@ writes status, metrics, marginal snapshots and checkpoints there.
 
 from __future__ import annotations
 
+import concurrent.futures
 import contextlib
 import copy
 import gc
@@ -55,7 +56,11 @@ class FMaxAgent:
                                   config.logit_clamp)
         self.disc_trainer = DiscriminatorTrainer(self.disc, config.disc_lr, config.grad_pen_weight,
                                                  config.grad_pen_batch,
-                                                 config.metric_radius if config.grad_pen_per_radius else 1.0)
+                                                 config.metric_radius if config.grad_pen_per_radius else 1.0,
+                                                 seed=config.seed)
+        # The discriminator SAC's rewards come from: a copy taken between phases while the live one is fitted on a
+        # thread of its own (config.parallel_discriminator), else the live one.
+        self.reward_disc = copy.deepcopy(self.disc) if config.parallel_discriminator else self.disc
         self.support_trees = None  # [(columns, KD-tree of the target's samples there, radius)], built on first use
         self.buffer = ReplayBuffer(config.buffer_size, spec.obs_dim, spec.act_dim, spec.feature_dim)
         self.counters = {"env_steps": 0, "sac_updates": 0, "disc_updates": 0, "wall_s": 0.0, "evals": 0}
@@ -112,7 +117,7 @@ class FMaxAgent:
 
     def rewards(self, next_features: torch.Tensor) -> torch.Tensor:
         """SAC's rewards for transitions into `next_features`: the divergence's reward of the discriminator logit."""
-        logits = self.disc.logits_eval(next_features)
+        logits = self.reward_disc.logits_eval(next_features)
         rewards = self.divergence.reward(bound_logits(logits, self.config.reward_logit_min,
                                                       self.config.reward_logit_max))
         if self.config.support_radius is not None or self.config.group_support_radius is not None:
@@ -120,6 +125,18 @@ class FMaxAgent:
             off = excess > 0
             rewards[off] = self.config.off_support_reward - self.config.off_support_slope * excess[off]
         return self.config.reward_scale * rewards
+
+    def fit_discriminator(self, batches: list[tuple[torch.Tensor, torch.Tensor]]) -> dict[str, torch.Tensor]:
+        """One discriminator update per (target, policy) minibatch pair; the last update's statistics."""
+        stats: dict[str, torch.Tensor] = {}
+        for target, policy in batches:
+            stats = self.disc_trainer.update(target, policy)
+        return stats
+
+    def refresh_reward_disc(self) -> None:
+        """Copy the live discriminator into the rewards' one (when they differ: config.parallel_discriminator)."""
+        if self.reward_disc is not self.disc:
+            self.reward_disc.load_state_dict(self.disc.state_dict())
 
     def support_excess(self, features: torch.Tensor) -> torch.Tensor:
         """How far each state lies outside the target's support: the sum over the support tests (the joint's within
@@ -139,6 +156,7 @@ class FMaxAgent:
             "buffer": self.buffer.state_dict(),
             "counters": dict(self.counters),
             "torch_rng": torch.get_rng_state(),
+            "disc_rng": self.disc_trainer.generator.get_state(),
         }
         if self.policy_average is not None:
             state["policy_average"] = self.policy_average.state_dict()
@@ -154,6 +172,9 @@ class FMaxAgent:
         self.buffer.load_state_dict(state["buffer"])
         self.counters = dict(state["counters"])
         torch.set_rng_state(state["torch_rng"])
+        if "disc_rng" in state:  # checkpoints from before the discriminator had its own stream keep its seed's
+            self.disc_trainer.generator.set_state(state["disc_rng"])
+        self.refresh_reward_disc()
         if self.policy_average is not None:  # a checkpoint from before averaging starts it from the policy
             self.policy_average.load_state_dict(state.get("policy_average", self.sac.policy.state_dict()))
             self.policy_average_count = state.get("policy_average_count", 1)
@@ -266,6 +287,8 @@ class Trainer:
                                    self.config.env_threads)
         self.rng = np.random.default_rng(self.config.seed)
         self.on_progress = on_progress
+        self.disc_thread: concurrent.futures.ThreadPoolExecutor | None = None  # config.parallel_discriminator's
+        self.disc_pending: concurrent.futures.Future | None = None  # the phase's updates running there
         self.stop_requested = False
         self.resumed_from = None
         self.best: dict | None = None  # env_steps, precision and recall of the best evaluation so far
@@ -327,6 +350,7 @@ class Trainer:
                               deadline_s=self.config.minutes * 60 if self.config.minutes else None, **extra)
 
     def checkpoint(self) -> None:
+        self.wait_for_discriminator()
         state = self.agent.state_dict() | {"np_rng": self.rng.bit_generator.state}
         save_checkpoint(self.run.checkpoints_dir, self.agent.counters["env_steps"], state)
 
@@ -360,18 +384,43 @@ class Trainer:
         starts[self.rng.random(n) >= config.object_start_fraction] = np.nan
         return starts
 
-    def train_phase(self, disc_updates: int) -> dict[str, torch.Tensor]:
+    def disc_batches(self, updates: int) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """`updates` (target, policy) minibatch pairs for the discriminator, drawn now: on its own thread it runs
+        while collection writes the buffer."""
         agent, config = self.agent, self.config
-        stats: dict[str, torch.Tensor] = {}
         targets = agent.target_samples
         recent = (None if config.disc_recent_episodes is None
                   else config.disc_recent_episodes * config.num_envs * config.horizon)
+        batches = []
+        for _ in range(updates):
+            policy = (agent.buffer.sample_features(config.disc_batch) if recent is None else
+                      agent.buffer.sample_recent_features(config.disc_batch, recent))
+            batches.append((targets[torch.randint(0, len(targets), (config.disc_batch,))], policy))
+        return batches
+
+    def wait_for_discriminator(self) -> dict[str, torch.Tensor]:
+        """The statistics of the discriminator updates running on its thread, once they are done ({} if none)."""
+        if self.disc_pending is None:
+            return {}
+        stats, self.disc_pending = self.disc_pending.result(), None
+        return stats
+
+    def train_phase(self, disc_updates: int, first: bool = False) -> dict[str, torch.Tensor]:
+        """The discriminator's `disc_updates`, then SAC's. With config.parallel_discriminator (after the `first`
+        phase, whose rewards need its updates done) the discriminator's run on their thread while SAC's run here on
+        rewards of the discriminator as the previous phase's updates left it: both cores busy, a lag of one phase."""
+        agent, config = self.agent, self.config
+        stats = self.wait_for_discriminator()
         agent.anneal(self.budget_spent())
-        for _ in range(disc_updates):
-            policy = (agent.buffer.sample(config.disc_batch) if recent is None else
-                      agent.buffer.sample_recent(config.disc_batch, recent))["next_features"]
-            target = targets[torch.randint(0, len(targets), (config.disc_batch,))]
-            stats = agent.disc_trainer.update(target, policy)
+        batches = self.disc_batches(disc_updates)
+        threaded = config.parallel_discriminator and not first
+        if not threaded:
+            stats = agent.fit_discriminator(batches)
+        agent.refresh_reward_disc()
+        if threaded:
+            if self.disc_thread is None:
+                self.disc_thread = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="discriminator")
+            self.disc_pending = self.disc_thread.submit(agent.fit_discriminator, batches)
         agent.counters["disc_updates"] += disc_updates
         if config.sac_updates_per_iter == 0:
             return stats
@@ -453,7 +502,8 @@ class Trainer:
                     obs = self.collect(obs, steps, random=warming_up)
                     if counters["env_steps"] >= config.warmup_steps:
                         first = counters["sac_updates"] == 0 and counters["disc_updates"] == 0
-                        stats = self.train_phase(config.initial_disc_updates if first else config.disc_updates_per_iter)
+                        stats = self.train_phase(config.initial_disc_updates if first else config.disc_updates_per_iter,
+                                                 first)
                     now = time.monotonic()
                     counters["wall_s"] += now - clock
                     clock = now
@@ -475,6 +525,9 @@ class Trainer:
             self._status("failed", message=f"{exc.__class__.__name__}: {exc}")
             raise
         finally:
+            if self.disc_thread is not None:  # an exception may have left updates running: not past train()
+                self.disc_thread.shutdown(wait=True)
+                self.disc_thread, self.disc_pending = None, None
             for s, handler in previous.items():
                 signal.signal(s, handler)
             self.env.close()

@@ -23,7 +23,7 @@ import torch
 from smm_studio.common import UserError
 from smm_studio.fmax.config import TrainConfig
 from smm_studio.fmax.presets import DEFAULT_MINUTES
-from smm_studio.fmax.trainer import FMaxAgent, Trainer, load_agent, rollout_features
+from smm_studio.fmax.trainer import Learner, Trainer, load_agent, rollout_features
 from smm_studio.launch import create_training_run
 from smm_studio.metrics import match_metrics
 from smm_studio.runs import Run
@@ -44,7 +44,7 @@ def torch_state_kept():
             torch.set_num_threads(threads)
 
 
-def evaluate_agent(agent: FMaxAgent, target: Target, episodes: int, deterministic: bool = False, seed: int = 12345,
+def evaluate_agent(agent: Learner, target: Target, episodes: int, deterministic: bool = False, seed: int = 12345,
                    radius: float | None = None, draws: int = 1) -> tuple[dict, np.ndarray]:
     """Roll out `episodes` full episodes and measure their match to `target`: precision and recall at `radius`
     (default: the run's), kNN KL both ways, Chamfer, the mass TV with its floor, each stroke's share for a target
@@ -74,7 +74,7 @@ def evaluate_agent(agent: FMaxAgent, target: Target, episodes: int, deterministi
     return metrics, np.concatenate(rollouts)
 
 
-def _evaluate_draw(agent: FMaxAgent, target: Target, episodes: int, deterministic: bool, seed: int,
+def _evaluate_draw(agent: Learner, target: Target, episodes: int, deterministic: bool, seed: int,
                    radius: float | None) -> tuple[dict, np.ndarray]:
     rollouts = rollout_features(agent, episodes, deterministic, seed=seed)
     features = rollouts.reshape(-1, rollouts.shape[-1])
@@ -149,7 +149,7 @@ class FMax:
                                       overrides=config, targets_dir=targets_dir)
         self._attach(run, None)
 
-    def _attach(self, run: Run, agent: FMaxAgent | None, policy: str = "latest") -> None:
+    def _attach(self, run: Run, agent: Learner | None, policy: str = "latest") -> None:
         self.run = run
         self._policy = policy  # which of the run's policies the agent holds ("best" after load(policy="best"))
         self.config = TrainConfig.from_json(run.config())
@@ -157,7 +157,7 @@ class FMax:
         if agent is None:
             with torch_state_kept():
                 torch.manual_seed(self.config.seed)
-                agent = FMaxAgent(self.config, self.target)
+                agent = Learner(self.config, self.target)
         self.agent = agent
         self._trainer: Trainer | str | None = None  # the learn() in progress ("starting" before its Trainer exists)
         self._stop_early = False

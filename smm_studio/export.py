@@ -31,7 +31,7 @@ from smm_studio.common import VERSION, UserError
 from smm_studio.envs import gym_id
 from smm_studio.fmax.sac import LOG_STD_MAX, LOG_STD_MIN
 from smm_studio.files import atomic_write_bytes
-from smm_studio.fmax.trainer import FMaxAgent
+from smm_studio.fmax.trainer import Learner
 from smm_studio.runs.checkpoint import checkpoint_paths
 from smm_studio.runs.store import Run
 
@@ -45,7 +45,7 @@ class ExportedPolicy(nn.Module):
     """An agent's policy from raw env observations to env actions, in one module (copied: later training of the
     agent does not change it)."""
 
-    def __init__(self, agent: FMaxAgent):
+    def __init__(self, agent: Learner):
         super().__init__()
         policy = agent.policy
         self.trunk = copy.deepcopy(policy.trunk)
@@ -53,7 +53,7 @@ class ExportedPolicy(nn.Module):
         self.act_dim = policy.act_dim
         keep = torch.ones(agent.spec.obs_dim)
         if not agent.config.observe_time:
-            keep[-1] = 0.0  # as FMaxAgent.scale_obs zeroes the time entry
+            keep[-1] = 0.0  # as Learner.scale_obs zeroes the time entry
         self.register_buffer("obs_scale", agent.obs_scale.clone())
         self.register_buffer("obs_keep", keep)
         self.requires_grad_(False).eval()
@@ -67,7 +67,7 @@ class StochasticExportedPolicy(ExportedPolicy):
     """The policy's sampling with the randomness as an input: tanh(mean + exp(log_std) * noise) for noise ~ N(0, 1),
     as `Policy.act` draws it (zeros give the deterministic action)."""
 
-    def __init__(self, agent: FMaxAgent):
+    def __init__(self, agent: Learner):
         super().__init__(agent)
         self.log_std_min, self.log_std_max = LOG_STD_MIN, LOG_STD_MAX  # attributes: TorchScript reads no globals
 
@@ -78,7 +78,7 @@ class StochasticExportedPolicy(ExportedPolicy):
         return torch.tanh(out[..., : self.act_dim] + log_std.exp() * noise)
 
 
-def exported_module(agent: FMaxAgent, stochastic: bool = False) -> ExportedPolicy:
+def exported_module(agent: Learner, stochastic: bool = False) -> ExportedPolicy:
     return StochasticExportedPolicy(agent) if stochastic else ExportedPolicy(agent)
 
 
@@ -114,7 +114,7 @@ def check_exportable(run: Run) -> None:
         raise UserError(f"run {str(run.path)!r} has no checkpoint yet: train it before exporting its policy")
 
 
-def export_metadata(agent: FMaxAgent, run: Run, policy: str, format: str, evaluation: dict | None,
+def export_metadata(agent: Learner, run: Run, policy: str, format: str, evaluation: dict | None,
                     stochastic: bool = False) -> dict:
     """What a user of the model needs: the env, the input and output layouts and bounds, the run and the exported
     policy's own evaluation."""

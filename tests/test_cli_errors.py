@@ -22,7 +22,7 @@ from test_targets import BAD_FILES
 from smm_studio import UserError
 from smm_studio.fmax.config import TrainConfig
 from smm_studio.fmax.presets import preset_config
-from smm_studio.fmax.trainer import FMaxAgent
+from smm_studio.fmax.trainer import Learner
 from smm_studio.runs import RunStore, safe_name
 from smm_studio.runs.checkpoint import save_checkpoint
 from smm_studio.runs.store import create_run
@@ -111,7 +111,7 @@ def template(tmp_path_factory) -> Path:
     (damaged.checkpoints_dir / "best_policy.pt").write_bytes(b"\0" * 100)
     (damaged.checkpoints_dir / "best_policy.sha256").write_text("0" * 64)
     checkpointed = create_run(store, config, target, run_id="checkpointed")  # a good checkpoint, never evaluated
-    save_checkpoint(checkpointed.checkpoints_dir, 0, FMaxAgent(TrainConfig.from_json(config), target).state_dict())
+    save_checkpoint(checkpointed.checkpoints_dir, 0, Learner(TrainConfig.from_json(config), target).state_dict())
     create_run(store, config, target, run_id="badconfig").config_path.write_text("{not json")
     create_run(store, config, target, run_id="oldconfig").write_config(config | {"retired_field": 1})
     (create_run(store, config, target, run_id="badtarget").path / "target.npz").write_bytes(os.urandom(500))

@@ -324,14 +324,14 @@ def test_the_mass_measure_and_each_strokes_share_are_shown_for_a_drawn_target(ap
 def test_a_done_runs_policy_downloads_as_onnx(app):
     ort = pytest.importorskip("onnxruntime", reason="onnxruntime is not installed (the `export` extra)")
     from smm_studio.fmax.config import TrainConfig
-    from smm_studio.fmax.trainer import FMaxAgent
+    from smm_studio.fmax.trainer import Learner
     from smm_studio.runs.checkpoint import save_checkpoint
 
     run = fake_run(app.store, "running")  # with no live process: interrupted
     config = TrainConfig.from_json(run.config())
     config.eval_episodes = 2  # the export evaluates its policy first
     run.write_config(config.to_json())
-    agent = FMaxAgent(config, run.target())
+    agent = Learner(config, run.target())
     save_checkpoint(run.checkpoints_dir, 4000, agent.state_dict())
     app.monitor.poll()
     row = app.runs.rows[run.run_id]

@@ -10,7 +10,7 @@ import torch
 from smm_studio.common import UserError
 from smm_studio.fmax.config import TrainConfig
 from smm_studio.fmax.presets import preset_config
-from smm_studio.fmax.trainer import (BEST_KEYS, BudgetSpentError, FMaxAgent, Trainer, load_agent, match_score,
+from smm_studio.fmax.trainer import (BEST_KEYS, BudgetSpentError, Learner, Trainer, load_agent, match_score,
                                      rollout_features)
 from smm_studio.runs import RunStore
 from smm_studio.runs.checkpoint import load_best_policy, save_best_policy
@@ -120,7 +120,7 @@ def test_the_best_matching_evaluation_keeps_its_policy(tmp_path):
 
 def test_policy_average_weighs_env_steps_exponentially_after_a_uniform_start():
     config = preset_config("fast", "point-mass", horizon=40, target_name="blob", policy_average_steps=1000)
-    agent = FMaxAgent(config, blob_target())
+    agent = Learner(config, blob_target())
     policy, average = agent.sac.policy, agent.policy
     assert average is not policy
 
@@ -139,7 +139,7 @@ def test_policy_average_weighs_env_steps_exponentially_after_a_uniform_start():
     agent.update_policy_average(int(1000 * np.log(4)))  # weight 1 - 1/4 = 0.75 > 1/3
     assert all(torch.allclose(p, torch.full_like(p, 2.0 + 0.75 * 4.0), atol=1e-3) for p in average.parameters())
     # Without averaging the run's policy is the learning one.
-    plain = FMaxAgent(preset_config("fast", "point-mass", horizon=40, target_name="blob"), blob_target())
+    plain = Learner(preset_config("fast", "point-mass", horizon=40, target_name="blob"), blob_target())
     assert plain.policy is plain.sac.policy
 
 
@@ -172,7 +172,7 @@ def test_an_averaged_policy_is_what_evaluations_use_and_checkpoints_keep(tmp_pat
     # A run checkpointed before it averaged resumes with the average started from its policy.
     state = agent.state_dict()
     del state["policy_average"], state["policy_average_count"]
-    fresh = FMaxAgent(config, blob_target())
+    fresh = Learner(config, blob_target())
     fresh.load_state_dict(state)
     assert all(torch.equal(fresh.policy.state_dict()[k], learning[k]) for k in learning)
 
@@ -230,7 +230,7 @@ def test_how_often_a_run_evaluates_does_not_change_what_it_learns(tmp_path):
 def test_anneal_lowers_learning_rates_and_temperature_linearly_from_its_start():
     config = preset_config("fast", "point-mass", horizon=40, target_name="blob", anneal_start=0.5,
                            lr_final_fraction=0.1, temperature_final_fraction=0.4, temperature=0.5)
-    agent = FMaxAgent(config, blob_target())
+    agent = Learner(config, blob_target())
 
     def state():
         return ([o.param_groups[0]["lr"] for o in agent.sac.optimizers().values()],
@@ -243,7 +243,7 @@ def test_anneal_lowers_learning_rates_and_temperature_linearly_from_its_start():
         assert disc_lr == pytest.approx(config.disc_lr * factor)
         assert alpha == pytest.approx(temperature)
     # Off by default: nothing changes.
-    plain = FMaxAgent(preset_config("fast", "point-mass", horizon=40, target_name="blob"), blob_target())
+    plain = Learner(preset_config("fast", "point-mass", horizon=40, target_name="blob"), blob_target())
     plain.anneal(0.9)
     assert plain.sac.q_optim.param_groups[0]["lr"] == plain.config.lr
 
@@ -328,7 +328,7 @@ def test_forward_kl_preset_rewards_off_support_states_with_the_support_term():
     sample), off_support_reward elsewhere, whatever the discriminator extrapolates there."""
     config = preset_config("fast", "point-mass", divergence="fkl", horizon=40, target_name="blob")
     assert (config.reward_logit_max, config.support_radius) == (2.0, config.metric_radius)
-    agent = FMaxAgent(config, blob_target())
+    agent = Learner(config, blob_target())
     with torch.no_grad():  # a discriminator that calls everything very target-like
         agent.disc.head.bias.fill_(50.0)
     rewards = agent.rewards(torch.tensor([[6.0, 0.0], [6.5, 0.3], [30.0, 30.0], [0.0, 0.0]]))
@@ -357,7 +357,7 @@ def test_group_support_test_catches_a_block_just_past_the_box_that_the_joint_tes
     for joint, group in ((0.03, None), (0.03, 0.005), (None, 0.005)):
         config = preset_config("fast", "fetch-push", support_radius=joint, group_support_radius=group, horizon=200,
                                target_name="grid", temperature=0.5, off_support_reward=-5.0)
-        agent = FMaxAgent(config, target)
+        agent = Learner(config, target)
         with torch.no_grad():  # a discriminator that calls everything very target-like: rkl's r = l at the clamp
             agent.disc.head.bias.fill_(50.0)
         rewards[joint, group] = (agent.rewards(states) / config.reward_scale).tolist()
@@ -380,7 +380,7 @@ def test_group_support_radii_per_group_test_only_the_groups_they_name():
                         ("both", {"object": 0.005, "gripper": 0.1})):
         config = preset_config("fast", "fetch-push", support_radius=None, group_support_radius=radii, horizon=200,
                                target_name="grid", temperature=0.5, off_support_reward=-5.0)
-        agent = FMaxAgent(config, target)
+        agent = Learner(config, target)
         with torch.no_grad():
             agent.disc.head.bias.fill_(50.0)
         rewards[name] = (agent.rewards(states) / config.reward_scale).tolist()
@@ -418,7 +418,7 @@ def test_off_support_slope_makes_the_penalty_grow_with_the_distance_past_the_sup
     config = preset_config("fast", "fetch-push", support_radius=None, group_support_radius=0.005,
                            off_support_slope=100.0, off_support_reward=-5.0, horizon=200, target_name="grid",
                            temperature=0.5)
-    agent = FMaxAgent(config, target)
+    agent = Learner(config, target)
     with torch.no_grad():
         agent.disc.head.bias.fill_(50.0)
     rewards = (agent.rewards(states) / config.reward_scale).tolist()
@@ -432,14 +432,14 @@ def test_chi2_and_neyman_presets_bound_their_exponential_rewards():
     sees the logit floored at -1, so a discriminator at its clamp costs 2 - 2e a step, not 2 - 2e^10."""
     states = torch.tensor([[6.0, 0.0], [30.0, 30.0]])  # on the blob, far off it
     chi2 = preset_config("fast", "point-mass", divergence="chi2", horizon=40, target_name="blob")
-    agent = FMaxAgent(chi2, blob_target())
+    agent = Learner(chi2, blob_target())
     with torch.no_grad():
         agent.disc.head.bias.fill_(50.0)
     torch.testing.assert_close(agent.rewards(states), chi2.reward_scale * torch.tensor([np.exp(2.0) - 1, -5.0], dtype=torch.float32),
                                rtol=1e-5, atol=1e-5)
     neyman = preset_config("fast", "point-mass", divergence="neyman", horizon=40, target_name="blob")
     assert (neyman.reward_logit_min, neyman.support_radius) == (-1.0, None)
-    agent = FMaxAgent(neyman, blob_target())
+    agent = Learner(neyman, blob_target())
     with torch.no_grad():  # everything very policy-like
         agent.disc.head.bias.fill_(-50.0)
     torch.testing.assert_close(agent.rewards(states), neyman.reward_scale * torch.full((2,), 2 - 2 * np.e, dtype=torch.float32),

@@ -1,6 +1,6 @@
 """The support term of the reward: states farther than a radius from every target sample (jointly, or in a
 feature group such as the block's position) have p_target = 0, so rkl's log-ratio would be -inf there and the
-discriminator's logit alone barely falls; the reward there is set instead (FMaxAgent.rewards). KD-trees of the
+discriminator's logit alone barely falls; the reward there is set instead (Learner.rewards). KD-trees of the
 target's samples answer the distance queries."""
 
 from __future__ import annotations

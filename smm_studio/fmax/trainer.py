@@ -37,7 +37,7 @@ from smm_studio.targets import Target
 from smm_studio.task_metrics import task_metrics
 
 
-class FMaxAgent:
+class Learner:
     """Everything a run learns: SAC, the discriminator, the replay buffer and the counters; save/load as one."""
 
     def __init__(self, config: TrainConfig, target: Target):
@@ -171,12 +171,12 @@ def match_score(row: dict) -> float:
     return -(row["kl_target_policy"] + row["kl_policy_target"])
 
 
-def load_agent(run_dir: str | Path, policy: str = "latest") -> FMaxAgent:
+def load_agent(run_dir: str | Path, policy: str = "latest") -> Learner:
     """The agent of a run at its newest good checkpoint, or (policy="best") with the policy of its best-matching
     evaluation (`counters["env_steps"]` then says when that was)."""
     check_policy(policy)
     run = Run(run_dir)
-    agent = FMaxAgent(TrainConfig.from_json(run.config()), run.target())
+    agent = Learner(TrainConfig.from_json(run.config()), run.target())
     if policy == "best":
         best = load_best_policy(run.checkpoints_dir)
         if best is None:
@@ -191,7 +191,7 @@ def load_agent(run_dir: str | Path, policy: str = "latest") -> FMaxAgent:
     return agent
 
 
-def rollout_features(agent: FMaxAgent, episodes: int, deterministic: bool, seed: int,
+def rollout_features(agent: Learner, episodes: int, deterministic: bool, seed: int,
                      frame_path: Path | None = None) -> np.ndarray:
     """Matched features of full episodes, [episodes, horizon, d], all episodes stepped as one batch. `seed` seeds
     the episodes' starts and the action noise, on a forked torch RNG: the caller's random streams are untouched.
@@ -261,7 +261,7 @@ class Trainer:
                                         self.target.stroke_names)  # reused by every evaluation
         torch.set_num_threads(self.config.threads)
         torch.manual_seed(self.config.seed)
-        self.agent = FMaxAgent(self.config, self.target)
+        self.agent = Learner(self.config, self.target)
         self.env = make_vector_env(self.config.env, self.config.num_envs, self.config.horizon,
                                    self.config.env_threads)
         self.rng = np.random.default_rng(self.config.seed)

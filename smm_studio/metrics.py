@@ -159,3 +159,13 @@ def match_metrics(target: np.ndarray, policy: np.ndarray, radius: float, k: int 
                   stroke_labels: np.ndarray | None = None, stroke_names: tuple[str, ...] | None = None) -> dict:
     """Every metric at once for a single comparison (see `TargetIndex.metrics`)."""
     return TargetIndex(target, k, stroke_labels, stroke_names).metrics(policy, radius)
+
+
+def match_score(row: dict) -> float:
+    """How well an evaluation (a metrics row) matched, higher is better: minus the kNN KL divergences both ways, so
+    the mass of the policy's marginal counts, not only where it reaches. Precision and recall at a radius see
+    support alone: a Pusher Push policy that ends at the goal in a quarter of its episodes covers the goal's dwell
+    samples as well as one that always does (push success follows this score more closely than min(precision,
+    recall) over two 30-minute runs: docs/history/pusher-push.md). The one score: a run's best policy
+    (fmax.trainer) and a sweep's "score", best evaluations and plot (sweeps) are this."""
+    return -(row["kl_target_policy"] + row["kl_policy_target"])

@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from smm_studio.fmax.trainer import match_score
+from smm_studio.metrics import match_score
 
 TINY = ["--set", "warmup_steps=960", "--set", "eval_every_steps=960", "--set", "initial_disc_updates=5",
         "--set", "num_envs=8", "--set", "steps_per_iter=480", "--set", "sac_updates_per_iter=10"]

@@ -17,7 +17,9 @@ from smm_studio.sweeps.results import write_sweep
 from smm_studio.sweeps.spec import spec_from_dict, trial_arguments, trial_name
 from smm_studio.studio.sweeps_panel import trial_run_id
 
-SCORES = {"infinity": [(0.3, 0.4), (0.6, 0.5)], "spiral": [(0.9, 0.8), (0.2, 0.95)]}  # final scores 0.5 and 0.2
+# Per evaluation precision, recall and each kNN KL: final match scores -0.5 and -1.2, so infinity ranks first
+# although spiral's precision and recall were higher before.
+EVALUATIONS = {"infinity": [(0.3, 0.4, 1.0), (0.6, 0.5, 0.25)], "spiral": [(0.9, 0.8, 0.1), (0.2, 0.95, 0.6)]}
 
 
 @pytest.fixture
@@ -39,8 +41,9 @@ def make_sweep(runs_dir, name="demo"):
         run = create_training_run(RunStore(path), run_id=trial_name(index, {"target": target}, spec),
                                   **trial_arguments(spec, {"target": target}))
         tgt = run.target()
-        for k, (p, r) in enumerate(SCORES[target]):
-            run.append_metrics({"env_steps": 9600 * (k + 1), "precision": p, "recall": r})
+        for k, (p, r, kl) in enumerate(EVALUATIONS[target]):
+            run.append_metrics({"env_steps": 9600 * (k + 1), "precision": p, "recall": r, "kl_target_policy": kl,
+                                "kl_policy_target": kl})
         run.write_status("finished", env_steps=19200, wall_s=10.0)
         features = tgt.samples[:200]
         run.save_marginal(19200, features, features[None, :120], keep_snapshot=False)
@@ -57,7 +60,7 @@ def test_sweeps_section_lists_trials_best_first_and_overlays_picked_ones(app, tm
     assert table[2].startswith("| 1 | 000-infinity |") and table[3].startswith("| 2 | 001-spiral |")
     best, second = trial_run_id("demo", "000-infinity"), trial_run_id("demo", "001-spiral")
     assert list(panel.checks) == [best, second]
-    assert panel.checks[best].label == "#1 000-infinity (0.50)"
+    assert panel.checks[best].label == "#1 000-infinity (-0.50)"
     assert app.runs.rows == {}  # trials are not top-level runs
 
     panel.checks[second].value = True  # a browser ticking it

@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 from smm_studio.cli import main
+from smm_studio.metrics import match_score
 
 # A few thousand env steps per trial, an evaluation every 960 and a checkpoint every half second.
 TINY = """
@@ -105,7 +106,7 @@ def test_local_2x2_sweep_writes_four_run_folders_and_retries_a_killed_trial(tmp_
     assert scores == sorted(scores, reverse=True)
     for row in rows:
         final = json.loads((sweep / row["trial"] / "metrics.jsonl").read_text().splitlines()[-1])
-        assert float(row["final_score"]) == pytest.approx(min(final["precision"], final["recall"]))
+        assert float(row["final_score"]) == pytest.approx(match_score(final))  # the trainer's best-policy score
         assert int(row["env_steps"]) == final["env_steps"]
     assert (sweep / "results.md").read_text().count("\n| 0") == 4
     assert (sweep / "score.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -10,8 +10,8 @@ import torch
 from smm_studio.common import UserError
 from smm_studio.fmax.config import TrainConfig
 from smm_studio.fmax.presets import preset_config
-from smm_studio.fmax.trainer import (BEST_KEYS, BudgetSpentError, Learner, Trainer, load_agent, match_score,
-                                     rollout_features)
+from smm_studio.fmax.trainer import BEST_KEYS, BudgetSpentError, Learner, Trainer, load_agent, rollout_features
+from smm_studio.metrics import match_score
 from smm_studio.runs import RunStore
 from smm_studio.runs.checkpoint import load_best_policy, save_best_policy
 from smm_studio.runs.store import create_run

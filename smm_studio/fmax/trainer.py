@@ -30,7 +30,7 @@ from smm_studio.fmax.discriminator import Discriminator, DiscriminatorTrainer
 from smm_studio.fmax.divergences import bound_logits, get_divergence
 from smm_studio.fmax.sac_fast import FastSAC, wide_dtype
 from smm_studio.fmax.support import support_excess, support_trees
-from smm_studio.metrics import TargetIndex
+from smm_studio.metrics import TargetIndex, match_score
 from smm_studio.runs.checkpoint import load_best_policy, load_latest_checkpoint, save_best_policy, save_checkpoint
 from smm_studio.runs.store import Run, check_policy
 from smm_studio.targets import Target
@@ -160,15 +160,7 @@ class Learner:
 
 
 BEST_KEYS = ("env_steps", "precision", "recall", "kl_target_policy", "kl_policy_target")
-
-
-def match_score(row: dict) -> float:
-    """How well an evaluation matched, higher is better: minus the kNN KL divergences both ways, so the mass of the
-    policy's marginal counts, not only where it reaches. Precision and recall at a radius see support alone: a
-    Pusher Push policy that ends at the goal in a quarter of its episodes covers the goal's dwell samples as well as
-    one that always does (push success follows this score more closely than min(precision, recall) over two
-    30-minute runs: docs/history/pusher-push.md)."""
-    return -(row["kl_target_policy"] + row["kl_policy_target"])
+"""What a run keeps of its best evaluation (best_policy.pt, status): when it was and what metrics.match_score reads."""
 
 
 def load_agent(run_dir: str | Path, policy: str = "latest") -> Learner:

@@ -17,10 +17,9 @@ import math
 import time
 from pathlib import Path
 
-import numpy as np
-
 from smm_studio.common import UserError
 from smm_studio.files import atomic_write_bytes, atomic_write_json
+from smm_studio.metrics import match_score
 from smm_studio.runs.store import Run, safe_name
 from smm_studio.sweeps.spec import SweepSpec
 from smm_studio.task_metrics import TASKS, task_metrics
@@ -88,10 +87,6 @@ def finish_attempt(run: Run, **fields) -> None:
         atomic_write_json(run.path / TRIAL_FILE, info)
 
 
-def score_of(row: dict | None) -> float:
-    return min(row["precision"], row["recall"]) if row else float("nan")
-
-
 def trial_row(run: Run, spec: SweepSpec) -> dict:
     """One trial's row: its swept parameters, state, node, and final and best metrics."""
     config = run.config()
@@ -99,7 +94,7 @@ def trial_row(run: Run, spec: SweepSpec) -> dict:
     status = run.status()
     metrics = run.metrics()
     final = metrics[-1] if metrics else None
-    best = max(metrics, key=score_of) if metrics else None
+    best = max(metrics, key=match_score) if metrics else None
     attempts = info.get("attempts", [])
     row = {"trial": run.run_id}
     for key in spec.params:
@@ -112,10 +107,10 @@ def trial_row(run: Run, spec: SweepSpec) -> dict:
         "wall_s": round(float(status.get("wall_s", 0.0))),
         "final_precision": final["precision"] if final else None,
         "final_recall": final["recall"] if final else None,
-        "final_score": score_of(final) if final else None,
+        "final_score": match_score(final) if final else None,
         "best_precision": best["precision"] if best else None,
         "best_recall": best["recall"] if best else None,
-        "best_score": score_of(best) if best else None,
+        "best_score": match_score(best) if best else None,
         "best_env_steps": best["env_steps"] if best else None,
         "kl_policy_target": final.get("kl_policy_target") if final else None,
         "kl_target_policy": final.get("kl_target_policy") if final else None,
@@ -196,7 +191,7 @@ def write_results(path: Path) -> list[dict]:
 
 
 def save_score_png(path: Path, trials: list[str]) -> Path:
-    """Match score min(precision, recall) over env steps, one line per trial (in table order)."""
+    """The match score (metrics.match_score) over env steps, one line per trial (in table order)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -206,10 +201,9 @@ def save_score_png(path: Path, trials: list[str]) -> Path:
     for trial in trials:
         rows = Run(Path(path) / trial).metrics()
         if rows:
-            ax.plot([r["env_steps"] for r in rows], [score_of(r) for r in rows], label=trial, lw=1.2)
+            ax.plot([r["env_steps"] for r in rows], [match_score(r) for r in rows], label=trial, lw=1.2)
     ax.set_xlabel("env steps")
-    ax.set_ylabel("min(precision, recall)")
-    ax.set_ylim(-0.02, 1.02)
+    ax.set_ylabel("match score: -(KL(target||policy) + KL(policy||target))")
     ax.set_title(f"sweep {Path(path).name}")
     if trials:
         ax.legend(fontsize=6, loc="lower right", ncol=2 if len(trials) > 12 else 1)
@@ -220,11 +214,3 @@ def save_score_png(path: Path, trials: list[str]) -> Path:
     atomic_write_bytes(Path(path) / "score.png", buffer.getvalue())
     return Path(path) / "score.png"
 
-
-def curves(path: Path) -> dict[str, np.ndarray]:
-    """Per trial, [n, 2] arrays of (env steps, score): what the studio's Sweeps section plots."""
-    out = {}
-    for run in trial_runs(path):
-        rows = run.metrics()
-        out[run.run_id] = np.array([(r["env_steps"], score_of(r)) for r in rows], dtype=float).reshape(-1, 2)
-    return out

@@ -9,7 +9,7 @@ A TOML spec:
     env_steps = 200000               # or minutes = 3 (the budget of every trial)
     samples = 4                      # Tune's num_samples: the grid is repeated, distributions re-sampled
     scheduler = "asha"               # optional early stopping, time attribute env steps
-    metric = "score"                 # min(precision, recall), or a task metric of the env
+    metric = "score"                 # the match score (metrics.match_score), or a task metric of the env
     [asha]                           # optional: grace_period, reduction_factor, max_t (env steps)
     grace_period = 20000
     [params]

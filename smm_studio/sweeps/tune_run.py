@@ -10,8 +10,8 @@ import time
 from pathlib import Path
 
 from smm_studio.common import UserError
-from smm_studio.sweeps.results import (finish_attempt, read_sweep, record_attempt, score_of, write_results,
-                                       write_sweep)
+from smm_studio.metrics import match_score
+from smm_studio.sweeps.results import finish_attempt, read_sweep, record_attempt, write_results, write_sweep
 from smm_studio.sweeps.spec import SweepSpec, trial_arguments, trial_name
 
 RAY_REQUIREMENT = "ray[tune]==2.61.0"
@@ -41,7 +41,7 @@ def report_row(run, row: dict) -> dict:
     from smm_studio.task_metrics import TASKS, task_metrics
 
     metrics = {k: v for k, v in row.items() if isinstance(v, (int, float))}
-    metrics["score"] = score_of(row)
+    metrics["score"] = match_score(row)
     config = run.config()
     if config["env"] in TASKS:
         marginal = run.latest_marginal()

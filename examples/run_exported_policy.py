@@ -20,11 +20,10 @@ import gymnasium as gym
 import numpy as np
 import onnxruntime as ort
 
-import smm_studio.envs  # noqa: F401  (registers the smm_studio/... gymnasium ids)
 from smm_studio.common import UserError
+from smm_studio.envs import task_metrics  # the registry's import also registers the smm_studio/... gym ids
 from smm_studio.metrics import match_metrics
 from smm_studio.targets import load_target
-from smm_studio.task_metrics import task_metrics
 
 
 def rollout(session: ort.InferenceSession, meta: dict, episodes: int, seed: int) -> np.ndarray:

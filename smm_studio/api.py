@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from smm_studio.common import UserError
+from smm_studio.envs import task_metrics
 from smm_studio.fmax.config import TrainConfig
 from smm_studio.fmax.presets import DEFAULT_MINUTES
 from smm_studio.fmax.trainer import Learner, Trainer, load_agent, rollout_features
@@ -30,7 +31,6 @@ from smm_studio.runs import Run
 from smm_studio.runs.checkpoint import checkpoint_paths
 from smm_studio.runs.store import check_policy
 from smm_studio.targets import Target
-from smm_studio.task_metrics import task_metrics
 
 
 @contextlib.contextmanager
@@ -107,7 +107,7 @@ class FMax:
     """An f-MAX agent bound to a run folder: learn, evaluate, predict, save, load.
 
     ```python
-    agent = FMax(env="point-mass", target="infinity", divergence="rkl", seed=0, run_dir="runs/demo")
+    agent = FMax(target="infinity", divergence="rkl", seed=0, run_dir="runs/demo")  # a point-mass target
     agent.learn(minutes=2)                  # or env_steps=...; call again to train on
     metrics = agent.evaluate(episodes=20)   # precision, recall, kNN KLs, chamfer, task metrics
     actions = agent.predict(obs, deterministic=True)
@@ -115,7 +115,7 @@ class FMax:
     ```
 
     Args:
-        env: env name (point-mass, pusher-draw, pusher-push, fetch-push); None: the target's env.
+        env: an env name (`smm_studio.envs.ENV_NAMES`); None: the target's env.
         target: a scripted target's name, a `.npz` path or a `smm_studio.targets.Target`; None: the env's default.
         divergence: rkl, fkl, js, js-neglog, chi2, hellinger, neyman (`smm_studio.fmax.divergences`).
         preset: "fast" or "paper".

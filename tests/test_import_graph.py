@@ -79,7 +79,7 @@ def test_smm_studio_has_no_import_cycle():
 # it sits below it; making a run (`launch`) and exporting a policy (`export`) are orchestration above both.
 # `smm_studio` is the package root (it re-exports the API), so modules import `smm_studio.common`, not the root.
 LAYERS = (
-    {"common", "files", "metrics", "task_metrics"},
+    {"common", "files", "metrics"},
     {"envs"},
     {"targets"},
     {"sketch", "runs", "plots", "render"},

@@ -91,46 +91,47 @@ def _push_rollout(object_end: np.ndarray, steps: int = 200) -> np.ndarray:
 
 
 def test_pusher_push_success_of_hand_built_pushes():
-    from smm_studio.task_metrics import PUSHER_GOAL, pusher_push
+    from smm_studio.envs.pusher import GOAL_XY, push_measures
 
-    at_goal = _push_rollout(PUSHER_GOAL)
-    short = _push_rollout(PUSHER_GOAL + [0.0, -0.09])  # within 0.1 but not the released code's 0.08
-    halfway = _push_rollout((PUSHER_GOAL + [0.5, -0.3]) / 2)
-    assert pusher_push(at_goal[None]) == {"push_success": 1.0, "push_success_8cm": 1.0,
-                                          "final_object_goal_distance": pytest.approx(0.0, abs=1e-12)}
-    assert pusher_push(halfway[None]) == {"push_success": 0.0, "push_success_8cm": 0.0,
-                                          "final_object_goal_distance": pytest.approx(np.hypot(0.05, 0.25) / 2)}
-    both = pusher_push(np.stack([at_goal, short, halfway, halfway]))
+    goal = np.array(GOAL_XY)
+    at_goal = _push_rollout(goal)
+    short = _push_rollout(goal + [0.0, -0.09])  # within 0.1 but not the released code's 0.08
+    halfway = _push_rollout((goal + [0.5, -0.3]) / 2)
+    assert push_measures(at_goal[None]) == {"push_success": 1.0, "push_success_8cm": 1.0,
+                                            "final_object_goal_distance": pytest.approx(0.0, abs=1e-12)}
+    assert push_measures(halfway[None]) == {"push_success": 0.0, "push_success_8cm": 0.0,
+                                            "final_object_goal_distance": pytest.approx(np.hypot(0.05, 0.25) / 2)}
+    both = push_measures(np.stack([at_goal, short, halfway, halfway]))
     assert both["push_success"] == 0.5 and both["push_success_8cm"] == 0.25
     # Only where the object ends counts: passing the goal and leaving it again is not a push.
-    overshoot = _push_rollout(PUSHER_GOAL + [-0.05, 0.25])
-    assert np.min(np.linalg.norm(overshoot[:, 3:5] - PUSHER_GOAL, axis=1)) < 0.01
-    assert pusher_push(overshoot[None])["push_success"] == 0.0
+    overshoot = _push_rollout(goal + [-0.05, 0.25])
+    assert np.min(np.linalg.norm(overshoot[:, 3:5] - goal, axis=1)) < 0.01
+    assert push_measures(overshoot[None])["push_success"] == 0.0
 
 
 def test_fetch_block_inside_and_outside_the_box():
-    from smm_studio.task_metrics import FETCH_BOX_LOW, FETCH_CELL, FETCH_TABLE_CENTRE, fetch_push
+    from smm_studio.envs.fetch import BOX_CELL, BOX_LOW, TABLE_CENTER, box_measures
 
     episode = np.zeros((1, 200, 4))
     # 150 states on a line inside the box through 15 cells (outside the hole), then 50 states off the table edge.
-    inside = FETCH_BOX_LOW + FETCH_CELL * (np.array([0.5, 0.5]) + np.c_[np.repeat(np.arange(15), 10), np.zeros(150)])
+    inside = BOX_LOW + BOX_CELL * (np.array([0.5, 0.5]) + np.c_[np.repeat(np.arange(15), 10), np.zeros(150)])
     episode[0, :150, :2] = inside
-    episode[0, 150:, :2] = FETCH_TABLE_CENTRE + [0.5, 0.0]
+    episode[0, 150:, :2] = np.array(TABLE_CENTER) + [0.5, 0.0]
     episode[..., 2:] = episode[..., :2] + [0.05, 0.0]
-    m = fetch_push(episode)
+    m = box_measures(episode)
     assert m["block_in_box"] == 0.75
-    support_cells = 18 * 25 - np.pi * 0.08**2 / FETCH_CELL**2  # the box's cells less the hole's area in cells
+    support_cells = 18 * 25 - np.pi * 0.08**2 / BOX_CELL**2  # the box's cells less the hole's area in cells
     assert m["box_cells_visited"] == pytest.approx(15 / support_cells, rel=0.03)
 
 
 def test_fetch_coverage_counts_cells_of_the_box_minus_the_hole():
-    from smm_studio.task_metrics import FETCH_BOX_HIGH, FETCH_BOX_LOW, fetch_push
+    from smm_studio.envs.fetch import BOX_HIGH, BOX_LOW, box_measures
 
     rng = np.random.default_rng(0)
-    everywhere = rng.uniform(FETCH_BOX_LOW, FETCH_BOX_HIGH, size=(50, 400, 2))
-    full = fetch_push(np.concatenate([everywhere, everywhere], axis=-1))
+    everywhere = rng.uniform(BOX_LOW, BOX_HIGH, size=(50, 400, 2))
+    full = box_measures(np.concatenate([everywhere, everywhere], axis=-1))
     assert full["box_cells_visited"] > 0.99 and full["block_in_box"] == 1.0
-    outside = fetch_push(np.full((2, 5, 4), 10.0))
+    outside = box_measures(np.full((2, 5, 4), 10.0))
     assert outside == {"box_cells_visited": 0.0, "block_in_box": 0.0}
 
 

@@ -126,9 +126,9 @@ def test_pusher_push_episodes_approach_then_dwell():
 
 
 def test_guided_pusher_push_template_has_a_push_leg():
-    from smm_studio.sketch.templates import pusher_push_guided
+    from smm_studio.sketch.templates import env_templates
 
-    spec = pusher_push_guided()
+    spec = env_templates("pusher-push")["guided (push leg)"]()
     spec.samples = 20 * 140
     s = samples(spec, PUSHER).reshape(20, 140, 5)
     start, goal = s[:, 49, 3:], s[:, 89, 3:]
@@ -139,6 +139,21 @@ def test_guided_pusher_push_template_has_a_push_leg():
     np.testing.assert_allclose(s[:, 50:90, 3:], start[:, None] + w * (goal - start)[:, None], atol=1e-9)
     assert np.linalg.norm(goal - [0.45, -0.05], axis=1).max() < 0.1
     assert np.linalg.norm(start - [0.45, -0.05], axis=1).min() > 0.17
+
+
+def test_each_env_offers_the_templates_its_spec_names_each_for_itself():
+    from smm_studio.envs import ENV_NAMES, get_spec
+    from smm_studio.sketch.templates import TEMPLATES, env_templates
+
+    offered = {env: env_templates(env) for env in ENV_NAMES}
+    assert {env: tuple(t) for env, t in offered.items() if t} == {
+        "pusher-push": ("paper's target", "guided (push leg)"), "fetch-push": ("paper's target",)}
+    assert {name for env in ENV_NAMES for name in get_spec(env).sketch_templates} == set(TEMPLATES)
+    for env, templates in offered.items():
+        for build in templates.values():
+            spec = build()
+            assert spec.env == env
+            spec.validate()
 
 
 def test_spec_round_trips_through_json():

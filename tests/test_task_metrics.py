@@ -1,37 +1,41 @@
-"""The task registry agrees with itself and with its readers: each task's measures are what its function returns,
-each has a mode, a sweep may optimise each, and the studio plots each."""
+"""The task registry (each env spec's `task`) agrees with itself and with its readers: each task's measures are what
+its function returns, each has a mode, a sweep may optimise each, and the studio plots each."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from smm_studio.envs import ENV_NAMES, get_spec
-from smm_studio.task_metrics import TASKS, describe, task_metrics, task_modes
+from smm_studio.envs import ENV_NAMES, describe_task, get_spec, task_metrics, task_modes, task_of, tasks
 
 
-@pytest.mark.parametrize("env", sorted(TASKS))
+def test_the_envs_with_a_task_are_the_paper_tasks():
+    assert sorted(tasks()) == ["fetch-push", "pusher-push"]
+
+
+@pytest.mark.parametrize("env", sorted(tasks()))
 def test_a_tasks_measures_are_the_keys_its_function_returns_each_with_a_mode(env):
-    task = TASKS[env]
-    assert env in ENV_NAMES
+    task = task_of(env)
     rollouts = np.random.default_rng(0).normal(size=(3, 5, len(get_spec(env).feature_names)))
     row = task_metrics(env, rollouts)
-    assert set(row) == set(task.modes)
+    assert set(row) == set(task.modes) and task_modes(env) == task.modes
     assert set(task.modes.values()) <= {"max", "min"}
-    assert describe(row) == task.describe(row) != ""
+    assert describe_task(env, row) == task.describe(row) != ""
 
 
 def test_envs_without_a_task_have_no_measures():
-    for env in set(ENV_NAMES) - set(TASKS):
+    for env in set(ENV_NAMES) - set(tasks()):
         assert task_metrics(env, np.zeros((1, 2, 2))) == {} and task_modes(env) == {}
-    assert describe({"precision": 1.0}) == ""
+        assert describe_task(env, {"precision": 1.0}) == ""
+    assert describe_task("pusher-push", {"precision": 1.0}) == ""  # a row from before its task was measured
+    assert task_of("an-env-from-elsewhere") is None and describe_task("an-env-from-elsewhere", {}) == ""
 
 
 def test_sweeps_and_the_studio_read_every_measure_from_the_registry():
     from smm_studio.studio.monitor import TABLE, TASK_PLOTS
     from smm_studio.sweeps.spec import spec_from_dict
 
-    for env, task in TASKS.items():
+    for env, task in tasks().items():
         assert [name for name, _ in TASK_PLOTS[task.title]] == list(task.modes)
         assert task.headline in TABLE
         for metric, mode in task.modes.items():

@@ -1,6 +1,9 @@
-"""Env registry: CLI names -> spec and vectorised constructor; gymnasium ids registered on import.
+"""Env registry: CLI names -> spec and vectorised constructor; gymnasium ids registered on import; the default env;
+each env's task measures (its spec's `task`).
 
-MuJoCo envs are imported lazily so point-mass work never pays for loading MuJoCo.
+MuJoCo envs are imported lazily so point-mass work never pays for loading MuJoCo. What an env is (features, bounds,
+horizon, task measures, starting sketches) is its module's spec; a new env is a module, its entry below and its
+presets (fmax/presets.py).
 """
 
 from __future__ import annotations
@@ -8,9 +11,10 @@ from __future__ import annotations
 import importlib
 
 import gymnasium as gym
+import numpy as np
 
 from smm_studio.common import UserError
-from smm_studio.envs.base import EnvSpec, VectorEnv
+from smm_studio.envs.base import EnvSpec, Task, VectorEnv
 
 # name -> (module, vector env class, gymnasium env class)
 _ENVS: dict[str, tuple[str, str, str]] = {
@@ -27,6 +31,8 @@ _GYM_IDS = {
 }
 
 ENV_NAMES: tuple[str, ...] = tuple(_ENVS)
+DEFAULT_ENV = "point-mass"
+"""The env of every way in that is given neither an env nor a target (TrainConfig.env, the studio, sweeps)."""
 
 
 def _check_name(name: str) -> None:
@@ -54,6 +60,42 @@ def renders_frames(name: str) -> bool:
     """Env `name` can render frames (MuJoCo envs have a camera; the point-mass has none): the one place that
     decides whether a run writes a frame per evaluation for the studio's monitor."""
     return getattr(vector_env_class(name), "camera", None) is not None
+
+
+def task_of(name: str) -> Task | None:
+    """Env `name`'s task measures; None for an env without a task, or a name no env has here (a run from elsewhere)."""
+    return get_spec(name).task if name in _ENVS else None
+
+
+def tasks() -> dict[str, Task]:
+    """Every env's task measures, by env name, of the envs that load here (a MuJoCo env's module needs MuJoCo)."""
+    found = {}
+    for name in ENV_NAMES:
+        try:
+            task = task_of(name)
+        except (ImportError, OSError):  # no MuJoCo, or its native libraries fail to load
+            continue
+        if task is not None:
+            found[name] = task
+    return found
+
+
+def task_metrics(name: str, rollouts: np.ndarray) -> dict[str, float]:
+    """Env `name`'s task measures of rollouts [episodes, horizon, features]; {} for envs without a task."""
+    task = task_of(name)
+    return {} if task is None else task.measure(rollouts)
+
+
+def task_modes(name: str) -> dict[str, str]:
+    """Each task measure of env `name` and which way is better ("max" / "min"); {} for envs without a task."""
+    task = task_of(name)
+    return {} if task is None else dict(task.modes)
+
+
+def describe_task(name: str, row: dict) -> str:
+    """The task measures of one of env `name`'s metrics rows in words ("" when it has none): the run list's."""
+    task = task_of(name)
+    return task.describe(row) if task is not None and task.headline in row else ""
 
 
 def make_vector_env(name: str, num_envs: int, horizon: int | None = None, threads: int = 1) -> VectorEnv:

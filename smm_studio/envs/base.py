@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import abc
 from dataclasses import dataclass
+from typing import Callable
 
 import gymnasium as gym
 import numpy as np
@@ -36,10 +37,26 @@ class ReachLimit:
 
 
 @dataclass(frozen=True)
+class Task:
+    """An env's task measures, computed from evaluated rollouts [E, T, d]. `modes` names each (its metrics-row key;
+    the headline first, the rest in the order the studio plots them) with which way is better, "max" or "min" (a
+    sweep's metric). Evaluations, `eval`, the API, sweeps and the studio read them from the env's spec."""
+
+    title: str  # of the studio's plot of the measures
+    measure: Callable[[np.ndarray], dict[str, float]]
+    modes: dict[str, str]
+    describe: Callable[[dict], str]  # a metrics row's measures in words (the run list)
+
+    @property
+    def headline(self) -> str:
+        return next(iter(self.modes))
+
+
+@dataclass(frozen=True)
 class EnvSpec:
     """Static facts about an env, known without building it."""
 
-    name: str  # CLI name, e.g. "point-mass"
+    name: str  # CLI name (the registry's key)
     feature_names: tuple[str, ...]  # the matched state features, in target-column order
     feature_low: tuple[float, ...]  # reachable bounds of each feature (validate targets, frame the drawing space)
     feature_high: tuple[float, ...]
@@ -52,6 +69,8 @@ class EnvSpec:
     obs_scale: tuple[float, ...] | None = None  # divide observations by this before the networks (None: 1)
     object_columns: tuple[int, ...] | None = None  # the object's x, y features, where reset can place it there
     reach: tuple[ReachLimit, ...] = ()  # where the features certainly cannot go (targets warn of shares there)
+    task: Task | None = None  # the task's own success measures, for envs with a task beyond the match
+    sketch_templates: tuple[str, ...] = ()  # names of the studio's starting sketches (sketch.templates), paper's first
 
     def __post_init__(self):
         if len(self.obs_names) != self.obs_dim or self.obs_names[-1:] != ("t/T",):

@@ -34,7 +34,7 @@ from smm_studio.envs._mujoco import (
     joint_qpos_address,
     load_model,
 )
-from smm_studio.envs.base import EnvSpec, ReachLimit
+from smm_studio.envs.base import EnvSpec, ReachLimit, Task
 from smm_studio.envs.mujoco_gym import MujocoGymEnv
 
 N_SUBSTEPS = 20
@@ -62,6 +62,33 @@ _BLOCK_HALF_SIZE = 0.025
 _XY_LOW = (0.95, 0.25)
 _XY_HIGH = (1.70, 1.25)
 
+# The task: the paper's target box on the table, less a disc around the block's start (targets/fetch_box.py).
+BOX_LOW = np.array(TABLE_CENTER) + [-0.2, -0.25]
+BOX_HIGH = np.array(TABLE_CENTER) + [0.15, 0.25]
+BOX_HOLE_RADIUS = 0.08
+BOX_CELL = 0.02
+
+
+def box_measures(rollouts: np.ndarray) -> dict[str, float]:
+    """Coverage of the target box by the block (features 0:2): visited 2 cm cells of the target's support, and the
+    fraction of block states inside the box."""
+    block = rollouts[..., :2].reshape(-1, 2)
+    shape = np.ceil((BOX_HIGH - BOX_LOW) / BOX_CELL).astype(int)
+    centres = BOX_LOW + (np.stack(np.meshgrid(np.arange(shape[0]), np.arange(shape[1]), indexing="ij"), -1)
+                         + 0.5) * BOX_CELL
+    support = np.linalg.norm(centres - np.array(TABLE_CENTER), axis=-1) > BOX_HOLE_RADIUS
+    inside = np.all((block >= BOX_LOW) & (block < BOX_HIGH), axis=1)
+    cells = ((block[inside] - BOX_LOW) // BOX_CELL).astype(int)
+    visited = np.zeros(shape, bool)
+    visited[cells[:, 0], cells[:, 1]] = True
+    return {"box_cells_visited": float((visited & support).sum() / support.sum()),
+            "block_in_box": float(inside.mean())}
+
+
+def describe_box(row: dict) -> str:
+    return f"block in box {row['block_in_box']:.0%}, cells {row['box_cells_visited']:.0%}"
+
+
 SPEC = EnvSpec(
     name="fetch-push",
     feature_names=("object_x", "object_y", "gripper_x", "gripper_y"),
@@ -82,6 +109,8 @@ SPEC = EnvSpec(
                "block_qz", "block_vx", "block_vy", "block_vz", "block_wx_body", "block_wy_body", "block_wz_body",
                "t/T"),
     act_names=("gripper_dx", "gripper_dy"),  # the mocap target's move, ACTION_SCALE m per unit
+    task=Task("box task", box_measures, {"block_in_box": "max", "box_cells_visited": "max"}, describe_box),
+    sketch_templates=("fetch_box",),
 )
 
 

@@ -19,7 +19,7 @@ from smm_studio.envs._mujoco import (
     joint_qpos_address,
     load_model,
 )
-from smm_studio.envs.base import EnvSpec, ReachLimit
+from smm_studio.envs.base import EnvSpec, ReachLimit, Task
 from smm_studio.envs.mujoco_gym import MujocoGymEnv
 
 FRAME_SKIP = 5
@@ -70,6 +70,27 @@ _PUSH_REACH = (
                f"shoulder)", (3, 4), center=SHOULDER[:2], radius=_OBJECT_REACH + 0.001),
 )
 
+PUSH_SUCCESS_RADIUS = 0.1  # this project's goal
+RELEASED_SUCCESS_RADIUS = 0.08  # the success test of the code the f-MAX authors released
+
+
+def push_measures(rollouts: np.ndarray) -> dict[str, float]:
+    """Fractions of episodes ending with the object (features 3:5) within 0.1 and 0.08 of the goal, and the median
+    final object-goal distance."""
+    final_distance = np.linalg.norm(rollouts[:, -1, 3:5] - np.asarray(GOAL_XY), axis=1)
+    return {"push_success": float(np.mean(final_distance <= PUSH_SUCCESS_RADIUS)),
+            "push_success_8cm": float(np.mean(final_distance <= RELEASED_SUCCESS_RADIUS)),
+            "final_object_goal_distance": float(np.median(final_distance))}
+
+
+def describe_push(row: dict) -> str:
+    return (f"push {row['push_success']:.0%} within 0.1 m ({row['push_success_8cm']:.0%} within 0.08), "
+            f"final distance {row['final_object_goal_distance']:.3f} m")
+
+
+PUSH_TASK = Task("push task", push_measures, {"push_success": "max", "push_success_8cm": "max",
+                                              "final_object_goal_distance": "min"}, describe_push)
+
 DRAW_SPEC = EnvSpec(
     name="pusher-draw",
     feature_names=("tip_x", "tip_y", "tip_z"),
@@ -98,6 +119,8 @@ PUSH_SPEC = EnvSpec(
     reach=_PUSH_REACH,
     obs_names=_ARM_OBS_NAMES + ("object_x", "object_y", "object_vx", "object_vy", "t/T"),
     act_names=_ARM_ACT_NAMES,
+    task=PUSH_TASK,
+    sketch_templates=("pusher_push", "pusher_push_guided"),
 )
 
 

@@ -11,6 +11,7 @@ import typing
 from dataclasses import dataclass
 
 from smm_studio.common import UserError
+from smm_studio.envs import DEFAULT_ENV
 
 MATMUL_PRECISIONS = ("auto", "float32", "bfloat16")
 
@@ -18,8 +19,8 @@ MATMUL_PRECISIONS = ("auto", "float32", "bfloat16")
 @dataclass
 class TrainConfig:
     # what to match
-    env: str = "point-mass"
-    """CLI env name. This default is every way in's default env (launch, the studio, sweeps)."""
+    env: str = DEFAULT_ENV
+    """CLI env name (smm_studio.envs.ENV_NAMES)."""
     target_name: str = "infinity"
     """Scripted target name or the file it came from (the run keeps its own copy as target.npz). This default is
     a sweep's target on the default env when its spec names none."""

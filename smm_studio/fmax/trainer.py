@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from smm_studio.common import UserError
-from smm_studio.envs import get_spec, make_vector_env, renders_frames
+from smm_studio.envs import get_spec, make_vector_env, renders_frames, task_metrics
 from smm_studio.fmax.buffer import ReplayBuffer
 from smm_studio.fmax.config import TrainConfig
 from smm_studio.fmax.discriminator import Discriminator, DiscriminatorTrainer
@@ -34,7 +34,6 @@ from smm_studio.metrics import TargetIndex, match_score
 from smm_studio.runs.checkpoint import load_best_policy, load_latest_checkpoint, save_best_policy, save_checkpoint
 from smm_studio.runs.store import Run, check_policy
 from smm_studio.targets import Target
-from smm_studio.task_metrics import task_metrics
 
 
 class Learner:

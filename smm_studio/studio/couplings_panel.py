@@ -13,7 +13,7 @@ import viser
 from smm_studio.common import UserError
 from smm_studio.sketch import Episode, Leg, Region, Ring, SketchSpec
 from smm_studio.sketch.spec import LEG_MODES
-from smm_studio.sketch.templates import TEMPLATES
+from smm_studio.sketch.templates import env_templates
 from smm_studio.studio.context import StudioContext
 from smm_studio.studio.controls import set_options
 from smm_studio.studio.envview import EnvView
@@ -62,7 +62,7 @@ class CouplingsPanel:
 
         @self.template.on_click
         def _(_) -> None:
-            template = TEMPLATES.get(editor.spec.env, {}).get(self.template_choice.value)
+            template = env_templates(editor.spec.env).get(self.template_choice.value)
             if template is not None:
                 edit(lambda: editor.load(template()))
 
@@ -121,8 +121,9 @@ class CouplingsPanel:
         for handle in (self.ring_group, self.ring_anchor):
             handle.options = labels
         self.ring_group.value, self.ring_anchor.value = labels[-1], labels[0]
-        self.template.visible = self.template_choice.visible = view.name in TEMPLATES
-        set_options(self.template_choice, tuple(TEMPLATES.get(view.name, {})))
+        templates = tuple(env_templates(view.name))
+        self.template.visible = self.template_choice.visible = bool(templates)
+        set_options(self.template_choice, templates)
         self.folder.visible = len(view.groups) > 1
         for handle in self._per_group:
             handle.remove()

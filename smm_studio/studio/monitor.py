@@ -13,6 +13,7 @@ import numpy as np
 import viser
 
 from smm_studio.common import UserError
+from smm_studio.envs import tasks
 from smm_studio.metrics import TargetIndex
 from smm_studio.runs import Run, RunSummary
 from smm_studio.studio.context import StudioContext
@@ -20,7 +21,6 @@ from smm_studio.studio.controls import NONE, set_options
 from smm_studio.studio.envview import EnvView, env_view
 from smm_studio.studio.geometry import to_scene
 from smm_studio.studio.scene import add_segments
-from smm_studio.task_metrics import TASKS
 
 POLL_S = 0.1  # snapshot checks are one stat() per shown run: cheap enough for 10 Hz overlays
 LIST_EVERY = 10  # the run list (each run's last metrics row) and the focused run's curves at 1 Hz
@@ -34,11 +34,11 @@ PLOTS = {
     "mass": (("mass_tv", "#5f3dc4"), ("mass_tv_floor", "#868e96")),
     "training": (("disc_loss", "#495057"), ("mean_reward", "#d6336c")),
 }
-# Each task's measures (smm_studio/task_metrics.py): a plot each, shown for a focused run that has them.
+# Each env's task measures (its spec's task): a plot each, shown for a focused run that has them.
 TASK_COLORS = ("#0b7285", "#66a80f", "#c92a2a", "#e67700", "#862e9c")
-TASK_PLOTS = {task.title: tuple(zip(task.modes, TASK_COLORS)) for task in TASKS.values()}
+TASK_PLOTS = {task.title: tuple(zip(task.modes, TASK_COLORS)) for task in tasks().values()}
 TABLE = ("precision", "recall", "mass_tv", "mass_tv_floor", "chamfer", "kl_policy_target", "kl_target_policy",
-         "mean_reward", *(task.headline for task in TASKS.values()))
+         "mean_reward", *(task.headline for task in tasks().values()))
 
 
 def _number(value) -> float:

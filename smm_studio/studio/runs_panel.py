@@ -12,7 +12,7 @@ import viser
 
 from smm_studio.api import FMax
 from smm_studio.common import UserError
-from smm_studio.envs import renders_frames
+from smm_studio.envs import describe_task, renders_frames
 from smm_studio.fmax.config import parse_settings
 from smm_studio.fmax.divergences import DIVERGENCES, bound_logits, get_divergence
 from smm_studio.fmax.presets import DEFAULT_MINUTES, DIVERGENCE_SETTINGS, PRESETS
@@ -20,7 +20,6 @@ from smm_studio.launch import create_training_run, start_training, stop_training
 from smm_studio.runs import Run, RunSummary
 from smm_studio.studio.context import StudioContext
 from smm_studio.studio.controls import assign
-from smm_studio.task_metrics import describe as describe_task
 
 LOGITS = np.linspace(-4.0, 4.0, 161)
 RESUMABLE = ("stopped", "interrupted", "failed")
@@ -90,7 +89,7 @@ class RunRow:
             if "precision" in metrics and "recall" in metrics else ""
         if "mass_tv" in metrics and "mass_tv_floor" in metrics:
             match += f" · mass TV {metrics['mass_tv']:.2f} (floor {metrics['mass_tv_floor']:.2f})"
-        task = describe_task(metrics)
+        task = describe_task(s.env, metrics)
         match += f" · {task}" if task else ""
         if s.best is not None and s.best["env_steps"] != metrics.get("env_steps"):
             match += (f" · best {s.best['precision']:.2f} / {s.best['recall']:.2f} at {s.best['env_steps']:,} steps"

@@ -10,6 +10,7 @@ from typing import Callable
 
 import numpy as np
 
+from smm_studio.envs import DEFAULT_ENV
 from smm_studio.sketch import Blob, Curve, Region, SketchSamples, SketchSpec, sample_sketch
 from smm_studio.sketch.spec import Stroke, stroke_label
 
@@ -35,7 +36,7 @@ class SketchEditor:
 
     `heights` is where each planar group sits in the scene: a stroke of such a group is shown (and picked) there."""
 
-    def __init__(self, env: str = "point-mass", heights: dict[str, float] | None = None):
+    def __init__(self, env: str = DEFAULT_ENV, heights: dict[str, float] | None = None):
         self.heights: dict[str, float] = dict(heights or {})
         self.spec = SketchSpec(env, heights=dict(self.heights))
         self.undo_stack: list[str] = []

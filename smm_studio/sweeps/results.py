@@ -18,11 +18,11 @@ import time
 from pathlib import Path
 
 from smm_studio.common import UserError
+from smm_studio.envs import task_metrics, task_of
 from smm_studio.files import atomic_write_bytes, atomic_write_json
 from smm_studio.metrics import match_score
 from smm_studio.runs.store import Run, safe_name
 from smm_studio.sweeps.spec import SweepSpec
-from smm_studio.task_metrics import TASKS, task_metrics
 
 SWEEP_FILE = "sweep.json"
 TRIAL_FILE = "trial.json"
@@ -115,7 +115,7 @@ def trial_row(run: Run, spec: SweepSpec) -> dict:
         "kl_policy_target": final.get("kl_policy_target") if final else None,
         "kl_target_policy": final.get("kl_target_policy") if final else None,
     }
-    marginal = run.latest_marginal() if config.get("env") in TASKS else None
+    marginal = run.latest_marginal() if task_of(config.get("env")) is not None else None
     if marginal is not None:
         row |= task_metrics(config["env"], marginal["rollouts"])
     return row

@@ -4,7 +4,7 @@ full before anything starts. Nothing here imports Ray.
 A TOML spec:
 
     name = "lr-scan"                 # optional; the CLI's --name wins
-    env = "point-mass"
+    # env = NAME                     # optional: an env of smm_studio.envs (default: envs.DEFAULT_ENV)
     preset = "fast"
     env_steps = 200000               # or minutes = 3 (the budget of every trial)
     samples = 4                      # Tune's num_samples: the grid is repeated, distributions re-sampled
@@ -32,10 +32,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from smm_studio.common import UserError
+from smm_studio.envs import task_modes
 from smm_studio.fmax.config import TrainConfig, is_float_field
 from smm_studio.fmax.presets import PRESETS
 from smm_studio.targets import Target, load_target
-from smm_studio.task_metrics import task_modes
 
 KINDS = ("grid", "choice", "uniform", "log_uniform")
 # Fields a spec may not set: the env and preset are one per sweep, the target goes by its own key.
@@ -43,7 +43,7 @@ RESERVED = {"env": "env", "preset": "preset", "target_name": "target"}
 TOP_LEVEL = {"name", "env", "preset", "minutes", "env_steps", "samples", "scheduler", "metric", "asha",
              "max_concurrent", "max_failures", "params"}
 ASHA_KEYS = {"grace_period", "reduction_factor", "max_t"}
-# Metric -> mode; the match score for every env, and the env's task measures (task_metrics.task_modes).
+# Metric -> mode; the match score for every env, and the env's task measures (envs.task_modes).
 METRICS = {"score": "max"}
 # Validating every combination of discrete values is cheap (no env is built) but bounded.
 MAX_COMBINATIONS_CHECKED = 4096

@@ -38,12 +38,12 @@ def _node_label() -> str:
 def report_row(run, row: dict) -> dict:
     """What Tune receives for one evaluation: its match metrics, the match score and, for MuJoCo tasks, the task
     metrics of the evaluation's rollouts."""
-    from smm_studio.task_metrics import TASKS, task_metrics
+    from smm_studio.envs import task_metrics, task_of
 
     metrics = {k: v for k, v in row.items() if isinstance(v, (int, float))}
     metrics["score"] = match_score(row)
     config = run.config()
-    if config["env"] in TASKS:
+    if task_of(config["env"]) is not None:
         marginal = run.latest_marginal()
         if marginal is not None:
             metrics |= task_metrics(config["env"], marginal["rollouts"])

@@ -8,7 +8,6 @@ Every FMax is a run folder (the same as `smm-studio train` makes and the studio 
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import os
 import shutil
 import sys
@@ -23,7 +22,6 @@ import torch
 from smm_studio.common import UserError
 from smm_studio.envs import task_metrics
 from smm_studio.fmax.config import TrainConfig
-from smm_studio.fmax.presets import DEFAULT_MINUTES
 from smm_studio.fmax.trainer import Learner, Trainer, load_agent, rollout_features
 from smm_studio.launch import create_training_run
 from smm_studio.metrics import match_metrics
@@ -108,7 +106,7 @@ class FMax:
 
     ```python
     agent = FMax(target="infinity", divergence="rkl", seed=0, run_dir="runs/demo")  # a point-mass target
-    agent.learn(minutes=2)                  # or env_steps=...; call again to train on
+    agent.learn(minutes=2)                  # or env_steps=...; each call trains that much more
     metrics = agent.evaluate(episodes=20)   # precision, recall, kNN KLs, chamfer, task metrics
     actions = agent.predict(obs, deterministic=True)
     agent = FMax.load("runs/demo", policy="best")
@@ -125,8 +123,9 @@ class FMax:
         targets_dir: a folder of your own target generators (like `--targets-dir`).
         **config: any other `TrainConfig` field, e.g. `hidden=(128, 128)`, `eval_every_steps=5000`.
 
-    The horizon comes from the target. The run folder is made at once (with the default budget in its config until
-    `learn` sets one), so `smm-studio eval/render RUN`, TensorBoard and the studio see it like any other run.
+    The horizon comes from the target. The run folder is made at once, with its budget (`minutes` / `env_steps` of
+    **config, else DEFAULT_MINUTES: what `learn()` without one trains), so `smm-studio eval/render RUN`,
+    TensorBoard and the studio see it like any other run.
 
     Threads: `learn` runs in any thread (in the main thread SIGINT/SIGTERM checkpoint and stop it; from any thread
     `stop()` does). It sets torch's intra-op thread count (config `threads`, default 1) and seeds torch's global RNG
@@ -184,20 +183,15 @@ class FMax:
 
     # -- training ----------------------------------------------------------------------------------------------
     def learn(self, minutes: float | None = None, env_steps: int | None = None, progress: bool = True) -> FMax:
-        """Train for `minutes` more minutes or `env_steps` more env steps (neither: DEFAULT_MINUTES), continuing
-        from the run's newest checkpoint. `progress=False` drops the progress bar (for logs). Returns self.
+        """Continue the run from its newest checkpoint for `minutes` more minutes or `env_steps` more env steps
+        (both: whichever comes first), as `train --resume --minutes M` does; each call trains that much again.
+        Neither: train to the run's own budget (a new FMax's: its `minutes` / `env_steps`, else DEFAULT_MINUTES),
+        and a run that has spent it raises UserError. `progress=False` drops the progress bar (for logs). Returns
+        self.
 
-        The run's config then holds the new total budget, so `smm-studio train --run-dir RUN --resume` agrees.
+        The rule is every way in's (fmax.config.with_budget); the run's config then records its budget counted from
+        its start, so a later `learn()` or `smm-studio train --run-dir RUN --resume` without one finishes it.
         """
-        if minutes is not None and env_steps is not None:
-            raise UserError("learn() takes minutes or env_steps, not both")
-        if env_steps is not None and (isinstance(env_steps, bool) or not isinstance(env_steps, int) or env_steps < 1):
-            raise UserError(f"env_steps must be an integer >= 1, got {env_steps!r}")
-        if minutes is not None and (isinstance(minutes, bool) or not isinstance(minutes, (int, float))
-                                    or not 0 < minutes < float("inf")):
-            raise UserError(f"minutes must be a finite number > 0, got {minutes!r}")
-        if minutes is None and env_steps is None:
-            minutes = DEFAULT_MINUTES
         with self._lock:
             if self._trainer is not None:
                 raise UserError(f"run {str(self.run_dir)!r} is already learning (in another thread)")
@@ -205,17 +199,9 @@ class FMax:
         bar = None
         try:
             with torch_state_kept():  # one block: the trainer's thread count must hold while it trains
-                # Unbounded until the trainer has loaded the checkpoint that says how much was trained already.
-                config = dataclasses.replace(self.config, minutes=None, env_steps=None)
-                trainer = Trainer(self.run, resume=True, config=config)
-                c = trainer.agent.counters
-                if env_steps is not None:
-                    config.env_steps = c["env_steps"] + env_steps
-                else:
-                    config.minutes = c["wall_s"] / 60 + minutes
-                self.run.write_config(config.to_json())
+                trainer = Trainer(self.run, resume=True, minutes=minutes, env_steps=env_steps)
                 if progress:
-                    trainer.on_progress = bar = progress_bar(config)
+                    trainer.on_progress = bar = progress_bar(trainer.config)
                 with self._lock:
                     stop_early = self._stop_early
                     self._trainer = trainer
@@ -227,7 +213,7 @@ class FMax:
                 bar.close()
             with self._lock:
                 self._trainer, self._stop_early = None, False
-        self.config, self.agent, self._policy = config, trainer.agent, "latest"
+        self.config, self.agent, self._policy = trainer.config, trainer.agent, "latest"
         return self
 
     def stop(self) -> bool:

@@ -57,7 +57,8 @@ POLICY_HELP = ("the newest checkpoint's policy, or the best-matching evaluation'
 def build_parser() -> argparse.ArgumentParser:
     from smm_studio.envs import ENV_NAMES
     from smm_studio.fmax.divergence_labels import DIVERGENCE_LABELS
-    from smm_studio.fmax.presets import DEFAULT_MINUTES, PRESETS
+    from smm_studio.fmax.config import DEFAULT_MINUTES
+    from smm_studio.fmax.presets import PRESETS
     from smm_studio.runs.store import POLICIES
 
     parser = _Parser(prog="smm-studio", description=__doc__)
@@ -83,9 +84,10 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--run-dir", type=Path, help="run folder (default: a new folder under --runs-dir)")
     train.add_argument("--runs-dir", type=Path, default=Path("runs"), help="where new runs go (default: runs/)")
     train.add_argument("--resume", action="store_true",
-                       help="continue the run in --run-dir from its last checkpoint; there --minutes and --env-steps "
-                            "are the run's new TOTAL budget counted from its start (not more on top), without them "
-                            "the run's own budget; a budget already spent is an error (exit 2)")
+                       help="continue the run in --run-dir from its last checkpoint: --minutes or --env-steps train "
+                            "that much MORE from there (as on a new run, the budget counts from where the run is); "
+                            "without them it finishes the run's own budget, and a run that has spent it is an error "
+                            "(exit 2)")
     train.add_argument("--set", dest="overrides", type=_override, action="append", default=[], metavar="KEY=VALUE",
                        help="override any TrainConfig field, e.g. --set reward_scale=2 (repeatable)")
     train.add_argument("--no-progress", action="store_true", help="no progress bar (for logs)")
@@ -164,14 +166,13 @@ def build_parser() -> argparse.ArgumentParser:
 def cmd_train(args) -> int:
     from smm_studio.api import progress_bar
     from smm_studio.fmax.adam import skip_dynamo_import
-    from smm_studio.fmax.config import TrainConfig
-    from smm_studio.fmax.trainer import BudgetSpentError, Trainer
-    from smm_studio.launch import create_training_run, with_budget
+    from smm_studio.fmax.trainer import Trainer
+    from smm_studio.launch import create_training_run
     from smm_studio.runs import Run
     from smm_studio.runs.checkpoint import checkpoint_paths
 
     skip_dynamo_import()  # this process never compiles
-    new_budget = None
+    more = {}  # an existing run's budget: that much more training from where it is (fmax.config.with_budget)
     if args.run_dir is not None and Run(args.run_dir).exists():
         run = Run(args.run_dir)
         if checkpoint_paths(run.checkpoints_dir) and not args.resume:
@@ -179,9 +180,7 @@ def cmd_train(args) -> int:
         if args.overrides or args.target or args.env or args.targets_dir:
             raise UserError(f"--set, --target, --env and --targets-dir cannot change the existing run "
                             f"{str(run.path)!r}; only --minutes or --env-steps extend it")
-        config = TrainConfig.from_json(run.config())
-        if args.minutes or args.env_steps:  # the run's new total budget, counted from its start
-            config = new_budget = with_budget(config, args.minutes, args.env_steps)
+        more = {"minutes": args.minutes, "env_steps": args.env_steps}
     else:
         if args.resume:
             raise UserError(f"--resume needs an existing run folder; {str(args.run_dir)!r} is not one")
@@ -189,18 +188,11 @@ def cmd_train(args) -> int:
         run = create_training_run(store, args.target, env=args.env, divergence=args.divergence, preset=args.preset,
                                   seed=args.seed, minutes=args.minutes, env_steps=args.env_steps,
                                   overrides=dict(args.overrides), run_id=run_id, targets_dir=args.targets_dir)
-        config = TrainConfig.from_json(run.config())
         reach = run.target().reach()
         if reach.worth_a_warning():
             print(f"warning: {reach.message()}; no policy can match that share", file=sys.stderr)
-    try:
-        trainer = Trainer(run, resume=args.resume, config=config)  # may still refuse the run: nothing printed yet
-    except BudgetSpentError as exc:
-        raise UserError(f"{exc}; with --resume, --minutes and --env-steps set the run's total budget, counted "
-                        f"from its start: give a larger one") from None
-    if new_budget is not None:
-        run.write_config(new_budget.to_json())
-    trainer.on_progress = None if args.no_progress else progress_bar(config)
+    trainer = Trainer(run, resume=args.resume, **more)  # may still refuse a spent run: nothing printed yet
+    trainer.on_progress = None if args.no_progress else progress_bar(trainer.config)
     print(f"run folder: {run.path}", file=sys.stderr)
     if trainer.resumed_from is not None:
         print(f"resumed from {trainer.resumed_from.name} at {trainer.agent.counters['env_steps']} env steps",
@@ -380,6 +372,7 @@ def cmd_serve(args) -> int:
 
 def _add_sweep_parser(sub) -> None:
     from smm_studio.envs import ENV_NAMES
+    from smm_studio.fmax.config import DEFAULT_MINUTES
     from smm_studio.fmax.presets import PRESETS
 
     sweep = sub.add_parser("sweep", help="many runs from one command (grids or a TOML search space) on Ray Tune",
@@ -393,7 +386,7 @@ def _add_sweep_parser(sub) -> None:
     sweep.add_argument("--seed", nargs="+", type=int, default=None, help="seeds (a grid; default: 0)")
     sweep.add_argument("--preset", choices=PRESETS, default=None, help="hyperparameter preset (default: fast)")
     budget = sweep.add_mutually_exclusive_group()
-    budget.add_argument("--minutes", type=_positive_float, help="wall-clock budget of each trial (default: 5)")
+    budget.add_argument("--minutes", type=_positive_float, help=f"wall-clock budget of each trial (default: {DEFAULT_MINUTES:g})")
     budget.add_argument("--env-steps", type=_positive_int, help="env-step budget of each trial")
     sweep.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=V1,V2,...",
                        help="a grid over any TrainConfig field (repeatable)")

@@ -12,26 +12,11 @@ from pathlib import Path
 
 from smm_studio.common import UserError
 from smm_studio.envs import get_spec
-from smm_studio.fmax.config import TrainConfig
-from smm_studio.fmax.presets import DEFAULT_MINUTES, preset_config
+from smm_studio.fmax.config import TrainConfig, with_budget
+from smm_studio.fmax.presets import preset_config
 from smm_studio.fmax.support import check_support_covers
 from smm_studio.runs.store import Run, RunStore, create_run, pid_alive
 from smm_studio.targets import Target, load_target
-
-
-def with_budget(config: TrainConfig, minutes: float | None = None, env_steps: int | None = None) -> TrainConfig:
-    """`config` with a run's budget: the run's TOTAL training time and env steps counted from its start, never
-    more on top. `minutes` and `env_steps` replace the config's budget (both: whichever comes first); neither
-    keeps it, and a config without one gets DEFAULT_MINUTES. The budget rule of new runs (create_training_run, so
-    `train`, the studio's Start run, FMax(...) and sweeps) and of `train --resume`; a continued run whose budget
-    is already spent is refused (BudgetSpentError). `FMax.learn(minutes=M)` alone means M *more* (each call of
-    stable-baselines3's learn trains that much too), so it sets the total from the checkpoint's counters itself.
-    TrainConfig.validate checks the values."""
-    if minutes is not None or env_steps is not None:
-        return dataclasses.replace(config, minutes=minutes, env_steps=env_steps)
-    if config.minutes is None and config.env_steps is None:
-        return dataclasses.replace(config, minutes=DEFAULT_MINUTES)
-    return config
 
 
 def training_config(target: Target | str | None = None, *, env: str | None = None, divergence: str = "rkl",
@@ -88,7 +73,7 @@ def create_training_run(store: RunStore | str | os.PathLike, target: Target | st
     - The horizon is the target's (a scripted spiral trains at its 480 steps, not the env's 120) unless
       `overrides` sets `horizon`.
     - Budget: `minutes` or `env_steps` (or both: whichever comes first); neither means the `minutes` or
-      `env_steps` of `overrides`, else DEFAULT_MINUTES (with_budget).
+      `env_steps` of `overrides`, else DEFAULT_MINUTES (fmax.config.with_budget, the rule of every budget).
     - `overrides`: any other TrainConfig fields on top of the preset (type-checked; `env` and `preset` are
       arguments of their own).
     - `run_id`: the folder name inside `store` (default: time, env, target and divergence).

@@ -8,7 +8,7 @@ import torch
 
 import smm_studio
 from smm_studio import FMax, UserError
-from smm_studio.fmax.presets import DEFAULT_MINUTES
+from smm_studio.fmax.config import DEFAULT_MINUTES
 from smm_studio.launch import create_training_run
 from smm_studio.runs import Run
 from smm_studio.targets import Target
@@ -65,10 +65,14 @@ def test_learn_evaluate_predict_save_load(tmp_path):
     assert Run(tmp_path / "demo").status()["state"] == "finished"
     assert_same_globals(before, torch_globals())
 
-    # learn() again trains that many more steps, continuing the same run.
+    # learn() again trains that many more steps, continuing the same run; without a budget it would finish the
+    # run's own, spent already.
     first = agent.env_steps
+    with pytest.raises(UserError, match="already spent its budget .1920 env steps.*give minutes or env steps"):
+        agent.learn(progress=False)
+    assert agent.env_steps == first
     agent.learn(env_steps=960, progress=False)
-    assert agent.env_steps >= first + 960
+    assert agent.env_steps >= first + 960 and agent.config.env_steps == first + 960
     steps = [row["env_steps"] for row in agent.metrics()]
     assert steps == sorted(set(steps)) and steps[-1] == agent.env_steps
 
@@ -138,8 +142,8 @@ def test_learn_runs_in_a_background_thread_and_stops_on_request(tmp_path):
 
 def test_learn_validates_its_budget(tmp_path):
     agent = FMax(target=blob(), run_dir=tmp_path / "b", **TINY)
-    for kwargs, message in ((dict(minutes=1, env_steps=10), "not both"), (dict(env_steps=0), "env_steps"),
-                            (dict(minutes=-1), "minutes"), (dict(env_steps=1.5), "env_steps")):
+    for kwargs, message in ((dict(env_steps=0), "env_steps"), (dict(minutes=-1), "minutes"),
+                            (dict(env_steps=1.5), "env_steps"), (dict(minutes=True), "minutes")):
         with pytest.raises(UserError, match=message):
             agent.learn(**kwargs)
 

@@ -110,24 +110,25 @@ def test_train_warns_of_a_target_partly_out_of_reach_and_refuses_one_wholly_ther
 def test_resume_extends_a_finished_run(tmp_path, smm):
     run_dir = tmp_path / "run"
     smm("train", "--target", "infinity", "--env-steps", "1920", "--run-dir", run_dir, "--no-progress", *TINY)
-    smm("train", "--run-dir", run_dir, "--resume", "--env-steps", "3840", "--no-progress")
+    # Without a budget a resumed run finishes its own: spent already, an error that changes nothing.
+    before = {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()}
+    spent = smm("train", "--run-dir", run_dir, "--resume", "--no-progress", check=False)
+    assert spent.returncode == 2 and len(spent.stderr.splitlines()) == 1, spent.stderr
+    assert "has already spent its budget (1920 env steps)" in spent.stderr and "trained 1920 env steps" in spent.stderr
+    assert "give minutes or env steps to train it on" in spent.stderr
+    assert {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()} == before
+
+    # --env-steps with --resume is that much more, as FMax.learn's: 1920 on 1920 makes a budget of 3840.
+    smm("train", "--run-dir", run_dir, "--resume", "--env-steps", "1920", "--no-progress")
     steps = [json.loads(line)["env_steps"] for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
     assert steps == sorted(set(steps)) and steps[-1] >= 3840
-
-    # --env-steps with --resume is the run's total: 3840 again is spent, an error that changes nothing.
-    before = {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()}
-    for again in (["--env-steps", "3840"], ["--env-steps", "100"], []):
-        spent = smm("train", "--run-dir", run_dir, "--resume", *again, "--no-progress", check=False)
-        assert spent.returncode == 2 and len(spent.stderr.splitlines()) == 1, spent.stderr
-        assert "has already spent its budget" in spent.stderr and "trained 3840 env steps" in spent.stderr
-        assert "the run's total budget" in spent.stderr
-    assert {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()} == before
+    assert json.loads((run_dir / "config.json").read_text())["env_steps"] == 3840
 
 
 def test_resume_help_says_what_the_budget_means_there(smm):
     help_text = " ".join(smm("train", "--help").stdout.split())
-    assert "--minutes and --env-steps are the run's new TOTAL budget counted from its start" in help_text
-    assert "a budget already spent is an error (exit 2)" in help_text
+    assert "--minutes or --env-steps train that much MORE from there" in help_text
+    assert "a run that has spent it is an error (exit 2)" in help_text
 
 
 def test_help_lists_exactly_the_commands(smm):

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from smm_studio.common import UserError
-from smm_studio.fmax.config import TrainConfig
+from smm_studio.fmax.config import DEFAULT_MINUTES, TrainConfig, with_budget
 from smm_studio.fmax.presets import preset_config
 from smm_studio.fmax.trainer import BEST_KEYS, BudgetSpentError, Learner, Trainer, load_agent, rollout_features
 from smm_studio.metrics import match_score
@@ -105,17 +105,39 @@ def test_the_best_matching_evaluation_keeps_its_policy(tmp_path):
     for name, value in agent.sac.policy.state_dict().items():
         assert torch.equal(value, best["policy"][name]), name
     # A resumed run keeps the best so far: a worse evaluation later does not replace it. (Resuming needs budget
-    # left: a spent one is refused.)
+    # left: a spent one is refused; 9600 more env steps are a budget counted from the start, written to the run.)
     with pytest.raises(BudgetSpentError, match="already spent its budget"):
         Trainer(run, resume=True)
-    trainer = Trainer(run, resume=True, config=TrainConfig.from_json(run.config() | {"env_steps": 19_200}))
+    trainer = Trainer(run, resume=True, env_steps=9600)
+    assert trainer.config.env_steps == run.config()["env_steps"] == trainer.agent.counters["env_steps"] + 9600
     assert trainer.best == {k: best[k] for k in BEST_KEYS}
     assert run.summary().best == trainer.best  # the run list shows it (status.json)
     # A best policy saved before the score used the KLs: they are read back from its evaluation's metrics row.
     save_best_policy(run.checkpoints_dir, {"policy": best["policy"], "env_steps": best["env_steps"],
                                            "precision": best["precision"], "recall": best["recall"]})
-    trainer = Trainer(run, resume=True, config=TrainConfig.from_json(run.config() | {"env_steps": 19_200}))
+    trainer = Trainer(run, resume=True)
     assert trainer.best == {k: best[k] for k in BEST_KEYS}
+
+
+def test_a_budget_given_is_that_much_more_from_where_the_run_is():
+    config = TrainConfig(minutes=None, env_steps=None)
+    assert (with_budget(config).minutes, with_budget(config).env_steps) == (DEFAULT_MINUTES, None)  # a new run
+    assert with_budget(TrainConfig(env_steps=500)) == TrainConfig(env_steps=500)  # its own budget, kept
+    trained = {"env_steps": 4000, "wall_s": 90.0}
+    assert with_budget(TrainConfig(env_steps=5000), trained=trained) == TrainConfig(env_steps=5000)  # to finish it
+    more = with_budget(TrainConfig(env_steps=5000), env_steps=1000, trained=trained)
+    assert (more.minutes, more.env_steps) == (None, 5000)  # 1000 more from 4000, whatever the budget was
+    both = with_budget(TrainConfig(minutes=1.0), minutes=2, env_steps=3000, trained=trained)
+    assert (both.minutes, both.env_steps) == (3.5, 7000)  # whichever comes first
+    new = with_budget(TrainConfig(minutes=9.0), minutes=2)  # a new run: from 0
+    assert (new.minutes, new.env_steps) == (2, None)
+    for kwargs, message in ((dict(env_steps=0), "env_steps must be an integer >= 1"),
+                            (dict(env_steps=1.5), "env_steps must be an integer >= 1"),
+                            (dict(env_steps=True), "env_steps must be an integer >= 1"),
+                            (dict(minutes=-1), "minutes must be a finite number > 0"),
+                            (dict(minutes=float("inf")), "minutes must be a finite number > 0")):
+        with pytest.raises(UserError, match=message):
+            with_budget(config, trained=trained, **kwargs)
 
 
 def test_policy_average_weighs_env_steps_exponentially_after_a_uniform_start():

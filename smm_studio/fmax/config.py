@@ -1,5 +1,5 @@
-"""Every hyperparameter of an f-MAX run in one dataclass, with its checks, JSON migration and `KEY=VALUE`
-parsing. The named presets are presets.py's."""
+"""Every hyperparameter of an f-MAX run in one dataclass, with its checks, the budget rule (`with_budget`), JSON
+migration and `KEY=VALUE` parsing. The named presets are presets.py's."""
 
 from __future__ import annotations
 
@@ -14,6 +14,8 @@ from smm_studio.common import UserError
 from smm_studio.envs import DEFAULT_ENV
 
 MATMUL_PRECISIONS = ("auto", "float32", "bfloat16")
+DEFAULT_MINUTES = 5.0
+"""The budget of a new run given neither minutes nor env steps (with_budget)."""
 
 
 @dataclass
@@ -32,7 +34,9 @@ class TrainConfig:
     preset: str = "fast"
     # budget: whichever comes first
     minutes: float | None = None
+    """Training time, counted from the run's start (with_budget sets it from a budget given to train more)."""
     env_steps: int | None = None
+    """Env steps, counted from the run's start (as `minutes`)."""
     # collection
     num_envs: int = 16
     """Envs stepped together as one batch."""
@@ -255,6 +259,31 @@ class TrainConfig:
         if "hidden" in data:
             data["hidden"] = tuple(data["hidden"])
         return cls(**data)
+
+
+def with_budget(config: TrainConfig, minutes: float | None = None, env_steps: int | None = None,
+                trained: dict | None = None) -> TrainConfig:
+    """`config` with the budget of a training asked for now: the one budget rule of every way in (new runs through
+    launch.create_training_run: `train`, the studio's Start run, FMax(...), sweeps; and a run trained on through
+    the Trainer: `train --resume`, the studio's Resume, `FMax.learn`).
+
+    `minutes` and `env_steps` (both: whichever comes first) are how much to train from where the run is, as each
+    call of stable-baselines3's `learn` trains its steps: `trained` is the run's counters (env_steps, wall_s) at
+    the checkpoint it continues from, None for a new run. The config records the result as its budget counted from
+    the run's start (what it has trained plus them), so a later resume given no budget finishes it. Given neither,
+    the config keeps its own budget (a new run without one gets DEFAULT_MINUTES)."""
+    if minutes is not None and (isinstance(minutes, bool) or not isinstance(minutes, (int, float))
+                                or not 0 < minutes < math.inf):
+        raise UserError(f"minutes must be a finite number > 0, got {minutes!r}")
+    if env_steps is not None and (isinstance(env_steps, bool) or not isinstance(env_steps, int) or env_steps < 1):
+        raise UserError(f"env_steps must be an integer >= 1, got {env_steps!r}")
+    if minutes is None and env_steps is None:
+        if config.minutes is None and config.env_steps is None:
+            return dataclasses.replace(config, minutes=DEFAULT_MINUTES)
+        return config
+    trained = trained or {"env_steps": 0, "wall_s": 0.0}
+    return dataclasses.replace(config, minutes=None if minutes is None else trained["wall_s"] / 60 + minutes,
+                               env_steps=None if env_steps is None else trained["env_steps"] + env_steps)
 
 
 def parse_setting(text: str) -> tuple[str, object]:

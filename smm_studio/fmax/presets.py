@@ -1,14 +1,11 @@
-"""The named presets as data: each env's schedule under `fast` and `paper`, its match radius, each divergence's own
-settings on top of either, and the default budget; `preset_config` builds a TrainConfig from them. The schema and
-its checks are config.py's."""
+"""The named presets as data: each env's schedule under `fast` and `paper`, its match radius, and each divergence's
+own settings on top of either; `preset_config` builds a TrainConfig from them. The schema, its checks and the budget
+rule are config.py's."""
 
 from __future__ import annotations
 
 from smm_studio.common import UserError
 from smm_studio.fmax.config import TrainConfig
-
-DEFAULT_MINUTES = 5.0
-"""The budget of a run given neither minutes nor env steps (launch.with_budget: CLI, studio, FMax, sweeps)."""
 
 # The schedules of the code the f-MAX authors released with the paper (their `rl_swiss` repository, CoRL 2019
 # camera-ready configs), one per env. Env steps are per train call.

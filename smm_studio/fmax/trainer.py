@@ -25,7 +25,7 @@ import torch
 from smm_studio.common import UserError
 from smm_studio.envs import get_spec, make_vector_env, renders_frames, task_metrics
 from smm_studio.fmax.buffer import ReplayBuffer
-from smm_studio.fmax.config import TrainConfig
+from smm_studio.fmax.config import TrainConfig, with_budget
 from smm_studio.fmax.discriminator import Discriminator, DiscriminatorTrainer
 from smm_studio.fmax.divergences import bound_logits, get_divergence
 from smm_studio.fmax.sac_fast import FastSAC, wide_dtype
@@ -227,7 +227,7 @@ def frozen_gc():
 
 
 class BudgetSpentError(UserError):
-    """A run resumed with no budget left: training it would do nothing."""
+    """A run resumed with no budget left and none given: training it would do nothing."""
 
 
 class Trainer:
@@ -238,14 +238,16 @@ class Trainer:
     (config.seed, or the checkpoint's RNG state when resuming); `train()` freezes Python's garbage collector over
     the loop's long-lived objects and unfreezes it on return. `smm_studio.FMax` restores the first two afterwards.
 
-    `config` replaces the run's stored config (a new budget for a resumed run; the caller writes it to the run);
-    a resumed run whose budget is already spent raises BudgetSpentError before anything in the run is changed.
+    `minutes` / `env_steps`: train this much more from the checkpoint it resumes from (from the start without
+    one), whatever the run's budget was (fmax.config.with_budget); config.json then records the new budget. Without
+    them it trains to the run's own budget, and a resumed run that has spent it raises BudgetSpentError before
+    anything in the run is changed.
     """
 
     def __init__(self, run: Run, resume: bool = False, on_progress: Callable[[dict, dict | None], None] | None = None,
-                 config: TrainConfig | None = None):
+                 minutes: float | None = None, env_steps: int | None = None):
         self.run = run
-        self.config = config if config is not None else TrainConfig.from_json(run.config())
+        self.config = TrainConfig.from_json(run.config())
         self.config.validate()
         self.target = run.target()
         self.target_index = TargetIndex(self.target.samples, self.config.knn_k, self.target.stroke_labels,
@@ -267,13 +269,17 @@ class Trainer:
                 self.resumed_from, state = found
                 self.agent.load_state_dict(state)
                 self.rng.bit_generator.state = state["np_rng"]
-            if not self._budget_left():
-                counters, config = self.agent.counters, self.config
-                budget = (f"{config.env_steps} env steps" if config.env_steps is not None
-                          else f"{config.minutes:g} minutes")
-                raise BudgetSpentError(f"run {str(run.path)!r} has already spent its budget ({budget}): it has "
-                                       f"trained {counters['env_steps']} env steps in "
-                                       f"{counters['wall_s'] / 60:.2f} minutes")
+        if minutes is not None or env_steps is not None:  # a budget given now: that much more from here
+            self.config = self.agent.config = with_budget(self.config, minutes, env_steps, self.agent.counters)
+            self.config.validate()
+            run.write_config(self.config.to_json())
+        elif resume and not self._budget_left():
+            counters, config = self.agent.counters, self.config
+            budget = f"{config.env_steps} env steps" if config.env_steps is not None else f"{config.minutes:g} minutes"
+            raise BudgetSpentError(f"run {str(run.path)!r} has already spent its budget ({budget}): it has trained "
+                                   f"{counters['env_steps']} env steps in {counters['wall_s'] / 60:.2f} minutes; "
+                                   f"give minutes or env steps to train it on")
+        if resume:
             run.truncate_metrics(self.agent.counters["env_steps"])  # 0 when no checkpoint: starting over
             try:
                 best = load_best_policy(run.checkpoints_dir)

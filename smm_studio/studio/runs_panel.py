@@ -13,9 +13,9 @@ import viser
 from smm_studio.api import FMax
 from smm_studio.common import UserError
 from smm_studio.envs import describe_task, renders_frames
-from smm_studio.fmax.config import parse_settings
+from smm_studio.fmax.config import DEFAULT_MINUTES, parse_settings
 from smm_studio.fmax.divergences import DIVERGENCES, bound_logits, get_divergence
-from smm_studio.fmax.presets import DEFAULT_MINUTES, DIVERGENCE_SETTINGS, PRESETS
+from smm_studio.fmax.presets import DIVERGENCE_SETTINGS, PRESETS
 from smm_studio.launch import create_training_run, start_training, stop_training
 from smm_studio.runs import Run, RunSummary
 from smm_studio.studio.context import StudioContext

@@ -33,7 +33,7 @@ from pathlib import Path
 
 from smm_studio.common import UserError
 from smm_studio.envs import task_modes
-from smm_studio.fmax.config import TrainConfig, is_float_field
+from smm_studio.fmax.config import DEFAULT_MINUTES, TrainConfig, is_float_field
 from smm_studio.fmax.presets import PRESETS
 from smm_studio.targets import Target, load_target
 
@@ -232,7 +232,7 @@ def spec_from_flags(env: str | None, targets: list[str], divergences: list[str],
     if env is None:  # the env of the first target, as `train` does
         env = load_target(targets[0]).env
     if minutes is None and env_steps is None:
-        minutes = 5.0
+        minutes = DEFAULT_MINUTES
     spec = spec_from_dict({"env": env, "preset": preset, "minutes": minutes, "env_steps": env_steps,
                            "params": params, "name": name, "samples": samples, "max_concurrent": max_concurrent},
                           where="--set")

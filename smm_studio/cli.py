@@ -386,7 +386,8 @@ def _add_sweep_parser(sub) -> None:
     sweep.add_argument("--seed", nargs="+", type=int, default=None, help="seeds (a grid; default: 0)")
     sweep.add_argument("--preset", choices=PRESETS, default=None, help="hyperparameter preset (default: fast)")
     budget = sweep.add_mutually_exclusive_group()
-    budget.add_argument("--minutes", type=_positive_float, help=f"wall-clock budget of each trial (default: {DEFAULT_MINUTES:g})")
+    budget.add_argument("--minutes", type=_positive_float,
+                        help=f"wall-clock budget of each trial (default: {DEFAULT_MINUTES:g})")
     budget.add_argument("--env-steps", type=_positive_int, help="env-step budget of each trial")
     sweep.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=V1,V2,...",
                        help="a grid over any TrainConfig field (repeatable)")

@@ -285,7 +285,8 @@ class FMax:
     @classmethod
     def load(cls, run_dir: str | os.PathLike, policy: str = "latest") -> FMax:
         """The agent of a run folder (made by FMax, `smm-studio train` or the studio): `policy="latest"` is its
-        newest good checkpoint, `"best"` the policy of its best-matching evaluation. `learn` on a loaded agent
+        newest good checkpoint, `"best"` the policy of its best evaluation (its task's own figure first where the env
+        has a task, then the match: `smm_studio.envs.evaluation_rank`). `learn` on a loaded agent
         continues the run from its newest checkpoint (with either policy)."""
         check_policy(policy)
         run = Run(run_dir)

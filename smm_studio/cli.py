@@ -50,8 +50,8 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
-POLICY_HELP = ("the newest checkpoint's policy, or the best-matching evaluation's (lowest kNN KL both ways; "
-               "default: latest)")
+POLICY_HELP = ("the newest checkpoint's policy, or the best evaluation's (the task's own figure first where the env "
+               "has a task, then the lowest kNN KL both ways; default: latest)")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -166,6 +166,7 @@ def match_score(row: dict) -> float:
     the mass of the policy's marginal counts, not only where it reaches. Precision and recall at a radius see
     support alone: a Pusher Push policy that ends at the goal in a quarter of its episodes covers the goal's dwell
     samples as well as one that always does (push success follows this score more closely than min(precision,
-    recall) over two 30-minute runs: docs/history/pusher-push.md). The one score: a run's best policy
-    (fmax.trainer) and a sweep's "score", best evaluations and plot (sweeps) are this."""
+    recall) over two 30-minute runs: docs/history/pusher-push.md). The one match score: a sweep's "score" and
+    its plot, and what ranks a run's evaluations for its best policy after the task's own figure where the env has
+    one (envs.evaluation_rank)."""
     return -(row["kl_target_policy"] + row["kl_policy_target"])

@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from smm_studio.envs import ENV_NAMES, describe_task, get_spec, task_metrics, task_modes, task_of, tasks
+from smm_studio.envs import (ENV_NAMES, describe_task, evaluation_rank, get_spec, task_metrics, task_modes, task_of,
+                             tasks)
 
 
 def test_the_envs_with_a_task_are_the_paper_tasks():
@@ -41,3 +42,13 @@ def test_sweeps_and_the_studio_read_every_measure_from_the_registry():
         for metric, mode in task.modes.items():
             spec = spec_from_dict({"env": env, "minutes": 1, "metric": metric, "params": {"target": "x"}})
             assert spec.mode == mode
+
+
+def test_evaluations_rank_by_the_tasks_headline_then_by_the_match_score():
+    def row(push, box, kl):
+        return {"push_success": push, "block_in_box": box, "kl_target_policy": kl, "kl_policy_target": kl}
+
+    rows = [row(0.5, 0.9, 0.1), row(0.9, 0.5, 2.0), row(0.9, 0.5, 1.0), row(0.6, 0.9, 0.5)]
+    best = {env: rows.index(max(rows, key=lambda r: evaluation_rank(env, r))) for env in ENV_NAMES}
+    assert best == {"point-mass": 0, "pusher-draw": 0, "pusher-push": 2, "fetch-push": 0}
+    assert evaluation_rank("point-mass", rows[0]) == (-0.2,)

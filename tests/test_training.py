@@ -119,6 +119,30 @@ def test_the_best_matching_evaluation_keeps_its_policy(tmp_path):
     assert trainer.best == {k: best[k] for k in BEST_KEYS}
 
 
+def test_a_task_envs_best_policy_is_its_best_task_figure_then_its_best_match(tmp_path, monkeypatch):
+    import smm_studio.fmax.trainer as trainer_module
+
+    target = make_scripted("pusher-push", n=400)
+    config = preset_config("fast", "pusher-push", horizon=10, target_name="pusher-push", num_envs=2, eval_episodes=2,
+                           steps_per_iter=10, env_steps=100_000)
+    run = create_run(RunStore(tmp_path), config.to_json(), target)
+    trainer = Trainer(run)
+    # (push success, each kNN KL) per evaluation: the third pushes as often as the second and matches better; the
+    # fourth matches best of all but pushes less.
+    for k, (push, kl) in enumerate([(0.5, 0.1), (0.9, 2.0), (0.9, 1.0), (0.6, 0.0)]):
+        monkeypatch.setattr(trainer_module, "task_metrics", lambda env, rollouts, push=push: {"push_success": push})
+        monkeypatch.setattr(trainer.target_index, "metrics", lambda features, radius, kl=kl: {
+            "precision": 1.0, "recall": 1.0, "kl_target_policy": kl, "kl_policy_target": kl})
+        trainer.agent.counters["env_steps"] = 1000 * (k + 1)
+        trainer.evaluate({})
+    trainer.checkpoint()
+    best = load_best_policy(run.checkpoints_dir)
+    assert (best["env_steps"], best["push_success"], best["kl_target_policy"]) == (3000, 0.9, 1.0)
+    # A best policy kept before the task's figure ranked them: its push success comes from its metrics row.
+    save_best_policy(run.checkpoints_dir, {"policy": best["policy"], **{k: best[k] for k in BEST_KEYS}})
+    assert Trainer(run, resume=True).best == {k: best[k] for k in BEST_KEYS} | {"push_success": 0.9}
+
+
 def test_a_budget_given_is_that_much_more_from_where_the_run_is():
     config = TrainConfig(minutes=None, env_steps=None)
     assert (with_budget(config).minutes, with_budget(config).env_steps) == (DEFAULT_MINUTES, None)  # a new run

@@ -98,6 +98,21 @@ def describe_task(name: str, row: dict) -> str:
     return task.describe(row) if task is not None and task.headline in row else ""
 
 
+def evaluation_rank(name: str, row: dict) -> tuple[float, ...]:
+    """How one of env `name`'s evaluations (a metrics row) ranks among its run's, higher is better: a run keeps the
+    policy of its best (`--policy best`, the studio's "best"), which is also a sweep trial's best evaluation. Where
+    the env has a task, its headline figure first (push success, block in box: what the task asks for; the match
+    of a Pusher Push policy that pushes in half its episodes can be near-perfect), then the match score
+    (metrics.match_score), which alone ranks the evaluations of envs without a task."""
+    from smm_studio.metrics import match_score  # scipy: only where evaluations are ranked, not for the CLI's parser
+
+    task = task_of(name)
+    if task is None:
+        return (match_score(row),)
+    sign = 1.0 if task.modes[task.headline] == "max" else -1.0
+    return sign * row[task.headline], match_score(row)
+
+
 def make_vector_env(name: str, num_envs: int, horizon: int | None = None, threads: int = 1) -> VectorEnv:
     """`num_envs` copies of env `name`; `threads` > 1 steps the MuJoCo envs' MjData on that many threads."""
     cls = vector_env_class(name)

@@ -23,14 +23,14 @@ import numpy as np
 import torch
 
 from smm_studio.common import UserError
-from smm_studio.envs import get_spec, make_vector_env, renders_frames, task_metrics
+from smm_studio.envs import evaluation_rank, get_spec, make_vector_env, renders_frames, task_metrics, task_of
 from smm_studio.fmax.buffer import ReplayBuffer
 from smm_studio.fmax.config import TrainConfig, with_budget
 from smm_studio.fmax.discriminator import Discriminator, DiscriminatorTrainer
 from smm_studio.fmax.divergences import bound_logits, get_divergence
 from smm_studio.fmax.sac_fast import FastSAC, wide_dtype
 from smm_studio.fmax.support import support_excess, support_trees
-from smm_studio.metrics import TargetIndex, match_score
+from smm_studio.metrics import TargetIndex
 from smm_studio.runs.checkpoint import load_best_policy, load_latest_checkpoint, save_best_policy, save_checkpoint
 from smm_studio.runs.store import Run, check_policy
 from smm_studio.targets import Target
@@ -159,12 +159,19 @@ class Learner:
 
 
 BEST_KEYS = ("env_steps", "precision", "recall", "kl_target_policy", "kl_policy_target")
-"""What a run keeps of its best evaluation (best_policy.pt, status): when it was and what metrics.match_score reads."""
+"""What a run keeps of its best evaluation (best_policy.pt, status) on every env: when it was, its match and what
+the match score reads (best_keys adds the task's headline)."""
+
+
+def best_keys(env: str) -> tuple[str, ...]:
+    """BEST_KEYS and, where env `env` has a task, its headline figure: all that envs.evaluation_rank reads."""
+    task = task_of(env)
+    return BEST_KEYS if task is None else BEST_KEYS + (task.headline,)
 
 
 def load_agent(run_dir: str | Path, policy: str = "latest") -> Learner:
-    """The agent of a run at its newest good checkpoint, or (policy="best") with the policy of its best-matching
-    evaluation (`counters["env_steps"]` then says when that was)."""
+    """The agent of a run at its newest good checkpoint, or (policy="best") with the policy of its best
+    evaluation (envs.evaluation_rank) (`counters["env_steps"]` then says when that was)."""
     check_policy(policy)
     run = Run(run_dir)
     agent = Learner(TrainConfig.from_json(run.config()), run.target())
@@ -261,7 +268,7 @@ class Trainer:
         self.on_progress = on_progress
         self.stop_requested = False
         self.resumed_from = None
-        self.best: dict | None = None  # env_steps, precision and recall of the best evaluation so far
+        self.best: dict | None = None  # best_keys of the best evaluation so far (envs.evaluation_rank)
         self._tensorboard = None  # SummaryWriter, opened at the first evaluation
         if resume:
             found = load_latest_checkpoint(run.checkpoints_dir)
@@ -291,12 +298,13 @@ class Trainer:
         self._start_env_steps = self.agent.counters["env_steps"]
 
     def _best_record(self, best: dict) -> dict | None:
-        """The scored record of a stored best policy. Runs from before the score used the KLs stored only
-        precision and recall: their KLs come from the metrics row of that evaluation, when it is still there."""
-        if all(k in best for k in BEST_KEYS):
-            return {k: best[k] for k in BEST_KEYS}
+        """The ranked record of a stored best policy. Runs from before a key was kept (the KLs; a task's headline)
+        stored less: what is missing comes from the metrics row of that evaluation, when it is still there."""
+        keys = best_keys(self.config.env)
+        if all(k in best for k in keys):
+            return {k: best[k] for k in keys}
         row = next((r for r in self.run.metrics() if r["env_steps"] == best["env_steps"]), None)
-        return None if row is None else {k: row[k] for k in BEST_KEYS}
+        return None if row is None else {k: row[k] for k in keys}
 
     def request_stop(self, *_) -> None:
         """Ask `train()` to checkpoint and return after its current iteration (safe from any thread; also the
@@ -409,8 +417,8 @@ class Trainer:
         counters["evals"] += 1
         self.run.append_metrics(row)
         self._write_tensorboard(row)
-        if self.best is None or match_score(row) > match_score(self.best):
-            self.best = {k: row[k] for k in BEST_KEYS}
+        if self.best is None or evaluation_rank(config.env, row) > evaluation_rank(config.env, self.best):
+            self.best = {k: row[k] for k in best_keys(config.env)}
             save_best_policy(self.run.checkpoints_dir, {"policy": agent.policy.state_dict(), **self.best})
         self.run.save_marginal(counters["env_steps"], features, rollouts,
                                keep_snapshot=counters["evals"] % config.snapshot_every_evals == 0)

@@ -28,7 +28,7 @@ from smm_studio.targets import Target, load_target_file
 
 STATES = ("created", "running", "finished", "stopped", "failed", "interrupted")
 POLICIES = ("latest", "best")
-"""A run's policies by name: its newest good checkpoint's, its best-matching evaluation's (checkpoints/)."""
+"""A run's policies by name: its newest good checkpoint's, its best evaluation's (checkpoints/)."""
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$")
 
 
@@ -98,7 +98,7 @@ class RunSummary:
     deadline_s: float | None
     last_metrics: dict | None
     best: dict | None = None
-    """env_steps, precision and recall of the run's best-matching evaluation (its kept policy)."""
+    """env_steps, precision and recall of the run's best evaluation (its kept policy; envs.evaluation_rank)."""
 
     @property
     def progress(self) -> float:

@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 from smm_studio.common import UserError
-from smm_studio.envs import task_metrics, task_of
+from smm_studio.envs import evaluation_rank, task_metrics, task_of
 from smm_studio.files import atomic_write_bytes, atomic_write_json
 from smm_studio.metrics import match_score
 from smm_studio.runs.store import Run, safe_name
@@ -94,7 +94,7 @@ def trial_row(run: Run, spec: SweepSpec) -> dict:
     status = run.status()
     metrics = run.metrics()
     final = metrics[-1] if metrics else None
-    best = max(metrics, key=match_score) if metrics else None
+    best = max(metrics, key=lambda r: evaluation_rank(config["env"], r)) if metrics else None  # the run's kept one
     attempts = info.get("attempts", [])
     row = {"trial": run.run_id}
     for key in spec.params:

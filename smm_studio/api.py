@@ -8,7 +8,6 @@ Every FMax is a run folder (the same as `smm-studio train` makes and the studio 
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import os
 import shutil
 import sys
@@ -21,16 +20,15 @@ import numpy as np
 import torch
 
 from smm_studio.common import UserError
+from smm_studio.envs import task_metrics
 from smm_studio.fmax.config import TrainConfig
-from smm_studio.fmax.presets import DEFAULT_MINUTES
-from smm_studio.fmax.trainer import FMaxAgent, Trainer, load_agent, rollout_features
+from smm_studio.fmax.trainer import Learner, Trainer, load_agent, rollout_features
 from smm_studio.launch import create_training_run
 from smm_studio.metrics import match_metrics
 from smm_studio.runs import Run
 from smm_studio.runs.checkpoint import checkpoint_paths
 from smm_studio.runs.store import check_policy
 from smm_studio.targets import Target
-from smm_studio.task_metrics import task_metrics
 
 
 @contextlib.contextmanager
@@ -44,7 +42,7 @@ def torch_state_kept():
             torch.set_num_threads(threads)
 
 
-def evaluate_agent(agent: FMaxAgent, target: Target, episodes: int, deterministic: bool = False, seed: int = 12345,
+def evaluate_agent(agent: Learner, target: Target, episodes: int, deterministic: bool = False, seed: int = 12345,
                    radius: float | None = None, draws: int = 1) -> tuple[dict, np.ndarray]:
     """Roll out `episodes` full episodes and measure their match to `target`: precision and recall at `radius`
     (default: the run's), kNN KL both ways, Chamfer, the mass TV with its floor, each stroke's share for a target
@@ -74,7 +72,7 @@ def evaluate_agent(agent: FMaxAgent, target: Target, episodes: int, deterministi
     return metrics, np.concatenate(rollouts)
 
 
-def _evaluate_draw(agent: FMaxAgent, target: Target, episodes: int, deterministic: bool, seed: int,
+def _evaluate_draw(agent: Learner, target: Target, episodes: int, deterministic: bool, seed: int,
                    radius: float | None) -> tuple[dict, np.ndarray]:
     rollouts = rollout_features(agent, episodes, deterministic, seed=seed)
     features = rollouts.reshape(-1, rollouts.shape[-1])
@@ -107,15 +105,15 @@ class FMax:
     """An f-MAX agent bound to a run folder: learn, evaluate, predict, save, load.
 
     ```python
-    agent = FMax(env="point-mass", target="infinity", divergence="rkl", seed=0, run_dir="runs/demo")
-    agent.learn(minutes=2)                  # or env_steps=...; call again to train on
+    agent = FMax(target="infinity", divergence="rkl", seed=0, run_dir="runs/demo")  # a point-mass target
+    agent.learn(minutes=2)                  # or env_steps=...; each call trains that much more
     metrics = agent.evaluate(episodes=20)   # precision, recall, kNN KLs, chamfer, task metrics
     actions = agent.predict(obs, deterministic=True)
     agent = FMax.load("runs/demo", policy="best")
     ```
 
     Args:
-        env: env name (point-mass, pusher-draw, pusher-push, fetch-push); None: the target's env.
+        env: an env name (`smm_studio.envs.ENV_NAMES`); None: the target's env.
         target: a scripted target's name, a `.npz` path or a `smm_studio.targets.Target`; None: the env's default.
         divergence: rkl, fkl, js, js-neglog, chi2, hellinger, neyman (`smm_studio.fmax.divergences`).
         preset: "fast" or "paper".
@@ -125,8 +123,9 @@ class FMax:
         targets_dir: a folder of your own target generators (like `--targets-dir`).
         **config: any other `TrainConfig` field, e.g. `hidden=(128, 128)`, `eval_every_steps=5000`.
 
-    The horizon comes from the target. The run folder is made at once (with the default budget in its config until
-    `learn` sets one), so `smm-studio eval/render RUN`, TensorBoard and the studio see it like any other run.
+    The horizon comes from the target. The run folder is made at once, with its budget (`minutes` / `env_steps` of
+    **config, else DEFAULT_MINUTES: what `learn()` without one trains), so `smm-studio eval/render RUN`,
+    TensorBoard and the studio see it like any other run.
 
     Threads: `learn` runs in any thread (in the main thread SIGINT/SIGTERM checkpoint and stop it; from any thread
     `stop()` does). It sets torch's intra-op thread count (config `threads`, default 1) and seeds torch's global RNG
@@ -149,7 +148,7 @@ class FMax:
                                       overrides=config, targets_dir=targets_dir)
         self._attach(run, None)
 
-    def _attach(self, run: Run, agent: FMaxAgent | None, policy: str = "latest") -> None:
+    def _attach(self, run: Run, agent: Learner | None, policy: str = "latest") -> None:
         self.run = run
         self._policy = policy  # which of the run's policies the agent holds ("best" after load(policy="best"))
         self.config = TrainConfig.from_json(run.config())
@@ -157,7 +156,7 @@ class FMax:
         if agent is None:
             with torch_state_kept():
                 torch.manual_seed(self.config.seed)
-                agent = FMaxAgent(self.config, self.target)
+                agent = Learner(self.config, self.target)
         self.agent = agent
         self._trainer: Trainer | str | None = None  # the learn() in progress ("starting" before its Trainer exists)
         self._stop_early = False
@@ -184,20 +183,15 @@ class FMax:
 
     # -- training ----------------------------------------------------------------------------------------------
     def learn(self, minutes: float | None = None, env_steps: int | None = None, progress: bool = True) -> FMax:
-        """Train for `minutes` more minutes or `env_steps` more env steps (neither: DEFAULT_MINUTES), continuing
-        from the run's newest checkpoint. `progress=False` drops the progress bar (for logs). Returns self.
+        """Continue the run from its newest checkpoint for `minutes` more minutes or `env_steps` more env steps
+        (both: whichever comes first), as `train --resume --minutes M` does; each call trains that much again.
+        Neither: train to the run's own budget (a new FMax's: its `minutes` / `env_steps`, else DEFAULT_MINUTES),
+        and a run that has spent it raises UserError. `progress=False` drops the progress bar (for logs). Returns
+        self.
 
-        The run's config then holds the new total budget, so `smm-studio train --run-dir RUN --resume` agrees.
+        The rule is every way in's (fmax.config.with_budget); the run's config then records its budget counted from
+        its start, so a later `learn()` or `smm-studio train --run-dir RUN --resume` without one finishes it.
         """
-        if minutes is not None and env_steps is not None:
-            raise UserError("learn() takes minutes or env_steps, not both")
-        if env_steps is not None and (isinstance(env_steps, bool) or not isinstance(env_steps, int) or env_steps < 1):
-            raise UserError(f"env_steps must be an integer >= 1, got {env_steps!r}")
-        if minutes is not None and (isinstance(minutes, bool) or not isinstance(minutes, (int, float))
-                                    or not 0 < minutes < float("inf")):
-            raise UserError(f"minutes must be a finite number > 0, got {minutes!r}")
-        if minutes is None and env_steps is None:
-            minutes = DEFAULT_MINUTES
         with self._lock:
             if self._trainer is not None:
                 raise UserError(f"run {str(self.run_dir)!r} is already learning (in another thread)")
@@ -205,17 +199,9 @@ class FMax:
         bar = None
         try:
             with torch_state_kept():  # one block: the trainer's thread count must hold while it trains
-                # Unbounded until the trainer has loaded the checkpoint that says how much was trained already.
-                config = dataclasses.replace(self.config, minutes=None, env_steps=None)
-                trainer = Trainer(self.run, resume=True, config=config)
-                c = trainer.agent.counters
-                if env_steps is not None:
-                    config.env_steps = c["env_steps"] + env_steps
-                else:
-                    config.minutes = c["wall_s"] / 60 + minutes
-                self.run.write_config(config.to_json())
+                trainer = Trainer(self.run, resume=True, minutes=minutes, env_steps=env_steps)
                 if progress:
-                    trainer.on_progress = bar = progress_bar(config)
+                    trainer.on_progress = bar = progress_bar(trainer.config)
                 with self._lock:
                     stop_early = self._stop_early
                     self._trainer = trainer
@@ -227,7 +213,7 @@ class FMax:
                 bar.close()
             with self._lock:
                 self._trainer, self._stop_early = None, False
-        self.config, self.agent, self._policy = config, trainer.agent, "latest"
+        self.config, self.agent, self._policy = trainer.config, trainer.agent, "latest"
         return self
 
     def stop(self) -> bool:
@@ -299,7 +285,8 @@ class FMax:
     @classmethod
     def load(cls, run_dir: str | os.PathLike, policy: str = "latest") -> FMax:
         """The agent of a run folder (made by FMax, `smm-studio train` or the studio): `policy="latest"` is its
-        newest good checkpoint, `"best"` the policy of its best-matching evaluation. `learn` on a loaded agent
+        newest good checkpoint, `"best"` the policy of its best evaluation (its task's own figure first where the env
+        has a task, then the match: `smm_studio.envs.evaluation_rank`). `learn` on a loaded agent
         continues the run from its newest checkpoint (with either policy)."""
         check_policy(policy)
         run = Run(run_dir)

@@ -8,10 +8,10 @@ import pytest
 import torch
 
 from smm_studio.common import UserError
-from smm_studio.fmax.config import TrainConfig
+from smm_studio.fmax.config import DEFAULT_MINUTES, TrainConfig, with_budget
 from smm_studio.fmax.presets import preset_config
-from smm_studio.fmax.trainer import (BEST_KEYS, BudgetSpentError, FMaxAgent, Trainer, load_agent, match_score,
-                                     rollout_features)
+from smm_studio.fmax.trainer import BEST_KEYS, BudgetSpentError, Learner, Trainer, load_agent, rollout_features
+from smm_studio.metrics import match_score
 from smm_studio.runs import RunStore
 from smm_studio.runs.checkpoint import load_best_policy, save_best_policy
 from smm_studio.runs.store import create_run
@@ -105,22 +105,68 @@ def test_the_best_matching_evaluation_keeps_its_policy(tmp_path):
     for name, value in agent.sac.policy.state_dict().items():
         assert torch.equal(value, best["policy"][name]), name
     # A resumed run keeps the best so far: a worse evaluation later does not replace it. (Resuming needs budget
-    # left: a spent one is refused.)
+    # left: a spent one is refused; 9600 more env steps are a budget counted from the start, written to the run.)
     with pytest.raises(BudgetSpentError, match="already spent its budget"):
         Trainer(run, resume=True)
-    trainer = Trainer(run, resume=True, config=TrainConfig.from_json(run.config() | {"env_steps": 19_200}))
+    trainer = Trainer(run, resume=True, env_steps=9600)
+    assert trainer.config.env_steps == run.config()["env_steps"] == trainer.agent.counters["env_steps"] + 9600
     assert trainer.best == {k: best[k] for k in BEST_KEYS}
     assert run.summary().best == trainer.best  # the run list shows it (status.json)
     # A best policy saved before the score used the KLs: they are read back from its evaluation's metrics row.
     save_best_policy(run.checkpoints_dir, {"policy": best["policy"], "env_steps": best["env_steps"],
                                            "precision": best["precision"], "recall": best["recall"]})
-    trainer = Trainer(run, resume=True, config=TrainConfig.from_json(run.config() | {"env_steps": 19_200}))
+    trainer = Trainer(run, resume=True)
     assert trainer.best == {k: best[k] for k in BEST_KEYS}
+
+
+def test_a_task_envs_best_policy_is_its_best_task_figure_then_its_best_match(tmp_path, monkeypatch):
+    import smm_studio.fmax.trainer as trainer_module
+
+    target = make_scripted("pusher-push", n=400)
+    config = preset_config("fast", "pusher-push", horizon=10, target_name="pusher-push", num_envs=2, eval_episodes=2,
+                           steps_per_iter=10, env_steps=100_000)
+    run = create_run(RunStore(tmp_path), config.to_json(), target)
+    trainer = Trainer(run)
+    # (push success, each kNN KL) per evaluation: the third pushes as often as the second and matches better; the
+    # fourth matches best of all but pushes less.
+    for k, (push, kl) in enumerate([(0.5, 0.1), (0.9, 2.0), (0.9, 1.0), (0.6, 0.0)]):
+        monkeypatch.setattr(trainer_module, "task_metrics", lambda env, rollouts, push=push: {"push_success": push})
+        monkeypatch.setattr(trainer.target_index, "metrics", lambda features, radius, kl=kl: {
+            "precision": 1.0, "recall": 1.0, "kl_target_policy": kl, "kl_policy_target": kl})
+        trainer.agent.counters["env_steps"] = 1000 * (k + 1)
+        trainer.evaluate({})
+    trainer.checkpoint()
+    best = load_best_policy(run.checkpoints_dir)
+    assert (best["env_steps"], best["push_success"], best["kl_target_policy"]) == (3000, 0.9, 1.0)
+    # A best policy kept before the task's figure ranked them: its push success comes from its metrics row.
+    save_best_policy(run.checkpoints_dir, {"policy": best["policy"], **{k: best[k] for k in BEST_KEYS}})
+    assert Trainer(run, resume=True).best == {k: best[k] for k in BEST_KEYS} | {"push_success": 0.9}
+
+
+def test_a_budget_given_is_that_much_more_from_where_the_run_is():
+    config = TrainConfig(minutes=None, env_steps=None)
+    assert (with_budget(config).minutes, with_budget(config).env_steps) == (DEFAULT_MINUTES, None)  # a new run
+    assert with_budget(TrainConfig(env_steps=500)) == TrainConfig(env_steps=500)  # its own budget, kept
+    trained = {"env_steps": 4000, "wall_s": 90.0}
+    assert with_budget(TrainConfig(env_steps=5000), trained=trained) == TrainConfig(env_steps=5000)  # to finish it
+    more = with_budget(TrainConfig(env_steps=5000), env_steps=1000, trained=trained)
+    assert (more.minutes, more.env_steps) == (None, 5000)  # 1000 more from 4000, whatever the budget was
+    both = with_budget(TrainConfig(minutes=1.0), minutes=2, env_steps=3000, trained=trained)
+    assert (both.minutes, both.env_steps) == (3.5, 7000)  # whichever comes first
+    new = with_budget(TrainConfig(minutes=9.0), minutes=2)  # a new run: from 0
+    assert (new.minutes, new.env_steps) == (2, None)
+    for kwargs, message in ((dict(env_steps=0), "env_steps must be an integer >= 1"),
+                            (dict(env_steps=1.5), "env_steps must be an integer >= 1"),
+                            (dict(env_steps=True), "env_steps must be an integer >= 1"),
+                            (dict(minutes=-1), "minutes must be a finite number > 0"),
+                            (dict(minutes=float("inf")), "minutes must be a finite number > 0")):
+        with pytest.raises(UserError, match=message):
+            with_budget(config, trained=trained, **kwargs)
 
 
 def test_policy_average_weighs_env_steps_exponentially_after_a_uniform_start():
     config = preset_config("fast", "point-mass", horizon=40, target_name="blob", policy_average_steps=1000)
-    agent = FMaxAgent(config, blob_target())
+    agent = Learner(config, blob_target())
     policy, average = agent.sac.policy, agent.policy
     assert average is not policy
 
@@ -139,7 +185,7 @@ def test_policy_average_weighs_env_steps_exponentially_after_a_uniform_start():
     agent.update_policy_average(int(1000 * np.log(4)))  # weight 1 - 1/4 = 0.75 > 1/3
     assert all(torch.allclose(p, torch.full_like(p, 2.0 + 0.75 * 4.0), atol=1e-3) for p in average.parameters())
     # Without averaging the run's policy is the learning one.
-    plain = FMaxAgent(preset_config("fast", "point-mass", horizon=40, target_name="blob"), blob_target())
+    plain = Learner(preset_config("fast", "point-mass", horizon=40, target_name="blob"), blob_target())
     assert plain.policy is plain.sac.policy
 
 
@@ -172,7 +218,7 @@ def test_an_averaged_policy_is_what_evaluations_use_and_checkpoints_keep(tmp_pat
     # A run checkpointed before it averaged resumes with the average started from its policy.
     state = agent.state_dict()
     del state["policy_average"], state["policy_average_count"]
-    fresh = FMaxAgent(config, blob_target())
+    fresh = Learner(config, blob_target())
     fresh.load_state_dict(state)
     assert all(torch.equal(fresh.policy.state_dict()[k], learning[k]) for k in learning)
 
@@ -230,7 +276,7 @@ def test_how_often_a_run_evaluates_does_not_change_what_it_learns(tmp_path):
 def test_anneal_lowers_learning_rates_and_temperature_linearly_from_its_start():
     config = preset_config("fast", "point-mass", horizon=40, target_name="blob", anneal_start=0.5,
                            lr_final_fraction=0.1, temperature_final_fraction=0.4, temperature=0.5)
-    agent = FMaxAgent(config, blob_target())
+    agent = Learner(config, blob_target())
 
     def state():
         return ([o.param_groups[0]["lr"] for o in agent.sac.optimizers().values()],
@@ -243,7 +289,7 @@ def test_anneal_lowers_learning_rates_and_temperature_linearly_from_its_start():
         assert disc_lr == pytest.approx(config.disc_lr * factor)
         assert alpha == pytest.approx(temperature)
     # Off by default: nothing changes.
-    plain = FMaxAgent(preset_config("fast", "point-mass", horizon=40, target_name="blob"), blob_target())
+    plain = Learner(preset_config("fast", "point-mass", horizon=40, target_name="blob"), blob_target())
     plain.anneal(0.9)
     assert plain.sac.q_optim.param_groups[0]["lr"] == plain.config.lr
 
@@ -358,7 +404,7 @@ def test_forward_kl_preset_rewards_off_support_states_with_the_support_term():
     sample), off_support_reward elsewhere, whatever the discriminator extrapolates there."""
     config = preset_config("fast", "point-mass", divergence="fkl", horizon=40, target_name="blob")
     assert (config.reward_logit_max, config.support_radius) == (2.0, config.metric_radius)
-    agent = FMaxAgent(config, blob_target())
+    agent = Learner(config, blob_target())
     with torch.no_grad():  # a discriminator that calls everything very target-like
         agent.disc.head.bias.fill_(50.0)
     agent.refresh_reward_disc()
@@ -388,7 +434,7 @@ def test_group_support_test_catches_a_block_just_past_the_box_that_the_joint_tes
     for joint, group in ((0.03, None), (0.03, 0.005), (None, 0.005)):
         config = preset_config("fast", "fetch-push", support_radius=joint, group_support_radius=group, horizon=200,
                                target_name="grid", temperature=0.5, off_support_reward=-5.0)
-        agent = FMaxAgent(config, target)
+        agent = Learner(config, target)
         with torch.no_grad():  # a discriminator that calls everything very target-like: rkl's r = l at the clamp
             agent.disc.head.bias.fill_(50.0)
         agent.refresh_reward_disc()
@@ -412,7 +458,7 @@ def test_group_support_radii_per_group_test_only_the_groups_they_name():
                         ("both", {"object": 0.005, "gripper": 0.1})):
         config = preset_config("fast", "fetch-push", support_radius=None, group_support_radius=radii, horizon=200,
                                target_name="grid", temperature=0.5, off_support_reward=-5.0)
-        agent = FMaxAgent(config, target)
+        agent = Learner(config, target)
         with torch.no_grad():
             agent.disc.head.bias.fill_(50.0)
         agent.refresh_reward_disc()
@@ -451,7 +497,7 @@ def test_off_support_slope_makes_the_penalty_grow_with_the_distance_past_the_sup
     config = preset_config("fast", "fetch-push", support_radius=None, group_support_radius=0.005,
                            off_support_slope=100.0, off_support_reward=-5.0, horizon=200, target_name="grid",
                            temperature=0.5)
-    agent = FMaxAgent(config, target)
+    agent = Learner(config, target)
     with torch.no_grad():
         agent.disc.head.bias.fill_(50.0)
     agent.refresh_reward_disc()
@@ -466,7 +512,7 @@ def test_chi2_and_neyman_presets_bound_their_exponential_rewards():
     sees the logit floored at -1, so a discriminator at its clamp costs 2 - 2e a step, not 2 - 2e^10."""
     states = torch.tensor([[6.0, 0.0], [30.0, 30.0]])  # on the blob, far off it
     chi2 = preset_config("fast", "point-mass", divergence="chi2", horizon=40, target_name="blob")
-    agent = FMaxAgent(chi2, blob_target())
+    agent = Learner(chi2, blob_target())
     with torch.no_grad():
         agent.disc.head.bias.fill_(50.0)
     agent.refresh_reward_disc()
@@ -474,7 +520,7 @@ def test_chi2_and_neyman_presets_bound_their_exponential_rewards():
                                rtol=1e-5, atol=1e-5)
     neyman = preset_config("fast", "point-mass", divergence="neyman", horizon=40, target_name="blob")
     assert (neyman.reward_logit_min, neyman.support_radius) == (-1.0, None)
-    agent = FMaxAgent(neyman, blob_target())
+    agent = Learner(neyman, blob_target())
     with torch.no_grad():  # everything very policy-like
         agent.disc.head.bias.fill_(-50.0)
     agent.refresh_reward_disc()

@@ -24,9 +24,9 @@ import numpy as np
 import torch
 
 from smm_studio.common import UserError
-from smm_studio.envs import get_spec, make_vector_env, renders_frames
+from smm_studio.envs import evaluation_rank, get_spec, make_vector_env, renders_frames, task_metrics, task_of
 from smm_studio.fmax.buffer import ReplayBuffer
-from smm_studio.fmax.config import TrainConfig
+from smm_studio.fmax.config import TrainConfig, with_budget
 from smm_studio.fmax.discriminator import Discriminator, DiscriminatorTrainer
 from smm_studio.fmax.divergences import bound_logits, get_divergence
 from smm_studio.fmax.sac_fast import FastSAC, wide_dtype
@@ -35,10 +35,9 @@ from smm_studio.metrics import TargetIndex
 from smm_studio.runs.checkpoint import load_best_policy, load_latest_checkpoint, save_best_policy, save_checkpoint
 from smm_studio.runs.store import Run, check_policy
 from smm_studio.targets import Target
-from smm_studio.task_metrics import task_metrics
 
 
-class FMaxAgent:
+class Learner:
     """Everything a run learns: SAC, the discriminator, the replay buffer and the counters; save/load as one."""
 
     def __init__(self, config: TrainConfig, target: Target):
@@ -181,23 +180,22 @@ class FMaxAgent:
 
 
 BEST_KEYS = ("env_steps", "precision", "recall", "kl_target_policy", "kl_policy_target")
+"""What a run keeps of its best evaluation (best_policy.pt, status) on every env: when it was, its match and what
+the match score reads (best_keys adds the task's headline)."""
 
 
-def match_score(row: dict) -> float:
-    """How well an evaluation matched, higher is better: minus the kNN KL divergences both ways, so the mass of the
-    policy's marginal counts, not only where it reaches. Precision and recall at a radius see support alone: a
-    Pusher Push policy that ends at the goal in a quarter of its episodes covers the goal's dwell samples as well as
-    one that always does (push success follows this score more closely than min(precision, recall) over two
-    30-minute runs: docs/history/pusher-push.md)."""
-    return -(row["kl_target_policy"] + row["kl_policy_target"])
+def best_keys(env: str) -> tuple[str, ...]:
+    """BEST_KEYS and, where env `env` has a task, its headline figure: all that envs.evaluation_rank reads."""
+    task = task_of(env)
+    return BEST_KEYS if task is None else BEST_KEYS + (task.headline,)
 
 
-def load_agent(run_dir: str | Path, policy: str = "latest") -> FMaxAgent:
-    """The agent of a run at its newest good checkpoint, or (policy="best") with the policy of its best-matching
-    evaluation (`counters["env_steps"]` then says when that was)."""
+def load_agent(run_dir: str | Path, policy: str = "latest") -> Learner:
+    """The agent of a run at its newest good checkpoint, or (policy="best") with the policy of its best
+    evaluation (envs.evaluation_rank) (`counters["env_steps"]` then says when that was)."""
     check_policy(policy)
     run = Run(run_dir)
-    agent = FMaxAgent(TrainConfig.from_json(run.config()), run.target())
+    agent = Learner(TrainConfig.from_json(run.config()), run.target())
     if policy == "best":
         best = load_best_policy(run.checkpoints_dir)
         if best is None:
@@ -212,7 +210,7 @@ def load_agent(run_dir: str | Path, policy: str = "latest") -> FMaxAgent:
     return agent
 
 
-def rollout_features(agent: FMaxAgent, episodes: int, deterministic: bool, seed: int,
+def rollout_features(agent: Learner, episodes: int, deterministic: bool, seed: int,
                      frame_path: Path | None = None) -> np.ndarray:
     """Matched features of full episodes, [episodes, horizon, d], all episodes stepped as one batch. `seed` seeds
     the episodes' starts and the action noise, on a forked torch RNG: the caller's random streams are untouched.
@@ -257,7 +255,7 @@ def frozen_gc():
 
 
 class BudgetSpentError(UserError):
-    """A run resumed with no budget left: training it would do nothing."""
+    """A run resumed with no budget left and none given: training it would do nothing."""
 
 
 class Trainer:
@@ -268,21 +266,23 @@ class Trainer:
     (config.seed, or the checkpoint's RNG state when resuming); `train()` freezes Python's garbage collector over
     the loop's long-lived objects and unfreezes it on return. `smm_studio.FMax` restores the first two afterwards.
 
-    `config` replaces the run's stored config (a new budget for a resumed run; the caller writes it to the run);
-    a resumed run whose budget is already spent raises BudgetSpentError before anything in the run is changed.
+    `minutes` / `env_steps`: train this much more from the checkpoint it resumes from (from the start without
+    one), whatever the run's budget was (fmax.config.with_budget); config.json then records the new budget. Without
+    them it trains to the run's own budget, and a resumed run that has spent it raises BudgetSpentError before
+    anything in the run is changed.
     """
 
     def __init__(self, run: Run, resume: bool = False, on_progress: Callable[[dict, dict | None], None] | None = None,
-                 config: TrainConfig | None = None):
+                 minutes: float | None = None, env_steps: int | None = None):
         self.run = run
-        self.config = config if config is not None else TrainConfig.from_json(run.config())
+        self.config = TrainConfig.from_json(run.config())
         self.config.validate()
         self.target = run.target()
         self.target_index = TargetIndex(self.target.samples, self.config.knn_k, self.target.stroke_labels,
                                         self.target.stroke_names)  # reused by every evaluation
         torch.set_num_threads(self.config.threads)
         torch.manual_seed(self.config.seed)
-        self.agent = FMaxAgent(self.config, self.target)
+        self.agent = Learner(self.config, self.target)
         self.env = make_vector_env(self.config.env, self.config.num_envs, self.config.horizon,
                                    self.config.env_threads)
         self.rng = np.random.default_rng(self.config.seed)
@@ -291,7 +291,7 @@ class Trainer:
         self.disc_pending: concurrent.futures.Future | None = None  # the phase's updates running there
         self.stop_requested = False
         self.resumed_from = None
-        self.best: dict | None = None  # env_steps, precision and recall of the best evaluation so far
+        self.best: dict | None = None  # best_keys of the best evaluation so far (envs.evaluation_rank)
         self._tensorboard = None  # SummaryWriter, opened at the first evaluation
         if resume:
             found = load_latest_checkpoint(run.checkpoints_dir)
@@ -299,13 +299,17 @@ class Trainer:
                 self.resumed_from, state = found
                 self.agent.load_state_dict(state)
                 self.rng.bit_generator.state = state["np_rng"]
-            if not self._budget_left():
-                counters, config = self.agent.counters, self.config
-                budget = (f"{config.env_steps} env steps" if config.env_steps is not None
-                          else f"{config.minutes:g} minutes")
-                raise BudgetSpentError(f"run {str(run.path)!r} has already spent its budget ({budget}): it has "
-                                       f"trained {counters['env_steps']} env steps in "
-                                       f"{counters['wall_s'] / 60:.2f} minutes")
+        if minutes is not None or env_steps is not None:  # a budget given now: that much more from here
+            self.config = self.agent.config = with_budget(self.config, minutes, env_steps, self.agent.counters)
+            self.config.validate()
+            run.write_config(self.config.to_json())
+        elif resume and not self._budget_left():
+            counters, config = self.agent.counters, self.config
+            budget = f"{config.env_steps} env steps" if config.env_steps is not None else f"{config.minutes:g} minutes"
+            raise BudgetSpentError(f"run {str(run.path)!r} has already spent its budget ({budget}): it has trained "
+                                   f"{counters['env_steps']} env steps in {counters['wall_s'] / 60:.2f} minutes; "
+                                   f"give minutes or env steps to train it on")
+        if resume:
             run.truncate_metrics(self.agent.counters["env_steps"])  # 0 when no checkpoint: starting over
             try:
                 best = load_best_policy(run.checkpoints_dir)
@@ -317,12 +321,13 @@ class Trainer:
         self._start_env_steps = self.agent.counters["env_steps"]
 
     def _best_record(self, best: dict) -> dict | None:
-        """The scored record of a stored best policy. Runs from before the score used the KLs stored only
-        precision and recall: their KLs come from the metrics row of that evaluation, when it is still there."""
-        if all(k in best for k in BEST_KEYS):
-            return {k: best[k] for k in BEST_KEYS}
+        """The ranked record of a stored best policy. Runs from before a key was kept (the KLs; a task's headline)
+        stored less: what is missing comes from the metrics row of that evaluation, when it is still there."""
+        keys = best_keys(self.config.env)
+        if all(k in best for k in keys):
+            return {k: best[k] for k in keys}
         row = next((r for r in self.run.metrics() if r["env_steps"] == best["env_steps"]), None)
-        return None if row is None else {k: row[k] for k in BEST_KEYS}
+        return None if row is None else {k: row[k] for k in keys}
 
     def request_stop(self, *_) -> None:
         """Ask `train()` to checkpoint and return after its current iteration (safe from any thread; also the
@@ -461,8 +466,8 @@ class Trainer:
         counters["evals"] += 1
         self.run.append_metrics(row)
         self._write_tensorboard(row)
-        if self.best is None or match_score(row) > match_score(self.best):
-            self.best = {k: row[k] for k in BEST_KEYS}
+        if self.best is None or evaluation_rank(config.env, row) > evaluation_rank(config.env, self.best):
+            self.best = {k: row[k] for k in best_keys(config.env)}
             save_best_policy(self.run.checkpoints_dir, {"policy": agent.policy.state_dict(), **self.best})
         self.run.save_marginal(counters["env_steps"], features, rollouts,
                                keep_snapshot=counters["evals"] % config.snapshot_every_evals == 0)

@@ -60,8 +60,10 @@ def test_bfloat16_wide_layers_still_match_a_blob(tmp_path):
     6 units from its start. 19.2k env steps is a short, noisy run for 128-wide nets: over 4 seeds each, bfloat16 and
     float32 (C++ and torch updates) reached best precision 0.42-0.90 and min chamfer 0.23-0.89 in the second half;
     a policy left at its start scores precision 0 and chamfer ~6."""
+    # The measured spread above is of the discriminator in step with SAC; its thread's one-phase lag slows a run
+    # this short (3 seeds: best precision 0.16-0.55 against 0.51-0.85), which is not what this test is about.
     config = preset_config("fast", "point-mass", divergence="rkl", horizon=40, target_name="blob", env_steps=19_200,
-                           hidden=(128, 128), matmul_precision="bfloat16", **FAST)
+                           hidden=(128, 128), matmul_precision="bfloat16", parallel_discriminator=False, **FAST)
     run = create_run(RunStore(tmp_path), config.to_json(), blob_target())
     trainer = Trainer(run)
     assert torch.bfloat16 in trainer.agent.sac._layer_dtypes
@@ -348,11 +350,14 @@ def test_rewards_are_recomputed_from_the_current_discriminator(tmp_path):
     trainer.collect(obs, 960, random=True)
     features = trainer.agent.buffer.data["next_features"][:256]
     before = trainer.agent.rewards(features).clone()
+    trainer.train_phase(disc_updates=20)  # a trainer's first phase: its updates first, then SAC's on them
+    first = trainer.agent.rewards(features).clone()
+    assert not np.allclose(before.numpy(), first.numpy())
     trainer.train_phase(disc_updates=20)
     # On its own thread a phase's discriminator updates reach the rewards at the next phase: one phase's lag.
-    assert np.allclose(before.numpy(), trainer.agent.rewards(features).numpy())
+    assert torch.equal(first, trainer.agent.rewards(features))
     trainer.train_phase(disc_updates=20)
-    assert not np.allclose(before.numpy(), trainer.agent.rewards(features).numpy())
+    assert not np.allclose(first.numpy(), trainer.agent.rewards(features).numpy())
     trainer.wait_for_discriminator()
 
 

@@ -289,6 +289,7 @@ class Trainer:
         self.on_progress = on_progress
         self.disc_thread: concurrent.futures.ThreadPoolExecutor | None = None  # config.parallel_discriminator's
         self.disc_pending: concurrent.futures.Future | None = None  # the phase's updates running there
+        self.disc_stats: dict[str, torch.Tensor] = {}  # of the newest finished discriminator updates
         self.stop_requested = False
         self.resumed_from = None
         self.best: dict | None = None  # best_keys of the best evaluation so far (envs.evaluation_rank)
@@ -403,24 +404,23 @@ class Trainer:
             batches.append((targets[torch.randint(0, len(targets), (config.disc_batch,))], policy))
         return batches
 
-    def wait_for_discriminator(self) -> dict[str, torch.Tensor]:
-        """The statistics of the discriminator updates running on its thread, once they are done ({} if none)."""
-        if self.disc_pending is None:
-            return {}
-        stats, self.disc_pending = self.disc_pending.result(), None
-        return stats
+    def wait_for_discriminator(self) -> None:
+        """Return once the discriminator updates running on its thread are done (now if none are)."""
+        if self.disc_pending is not None:
+            self.disc_stats, self.disc_pending = self.disc_pending.result(), None
 
-    def train_phase(self, disc_updates: int, first: bool = False) -> dict[str, torch.Tensor]:
-        """The discriminator's `disc_updates`, then SAC's. With config.parallel_discriminator (after the `first`
-        phase, whose rewards need its updates done) the discriminator's run on their thread while SAC's run here on
-        rewards of the discriminator as the previous phase's updates left it: both cores busy, a lag of one phase."""
+    def train_phase(self, disc_updates: int) -> dict[str, torch.Tensor]:
+        """The discriminator's `disc_updates`, then SAC's. With config.parallel_discriminator the discriminator's run
+        on their thread while SAC's run here on rewards of the discriminator as the previous phase's updates left
+        it: both cores busy, a lag of one phase. A trainer's first phase (a run's start, or a resume) has no
+        previous one and runs them first."""
         agent, config = self.agent, self.config
-        stats = self.wait_for_discriminator()
+        self.wait_for_discriminator()
         agent.anneal(self.budget_spent())
         batches = self.disc_batches(disc_updates)
-        threaded = config.parallel_discriminator and not first
+        threaded = config.parallel_discriminator and bool(self.disc_stats)
         if not threaded:
-            stats = agent.fit_discriminator(batches)
+            self.disc_stats = agent.fit_discriminator(batches)
         agent.refresh_reward_disc()
         if threaded:
             if self.disc_thread is None:
@@ -428,11 +428,11 @@ class Trainer:
             self.disc_pending = self.disc_thread.submit(agent.fit_discriminator, batches)
         agent.counters["disc_updates"] += disc_updates
         if config.sac_updates_per_iter == 0:
-            return stats
+            return dict(self.disc_stats)
         # All of this phase's minibatches at once: one discriminator pass for every reward (it is fixed here).
         batch = agent.buffer.sample(config.sac_updates_per_iter * config.sac_batch)
         rewards = agent.rewards(batch["next_features"])
-        stats |= self.sac_updates(batch, rewards)
+        stats = self.disc_stats | self.sac_updates(batch, rewards)
         agent.update_policy_average(config.steps_per_iter)
         stats["mean_reward"] = rewards.mean()
         return stats
@@ -507,8 +507,7 @@ class Trainer:
                     obs = self.collect(obs, steps, random=warming_up)
                     if counters["env_steps"] >= config.warmup_steps:
                         first = counters["sac_updates"] == 0 and counters["disc_updates"] == 0
-                        stats = self.train_phase(config.initial_disc_updates if first else config.disc_updates_per_iter,
-                                                 first)
+                        stats = self.train_phase(config.initial_disc_updates if first else config.disc_updates_per_iter)
                     now = time.monotonic()
                     counters["wall_s"] += now - clock
                     clock = now

@@ -30,7 +30,10 @@ PAPER_COMMON = dict(disc_recent_episodes=None, grad_pen_batch=None, temperature=
 # Tuned on this project's 2-core CPU target. Why each setting is what it is, with the runs behind it:
 # docs/concepts.md#presets and each task's results page (docs/results/<task>.md#the-preset).
 FAST_SCHEDULES: dict[str, dict] = {
-    "point-mass": dict(),
+    # Shorter phases (the discriminator's thread lags one phase behind), faster learning rates for both players, and
+    # twice as many evaluations, so a match shows sooner (docs/performance.md#time-to-match).
+    "point-mass": dict(steps_per_iter=480, sac_updates_per_iter=30, disc_updates_per_iter=5, lr=2e-3, disc_lr=6e-4,
+                       eval_every_steps=4800),
     # The gradient penalty per metric radius: per metre it held the logit too flat across a drawing to tell a thin
     # curve from the disc inside it (docs/history/pusher-draw.md).
     "pusher-draw": dict(hidden=(128, 128, 128), buffer_size=50_000, num_envs=10,

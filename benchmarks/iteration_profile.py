@@ -52,6 +52,7 @@ class Timers:
         self._local = threading.local()  # .stack per thread: per open timer [cpu inside children, wall inside]
         self._lock = threading.Lock()
         self.other_threads_cpu = 0.0  # CPU of the parts timed off the main thread (the discriminator's)
+        self.main_thread_wall = 0.0  # wall time of the parts timed on the main thread
 
     def wrap(self, owner, name: str, part: str) -> None:
         inner = getattr(owner, name)
@@ -74,6 +75,8 @@ class Timers:
                 elif threading.current_thread() is not threading.main_thread():
                     with self._lock:
                         self.other_threads_cpu += cpu
+                else:
+                    self.main_thread_wall += wall
 
         setattr(owner, name, timed)
 
@@ -121,8 +124,7 @@ def profile(env: str, env_steps: int, tmp: str, smoke: bool, settings: dict) -> 
     cpu = {part: timers.cpu[part] for part in PARTS}
     cpu["other"] = max(0.0, total_cpu - sum(cpu.values()))
     wall = {part: timers.wall[part] for part in PARTS}
-    wall["other"] = max(0.0, total_wall - sum(w for p, w in wall.items() if p != "disc_update"
-                                               or not config.parallel_discriminator))
+    wall["other"] = max(0.0, total_wall - timers.main_thread_wall)
     return {"env": env, "settings": settings, "parallel_discriminator": config.parallel_discriminator,
             "env_steps": steps, "sac_updates": agent.counters["sac_updates"],
             "disc_updates": agent.counters["disc_updates"], "evals": agent.counters["evals"],

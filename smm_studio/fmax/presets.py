@@ -41,20 +41,22 @@ FAST_SCHEDULES: dict[str, dict] = {
                         reward_scale=2.0, grad_pen_per_radius=True),
     # The push pays off only at the dwell, 50-150 steps later: the paper's discount and a low temperature; a logit
     # floor makes the off-target states on the way to the push a valley shallow enough to cross; the weights'
-    # average steadies a policy that swings between pushing and approaching (docs/results/pusher-push.md).
+    # average steadies a policy that swings between pushing and approaching (docs/results/pusher-push.md). The
+    # discriminator in step until its thread's lag is measured here (docs/performance.md#two-cores).
     "pusher-push": dict(hidden=(128, 128, 128), buffer_size=50_000, num_envs=10,
                         steps_per_iter=1000, warmup_steps=5000, sac_updates_per_iter=50, eval_every_steps=10_000,
                         reward_scale=1.0, gamma=0.99, temperature=0.25, reward_logit_min=-2.0,
-                        policy_average_steps=100_000),
+                        policy_average_steps=100_000, parallel_discriminator=False),
     # The support term (rkl's log ratio is -inf off the box, the logit barely falls at its edge), per feature group;
     # a temperature low enough that random pushes do not carry the block out; the weights' average; a discount that
     # sees a lost block's cost; no time input and half the episodes started on the target, for the box's cells
-    # (docs/results/fetch-push.md).
+    # (docs/results/fetch-push.md). The discriminator in step, as Pusher Push's.
     "fetch-push": dict(hidden=(256, 256), buffer_size=50_000, num_envs=10,
                        steps_per_iter=1000, warmup_steps=5000, sac_updates_per_iter=50, eval_every_steps=10_000,
                        reward_scale=1.0, eval_episodes=10, support_radius=0.03, group_support_radius=0.01,
                        off_support_reward=-10.0, temperature=0.5, policy_average_steps=50_000, gamma=0.95,
-                       observe_time=False, object_start_fraction=0.5, object_start_noise=0.03),
+                       observe_time=False, object_start_fraction=0.5, object_start_noise=0.03,
+                       parallel_discriminator=False),
 }
 PRESETS = ("fast", "paper")
 # Precision/recall radius: a property of the env's feature scale, the same under every preset.

@@ -60,10 +60,12 @@ def test_bfloat16_wide_layers_still_match_a_blob(tmp_path):
     6 units from its start. 19.2k env steps is a short, noisy run for 128-wide nets: over 4 seeds each, bfloat16 and
     float32 (C++ and torch updates) reached best precision 0.42-0.90 and min chamfer 0.23-0.89 in the second half;
     a policy left at its start scores precision 0 and chamfer ~6."""
-    # The measured spread above is of the discriminator in step with SAC; its thread's one-phase lag slows a run
-    # this short (3 seeds: best precision 0.16-0.55 against 0.51-0.85), which is not what this test is about.
+    # The spread above was measured with the discriminator in step and point-mass's schedule before 2026-12-23,
+    # pinned here: the thread's one-phase lag slows a run this short (3 seeds: best precision 0.16-0.55 against
+    # 0.51-0.85), and the matmuls' precision, not the schedule, is what this test is about.
     config = preset_config("fast", "point-mass", divergence="rkl", horizon=40, target_name="blob", env_steps=19_200,
-                           hidden=(128, 128), matmul_precision="bfloat16", parallel_discriminator=False, **FAST)
+                           hidden=(128, 128), matmul_precision="bfloat16", parallel_discriminator=False,
+                           sac_updates_per_iter=60, disc_updates_per_iter=10, lr=1e-3, disc_lr=3e-4, **FAST)
     run = create_run(RunStore(tmp_path), config.to_json(), blob_target())
     trainer = Trainer(run)
     assert torch.bfloat16 in trainer.agent.sac._layer_dtypes

@@ -163,10 +163,18 @@ def main() -> None:
     parser.add_argument("--json", action="store_true", help="end with one JSON line of every figure")
     parser.add_argument("--smoke", action="store_true", help="a tiny budget: only checks that it runs")
     args = parser.parse_args()
+    from smm_studio.common import UserError
     from smm_studio.fmax.config import parse_setting
+    from smm_studio.launch import training_config
 
-    variants = [{} if text == "preset" else dict(parse_setting(item) for item in text.split(","))
-                for text in args.variant] or [{}]
+    try:  # refused before any run, by the check every new run passes
+        variants = [{} if text == "preset" else dict(parse_setting(item) for item in text.split(","))
+                    for text in args.variant] or [{}]
+        for env in args.envs:
+            for settings in variants:
+                training_config(DEFAULT_TARGETS[env], env=env, overrides=settings)
+    except UserError as exc:
+        parser.error(f"--variant: {exc}")
     import platform
 
     import torch

@@ -75,6 +75,15 @@ def test_iteration_profile_smoke():
     assert "disc_wait" in out
 
 
+@pytest.mark.parametrize("script,option", [("iteration_profile.py", "--variant"), ("time_to_match.py", "--set")])
+@pytest.mark.parametrize("setting,message", [("no_such_field=1", "unknown config field"),
+                                             ("lr=fast", "lr must be a number"), ("lr", "KEY=VALUE")])
+def test_a_bad_setting_is_refused_before_any_run(script, option, setting, message):
+    proc = subprocess.run([sys.executable, str(BENCHMARKS / script), option, setting], capture_output=True,
+                          text=True, timeout=120, cwd=BENCHMARKS.parent)
+    assert proc.returncode == 2 and message in proc.stderr and option in proc.stderr, proc.stderr
+
+
 @pytest.mark.slow
 def test_studio_run_list_smoke():
     out, figures = run_smoke("studio_run_list.py")

@@ -32,8 +32,8 @@ import threading
 import time
 from collections import defaultdict
 
-DEFAULT_TARGETS = {"point-mass": "infinity", "pusher-draw": "pusher-sin-trace", "pusher-push": "pusher-push",
-                   "fetch-push": "fetch-push"}
+from smm_studio.envs import ENV_NAMES
+
 PARTS = ("env_step", "act", "buffer_add", "disc_sample", "disc_update", "disc_wait", "disc_copy", "sac_sample", "reward_pass", "sac_update",
          "policy_average", "eval_rollouts", "eval_metrics", "eval_write", "checkpoint")
 GROUPS = {"collect": ("env_step", "act", "buffer_add"),
@@ -83,22 +83,16 @@ class Timers:
 
 def profile(env: str, env_steps: int, tmp: str, smoke: bool, settings: dict) -> dict:
     from smm_studio.fmax import trainer as trainer_module
-    from smm_studio.fmax.presets import preset_config
     from smm_studio.fmax.trainer import Trainer
-    from smm_studio.runs import RunStore
-    from smm_studio.runs.store import create_run
-    from smm_studio.targets import load_target
+    from smm_studio.launch import create_training_run
 
-    target = load_target(DEFAULT_TARGETS[env], env=env, seed=0)
-    overrides = dict(env_steps=env_steps, target_name=DEFAULT_TARGETS[env], **settings)
-    if target.horizon is not None:
-        overrides["horizon"] = target.horizon
+    overrides = dict(settings)
     if smoke:
         overrides |= dict(warmup_steps=480, steps_per_iter=240, num_envs=8, eval_every_steps=480,
                           initial_disc_updates=2, eval_episodes=4, sac_updates_per_iter=4)
-    config = preset_config("fast", env, **overrides)
-    run = create_run(RunStore(tmp), config.to_json(), target)
+    run = create_training_run(tmp, env=env, env_steps=env_steps, overrides=overrides)  # the env's default target
     trainer = Trainer(run)
+    config = trainer.config
     agent, timers = trainer.agent, Timers()
     timers.wrap(trainer.env, "step", "env_step")
     timers.wrap(agent, "explore", "act")
@@ -155,7 +149,7 @@ def print_profile(result: dict) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--envs", nargs="+", default=["point-mass", "pusher-draw", "pusher-push"],
-                        choices=sorted(DEFAULT_TARGETS))
+                        choices=ENV_NAMES)
     parser.add_argument("--env-steps", type=int, default=60_000, help="env steps per env's run (warm-up included)")
     parser.add_argument("--variant", action="append", default=[], metavar="KEY=VALUE[,KEY=VALUE]",
                         help="profile each env also under these overrides (repeatable; 'preset' for none): "
@@ -172,7 +166,7 @@ def main() -> None:
                     for text in args.variant] or [{}]
         for env in args.envs:
             for settings in variants:
-                training_config(DEFAULT_TARGETS[env], env=env, overrides=settings)
+                training_config(env=env, overrides=settings)
     except UserError as exc:
         parser.error(f"--variant: {exc}")
     import platform

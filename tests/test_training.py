@@ -553,8 +553,9 @@ def test_forward_kl_training_covers_the_infinity_target(tmp_path):
 
 @pytest.mark.slow
 def test_pusher_draw_tip_moves_onto_a_blob(tmp_path):
-    """A MuJoCo task: the default Pusher Draw preset brings the arm's tip onto a 3 cm blob 0.3-0.4 m from where the
-    random-action tip goes, in 30k env steps (~30 s of CPU). Over seeds 0-2 (2026-12-20) the lowest chamfer of the
+    """A MuJoCo task: the Pusher Draw preset's logit alone (its support term off, the pull this test measures)
+    brings the arm's tip onto a 3 cm blob 0.3-0.4 m from where the random-action tip goes, in 30k env steps (~30 s
+    of CPU). Over seeds 0-2 (2026-12-20) the lowest chamfer of the
     second half was 0.41-0.73 of the first evaluation's and the best recall 0.48-0.84 (a tip that never arrives has
     recall 0); with the penalty per metre instead of per radius (grad_pen_per_radius=False), 0.35-0.44 and
     0.67-0.84: the sharper logit approaches a far blob more slowly."""
@@ -563,7 +564,7 @@ def test_pusher_draw_tip_moves_onto_a_blob(tmp_path):
                     name="blob")
     config = preset_config("fast", "pusher-draw", horizon=50, target_name="blob", env_steps=30_000,
                            warmup_steps=2000, eval_every_steps=4000, initial_disc_updates=50, eval_episodes=8,
-                           checkpoint_every_s=1e9)
+                           checkpoint_every_s=1e9, support_radius=None)
     run = create_run(RunStore(tmp_path), config.to_json(), target)
     Trainer(run).train()
     rows = run.metrics()
@@ -577,7 +578,8 @@ def test_pusher_draw_traces_a_thin_circle_with_the_penalty_per_radius(tmp_path):
     """Issue 39: on a 1 cm-thin circle of radius 15 cm, the default Pusher Draw preset (the gradient penalty per
     metric radius) puts far more of the tip's states on the curve within 50k env steps than the same preset with the
     penalty per metre, whose tip wanders the disc inside it. Last evaluation's precision over seeds 0-2
-    (2026-12-20): 0.35-0.44 per radius, 0.05-0.07 per metre."""
+    (2026-12-20, before the preset's support term, which stays off here): 0.35-0.44 per radius, 0.05-0.07 per
+    metre."""
     rng = np.random.default_rng(0)
     angle = rng.uniform(0, 2 * np.pi, 4000)
     circle = np.stack([0.45 + 0.15 * np.cos(angle), -0.6 + 0.15 * np.sin(angle), np.zeros_like(angle)], 1)
@@ -587,12 +589,36 @@ def test_pusher_draw_traces_a_thin_circle_with_the_penalty_per_radius(tmp_path):
     precision = {}
     for per_radius in (False, True):
         config = preset_config("fast", "pusher-draw", target_name="circle", env_steps=50_000, eval_every_steps=10_000,
-                               eval_episodes=8, checkpoint_every_s=1e9, grad_pen_per_radius=per_radius)
+                               eval_episodes=8, checkpoint_every_s=1e9, grad_pen_per_radius=per_radius,
+                               support_radius=None)
         run = create_run(RunStore(tmp_path), config.to_json(), target)
         Trainer(run).train()
         precision[per_radius] = run.metrics()[-1]["precision"]
     assert precision[True] > 0.2
     assert precision[True] > precision[False] + 0.15
+
+
+@pytest.mark.slow
+def test_pusher_draw_support_term_brings_the_tip_onto_a_thin_line_far_from_its_start(tmp_path):
+    """Issue 39: on a 1 cm-thin straight line 58 cm long, 36 cm from where the tip starts, the default Pusher Draw
+    preset (the support term at the match radius) puts far more of the tip's states on the line within 50k env
+    steps than the same preset without it, where the logit alone pulls the tip too weakly and the approach takes a
+    third of the episode. Last evaluation's precision over seeds 0-2 (2026-12-23): 0.58-0.81 with the term,
+    0.06-0.16 without."""
+    rng = np.random.default_rng(0)
+    line = np.array([0.45, -0.85, -0.1]) + rng.uniform(0, 1, (4000, 1)) * np.array([0.0, 0.5, 0.3])
+    target = Target(samples=line + rng.normal(0, 0.01, line.shape), feature_names=("tip_x", "tip_y", "tip_z"),
+                    env="pusher-draw", horizon=500, name="line")
+    assert preset_config("fast", "pusher-draw").support_radius == 0.05  # the preset's own setting is the one tested
+    precision = {}
+    for support_radius in (None, 0.05):
+        config = preset_config("fast", "pusher-draw", target_name="line", env_steps=50_000, eval_every_steps=10_000,
+                               eval_episodes=8, checkpoint_every_s=1e9, support_radius=support_radius)
+        run = create_run(RunStore(tmp_path), config.to_json(), target)
+        Trainer(run).train()
+        precision[support_radius] = run.metrics()[-1]["precision"]
+    assert precision[0.05] > 0.4
+    assert precision[0.05] > precision[None] + 0.3
 
 
 def test_object_starts_put_a_share_of_training_episodes_blocks_on_jittered_target_samples(tmp_path):

@@ -35,10 +35,12 @@ FAST_SCHEDULES: dict[str, dict] = {
     "point-mass": dict(steps_per_iter=480, sac_updates_per_iter=30, disc_updates_per_iter=5, lr=2e-3, disc_lr=6e-4,
                        eval_every_steps=4800),
     # The gradient penalty per metric radius: per metre it held the logit too flat across a drawing to tell a thin
-    # curve from the disc inside it (docs/history/pusher-draw.md).
+    # curve from the disc inside it. The support term at the match radius: the logit alone pulled the tip too
+    # weakly onto a curve far from its start, and the approach took a third of the episode
+    # (docs/history/pusher-draw.md).
     "pusher-draw": dict(hidden=(128, 128, 128), buffer_size=50_000, num_envs=10,
                         steps_per_iter=1000, warmup_steps=5000, sac_updates_per_iter=50, eval_every_steps=10_000,
-                        reward_scale=2.0, grad_pen_per_radius=True),
+                        reward_scale=2.0, grad_pen_per_radius=True, support_radius=0.05),
     # The push pays off only at the dwell, 50-150 steps later: the paper's discount and a low temperature; a logit
     # floor makes the off-target states on the way to the push a valley shallow enough to cross; the weights'
     # average steadies a policy that swings between pushing and approaching (docs/results/pusher-push.md). The

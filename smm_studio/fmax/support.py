@@ -54,7 +54,7 @@ def check_support_covers(config: TrainConfig, samples, feature_names: tuple[str,
             raise UserError(f"the support test of {names} at radius {radius:g} puts {off:.1%} of the target's "
                             f"own samples off the support (at most {MAX_TARGET_OFF_SUPPORT:.0%} allowed): its "
                             f"{tree.n} samples are too sparse there; give the target more samples or the test a "
-                            f"larger radius")
+                            f"larger radius (the setting support_radius=R, or group_support_radius for a group's)")
 
 
 def support_excess(trees: list, features: np.ndarray) -> np.ndarray:

@@ -488,7 +488,8 @@ def test_a_support_test_finer_than_the_targets_spacing_is_refused():
     with pytest.raises(UserError, match=r"support test of object_x, object_y at radius 0.004 puts 100.0% of the "
                                         r"target's own samples off the support \(at most 1% allowed\): its 6561 "
                                         r"samples are too sparse there; give the target more samples or the "
-                                        r"test a larger radius \(the setting support_radius=R, or group_support_radius"):
+                                        r"test a larger radius \(the setting support_radius=R, or "
+                                        r"group_support_radius"):
         training_config(grid, overrides={"group_support_radius": {"object": 0.004}})
     fine = {"group_support_radius": {"object": 0.003}}
     with pytest.raises(UserError, match=r"puts 16.5% of the target's own samples off the support"):

@@ -557,10 +557,10 @@ def test_forward_kl_training_covers_the_infinity_target(tmp_path):
 def test_pusher_draw_tip_moves_onto_a_blob(tmp_path):
     """A MuJoCo task: the Pusher Draw preset's logit alone (its support term off, the pull this test measures)
     brings the arm's tip onto a 3 cm blob 0.3-0.4 m from where the random-action tip goes, in 30k env steps (~30 s
-    of CPU). Over seeds 0-2 (2026-12-20) the lowest chamfer of the
-    second half was 0.41-0.73 of the first evaluation's and the best recall 0.48-0.84 (a tip that never arrives has
-    recall 0); with the penalty per metre instead of per radius (grad_pen_per_radius=False), 0.35-0.44 and
-    0.67-0.84: the sharper logit approaches a far blob more slowly."""
+    of CPU). Over seeds 0-2 (2026-12-20) the lowest chamfer of the second half was 0.41-0.73 of the first
+    evaluation's and the best recall 0.48-0.84 (a tip that never arrives has recall 0); with the penalty per metre
+    instead of per radius (grad_pen_per_radius=False), 0.35-0.44 and 0.67-0.84: the sharper logit approaches a far
+    blob more slowly."""
     samples = np.random.default_rng(0).normal((0.5, -0.1, -0.1), 0.03, size=(2000, 3))
     target = Target(samples=samples, feature_names=("tip_x", "tip_y", "tip_z"), env="pusher-draw", horizon=50,
                     name="blob")

@@ -27,6 +27,9 @@ PAPER_COMMON = dict(disc_recent_episodes=None, grad_pen_batch=None, temperature=
                     lr=3e-4, disc_lr=3e-4, tau=0.005, gamma=0.99,
                     initial_disc_updates=1000, num_envs=1, eval_deterministic=True)
 
+# Precision/recall radius: a property of the env's feature scale, the same under every preset.
+METRIC_RADIUS = {"point-mass": 1.0, "pusher-draw": 0.05, "pusher-push": 0.05, "fetch-push": 0.02}
+
 # Tuned on this project's 2-core CPU target. Why each setting is what it is, with the runs behind it:
 # docs/concepts.md#presets and each task's results page (docs/results/<task>.md#the-preset).
 FAST_SCHEDULES: dict[str, dict] = {
@@ -40,7 +43,8 @@ FAST_SCHEDULES: dict[str, dict] = {
     # (docs/history/pusher-draw.md).
     "pusher-draw": dict(hidden=(128, 128, 128), buffer_size=50_000, num_envs=10,
                         steps_per_iter=1000, warmup_steps=5000, sac_updates_per_iter=50, eval_every_steps=10_000,
-                        reward_scale=2.0, grad_pen_per_radius=True, support_radius=0.05),
+                        reward_scale=2.0, grad_pen_per_radius=True,
+                        support_radius=METRIC_RADIUS["pusher-draw"]),
     # The push pays off only at the dwell, 50-150 steps later: the paper's discount and a low temperature; a logit
     # floor makes the off-target states on the way to the push a valley shallow enough to cross; the weights'
     # average steadies a policy that swings between pushing and approaching (docs/results/pusher-push.md). The
@@ -61,8 +65,6 @@ FAST_SCHEDULES: dict[str, dict] = {
                        parallel_discriminator=False),
 }
 PRESETS = ("fast", "paper")
-# Precision/recall radius: a property of the env's feature scale, the same under every preset.
-METRIC_RADIUS = {"point-mass": 1.0, "pusher-draw": 0.05, "pusher-push": 0.05, "fetch-push": 0.02}
 
 
 # Per divergence, under both presets (they shape the estimator, not the schedule). Forward KL's reward u = e^l is

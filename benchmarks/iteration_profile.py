@@ -32,6 +32,7 @@ import threading
 import time
 from collections import defaultdict
 
+from bench_settings import checked_settings
 from smm_studio.envs import ENV_NAMES
 
 PARTS = ("env_step", "act", "buffer_add", "disc_sample", "disc_update", "disc_wait", "disc_copy", "sac_sample", "reward_pass", "sac_update",
@@ -157,18 +158,9 @@ def main() -> None:
     parser.add_argument("--json", action="store_true", help="end with one JSON line of every figure")
     parser.add_argument("--smoke", action="store_true", help="a tiny budget: only checks that it runs")
     args = parser.parse_args()
-    from smm_studio.common import UserError
-    from smm_studio.fmax.config import parse_setting
-    from smm_studio.launch import training_config
-
-    try:  # refused before any run, by the check every new run passes
-        variants = [{} if text == "preset" else dict(parse_setting(item) for item in text.split(","))
-                    for text in args.variant] or [{}]
-        for env in args.envs:
-            for settings in variants:
-                training_config(env=env, overrides=settings)
-    except UserError as exc:
-        parser.error(f"--variant: {exc}")
+    variants = [{} if text == "preset" else checked_settings(parser, "--variant", text.split(","),
+                                                             [(None, env) for env in args.envs])
+                for text in args.variant] or [{}]
     import platform
 
     import torch

@@ -25,6 +25,8 @@ import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
 
+from bench_settings import checked_settings
+
 GOAL = 0.9
 RADIUS = 1.0
 
@@ -101,15 +103,7 @@ def main() -> None:
     parser.add_argument("--json", action="store_true", help="end with one JSON line of every figure")
     parser.add_argument("--smoke", action="store_true", help="a tiny env-step budget: only checks that it runs")
     args = parser.parse_args()
-    from smm_studio.common import UserError
-    from smm_studio.fmax.config import parse_setting
-    from smm_studio.launch import training_config
-
-    try:  # refused before any run, by the check every new run passes
-        settings = dict(parse_setting(text) for text in args.set)
-        training_config("infinity", env="point-mass", overrides=settings)
-    except UserError as exc:
-        parser.error(f"--set: {exc}")
+    settings = checked_settings(parser, "--set", args.set, [("infinity", "point-mass")])
     if args.minutes is None and args.env_steps is None:
         args.minutes = 4.0
     if args.divergences == ["all"]:

@@ -33,9 +33,8 @@ from typing import Callable
 
 import numpy as np
 
-from smm_studio.common import UserError
+from bench_settings import checked_settings
 from smm_studio.envs import get_spec
-from smm_studio.fmax.config import parse_setting
 from smm_studio.sketch import Blob, Curve, Episode, Leg, Region, Ring, SketchSpec, sample_sketch
 from smm_studio.targets import Target
 
@@ -369,10 +368,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="tiny env-step budgets on the first drawing of each env (unless --drawings): only "
                              "checks that it runs")
     args = parser.parse_args(argv)
-    try:
-        settings = dict(parse_setting(text) for text in args.settings)
-    except UserError as exc:
-        parser.error(str(exc))
+    settings = checked_settings(parser, "--set", args.settings,
+                                [(None, env) for env in sorted({d.env for d in DRAWINGS}) if args.envs is None
+                                 or env in args.envs])
     unknown = [n for n in args.drawings or [] if n not in BY_NAME]
     if unknown:
         parser.error(f"unknown drawings {unknown}; see --list")

@@ -56,6 +56,7 @@ def test_export_targets_writes_loadable_labelled_files(tmp_path):
 
 
 @pytest.mark.parametrize("args, message", [(["--set", "grad_pen_per_radius"], "KEY=VALUE"),
+                                           (["--set", "lr=fast"], "--set: lr must be a number"),
                                            (["--env-steps", "0"], "--env-steps must be >= 1"),
                                            (["--minutes", "2", "--env-steps", "1000"], "not allowed with")])
 def test_bad_budgets_and_settings_are_refused_with_exit_2(args, message):

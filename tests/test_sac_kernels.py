@@ -1,5 +1,5 @@
 """The C++ SAC update (smm_studio/fmax/sac_kernels.cpp) against the hand-written torch one and the autograd
-reference, and the fallback when it cannot be built. The torch update is checked against the reference in float64 in
+reference, the discriminator's tanh against torch's, and the fallback when they cannot be built. The torch update is checked against the reference in float64 in
 tests/test_sac.py."""
 
 import copy
@@ -9,7 +9,8 @@ import pytest
 import torch
 import torch.utils.cpp_extension
 
-from smm_studio.fmax import kernels
+from smm_studio.fmax import discriminator, kernels
+from smm_studio.fmax.discriminator import Discriminator, DiscriminatorTrainer
 from smm_studio.fmax.sac import SAC
 from smm_studio.fmax.sac_fast import FastSAC
 from test_sac import assert_same_sac_state  # tests/ is on sys.path under pytest
@@ -22,6 +23,80 @@ def test_kernels_build_and_load():
     # Not a skip: where a compiler is available (CI installs one) a broken build must fail loudly here.
     assert kernels.kernels_available()
     assert FastSAC(3, 2, (8,), 1e-3, 0.99, 0.01, 0.1, False, -2.0).use_kernels
+
+
+def test_residual_tanh_adds_tanh_within_float32_rounding():
+    assert kernels.kernels_available()
+    h = torch.cat([torch.linspace(-30, 30, 200_001), torch.tensor([0.0, -0.0, 1e-30, -1e-8, 0.0625, -0.0625,
+                                                                   float("inf"), float("-inf")])])
+    tanh = torch.zeros(len(h))
+    torch.ops.smm_sac.residual_tanh_(tanh, h)
+    assert (tanh.double() - torch.tanh(h.double())).abs().max() < 2.5e-7  # torch's float32 tanh: 3e-8
+    assert tanh[-6] == h[-6] and tanh[-5] == h[-5]  # 1e-30, -1e-8: near 0 the odd series keeps tanh x = x, not 1 - 1 = 0
+    x = torch.randn(len(h))
+    got = x.clone()
+    torch.ops.smm_sac.residual_tanh_(got, h)
+    torch.testing.assert_close(got, x + torch.tanh(h), rtol=0, atol=6e-7)
+
+
+def test_residual_tanh_refuses_what_it_cannot_read():
+    assert kernels.kernels_available()
+    with pytest.raises(RuntimeError, match="contiguous float32"):
+        torch.ops.smm_sac.residual_tanh_(torch.zeros(4, dtype=torch.float64), torch.zeros(4, dtype=torch.float64))
+    with pytest.raises(RuntimeError, match="contiguous float32"):
+        torch.ops.smm_sac.residual_tanh_(torch.zeros(4, 3), torch.zeros(3, 4).t())
+    with pytest.raises(RuntimeError, match="same shape"):
+        torch.ops.smm_sac.residual_tanh_(torch.zeros(4), torch.zeros(5))
+
+
+def test_reward_logits_with_the_kernel_tanh_equal_the_torch_ones(monkeypatch):
+    torch.manual_seed(0)
+    disc = Discriminator(torch.tensor([1.0, -2.0]), torch.tensor([3.0, 0.5]), hidden=32, blocks=3)
+    trainer = DiscriminatorTrainer(disc, lr=1e-3, grad_pen_weight=1.0)
+    for _ in range(20):
+        trainer.update(torch.randn(128, 2) * 3 + 1, torch.randn(128, 2))
+    features = torch.randn(3000, 2) * 4
+    assert kernels.kernels_available()
+    with_kernel = disc.logits_eval(features)
+    monkeypatch.setattr(discriminator, "kernels_available", lambda: False)
+    torch.testing.assert_close(with_kernel, disc.logits_eval(features), rtol=0, atol=2e-6)
+
+
+def test_kernel_tanh_gradients_equal_torch_tanh_ones_to_second_order():
+    assert kernels.kernels_available()
+    x = (torch.randn(64, 3) * 3).requires_grad_(True)
+
+    def first_and_second(tanh):
+        (grad,) = torch.autograd.grad(tanh(x).pow(3).sum(), x, create_graph=True)
+        return grad, torch.autograd.grad(grad.pow(2).sum(), x)[0]
+
+    for got, expected in zip(first_and_second(torch.ops.smm_sac.tanh), first_and_second(torch.tanh)):
+        torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-5)
+
+
+def test_a_discriminator_update_with_the_kernel_tanh_equals_the_torch_one(monkeypatch):
+    # BCE and the gradient penalty's double backward through the kernel: the same losses and gradients from the same
+    # state, up to float32 rounding (the two tanh differ by <= 2.5e-7)
+    torch.manual_seed(0)
+    disc = Discriminator(torch.tensor([1.0, -2.0]), torch.tensor([3.0, 0.5]), hidden=32, blocks=3)
+    warmup = DiscriminatorTrainer(disc, lr=1e-3, grad_pen_weight=1.0)
+    for _ in range(20):  # away from the initial weights
+        warmup.update(torch.randn(128, 2) * 3 + 1, torch.randn(128, 2))
+    target, policy = torch.randn(128, 2) * 3 + 1, torch.randn(128, 2)
+
+    def update(use_kernel):
+        monkeypatch.setattr(discriminator, "kernels_available", lambda: use_kernel)
+        copy_ = copy.deepcopy(disc)
+        stats = DiscriminatorTrainer(copy_, lr=1e-3, grad_pen_weight=1.0, grad_pen_batch=64, seed=1).update(target, policy)
+        return stats, {name: p.grad for name, p in copy_.named_parameters()}
+
+    assert kernels.kernels_available()
+    (stats, grads), (torch_stats, torch_grads) = update(True), update(False)
+    assert torch_stats["grad_pen"] > 0
+    for key in ("disc_loss", "grad_pen"):
+        torch.testing.assert_close(stats[key], torch_stats[key], rtol=1e-5, atol=1e-6)
+    for name, grad in torch_grads.items():
+        torch.testing.assert_close(grads[name], grad, rtol=1e-4, atol=1e-6)
 
 
 def minibatch(generator, n, obs_dim, act_dim):

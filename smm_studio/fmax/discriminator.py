@@ -12,9 +12,16 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from smm_studio.fmax.adam import adam_step, make_adam_state
+from smm_studio.fmax.kernels import kernels_available
 
 
 EVAL_CHUNK = 1024  # rows per pass in logits_eval: [1024, 128] float32 is 512 KB, an L2's worth
+
+
+def tanh(x: torch.Tensor) -> torch.Tensor:
+    """torch.tanh, by the C++ kernel where it is built (float32; with autograd, double backward included): at::tanh
+    was a seventh of a discriminator update and a third of the reward pass."""
+    return torch.ops.smm_sac.tanh(x) if x.dtype == torch.float32 and kernels_available() else torch.tanh(x)
 
 
 class ResidualBlock(nn.Module):
@@ -24,7 +31,7 @@ class ResidualBlock(nn.Module):
         self.norm = nn.BatchNorm1d(width)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return x + torch.tanh(self.norm(self.linear(x)))
+        return x + tanh(self.norm(self.linear(x)))
 
 
 class Discriminator(nn.Module):
@@ -65,11 +72,15 @@ class Discriminator(nn.Module):
             layers.append(((block.linear.weight * scale[:, None]).t(), bias))
         head_w, head_b = self.head.weight.t(), self.head.bias
         features = features.float()
+        kernel = kernels_available()
         out = torch.empty(len(features))
         for start in range(0, len(features), chunk):
             x = torch.addmm(embed_b, features[start:start + chunk], embed_w.t())
             for w, b in layers:
-                x.add_(torch.addmm(b, x, w).tanh_())
+                if kernel:
+                    torch.ops.smm_sac.residual_tanh_(x, torch.addmm(b, x, w))
+                else:
+                    x.add_(torch.addmm(b, x, w).tanh_())
             torch.clamp(torch.addmm(head_b, x, head_w).squeeze(-1), -self.logit_clamp, self.logit_clamp,
                         out=out[start:start + chunk])
         return out

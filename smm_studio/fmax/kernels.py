@@ -1,6 +1,7 @@
-"""The C++ SAC kernels (sac_kernels.cpp), compiled on first use and cached; SAC runs its torch code without them.
+"""The C++ kernels (sac_kernels.cpp: SAC's update, the discriminator's tanh), compiled on first use and cached; SAC
+and the discriminator run their torch code without them.
 
-The build needs a C++ compiler and ninja (a pip dependency) and takes ~10-30 s once per machine, source and torch
+The build needs a C++ compiler and ninja (a pip dependency) and takes ~10-40 s once per machine, source and torch
 version (`scripts/install.sh` does it); the cache is $XDG_CACHE_HOME/smm-studio/kernels (default ~/.cache/...).
 SMM_STUDIO_KERNELS=0 turns them off.
 """
@@ -17,7 +18,9 @@ from pathlib import Path
 import torch
 
 SOURCE = Path(__file__).with_name("sac_kernels.cpp")
-FLAGS = ["-O3", "-march=native", "-fopenmp-simd"]
+# -fno-trapping-math: without it GCC keeps the loops with selects (fast_tanh) scalar, in case a branch not taken
+# would trap. torch itself is built with it.
+FLAGS = ["-O3", "-march=native", "-fopenmp-simd", "-fno-trapping-math"]
 
 
 @functools.cache

@@ -3,12 +3,15 @@
 // without biases (a broadcast bias costs baddbmm a copy). At the small widths of these tasks an update spends as long
 // in per-operation overhead as in arithmetic; one call removes the Python side of ~150 operations and the loops remove
 // ~80 of them. Built on first use by smm_studio/fmax/kernels.py; tests/test_sac_kernels.py checks it against the torch
-// passes and the autograd reference (sac.py).
+// passes and the autograd reference (sac.py). The discriminator's tanh is here too (fast_tanh, below).
 #include <ATen/ATen.h>
+#include <torch/csrc/autograd/custom_function.h>
 #include <torch/library.h>
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
+#include <cstring>
 #include <vector>
 
 namespace {
@@ -461,6 +464,71 @@ std::vector<Tensor> update(const Tensor& obs, const Tensor& action, const Tensor
   return {q_loss, policy_loss, at::full({}, -mean_log_prob)};
 }
 
+// The discriminator's tanh: at::tanh costs ~3.5 ns an element on an AVX2 CPU, a seventh of an update and a third of
+// the reward pass; this loop vectorises (with -fno-trapping-math) at ~0.8 ns. tanh x = 1 - 2 / (e^{2x} + 1) with
+// e^y = 2^n e^r, n = round(y / ln 2), r = y - n ln 2 (ln 2 in two parts), e^r by its Taylor polynomial to r^6
+// (|r| <= ln 2 / 2); near 0, where the quotient cancels, the odd series to x^7. Within 2e-7 of tanh everywhere;
+// |x| > 9 is +-1 in float32.
+inline float fast_tanh(float x) {
+  float clamped = x < -9.0f ? -9.0f : x;
+  clamped = clamped > 9.0f ? 9.0f : clamped;
+  const float y = 2.0f * clamped;
+  const float n = (y * 1.44269504088896341f + 12582912.0f) - 12582912.0f;  // round to nearest: + 1.5 * 2^23
+  const float r = (y - n * 0.693145751953125f) - n * 1.428606765330187e-06f;
+  float p = 1.0f / 720.0f;
+  p = p * r + 1.0f / 120.0f;
+  p = p * r + 1.0f / 24.0f;
+  p = p * r + 1.0f / 6.0f;
+  p = p * r + 0.5f;
+  p = p * r + 1.0f;
+  p = p * r + 1.0f;
+  const int32_t bits = (static_cast<int32_t>(n) + 127) << 23;  // 2^n
+  float scale;
+  std::memcpy(&scale, &bits, sizeof scale);
+  const float far = 1.0f - 2.0f / (p * scale + 1.0f);
+  const float x2 = x * x;
+  const float near = x + x * x2 * (-1.0f / 3.0f + x2 * (2.0f / 15.0f + x2 * (-17.0f / 315.0f)));
+  return x2 < 0.00390625f ? near : far;  // |x| < 1/16
+}
+
+void check_float_contiguous(const Tensor& t, const char* name) {
+  TORCH_CHECK(is_float(t) && t.is_contiguous(), name, " must be a contiguous float32 tensor");
+}
+
+// tanh(x) with autograd: the backward is at::tanh_backward on the saved output, itself differentiable, so the
+// gradient penalty's double backward runs through it. In C++, where a Python autograd.Function's ~60 us a call
+// would cost what the loop saves.
+struct KernelTanh : public torch::autograd::Function<KernelTanh> {
+  static Tensor forward(torch::autograd::AutogradContext* ctx, const Tensor& x) {
+    const Tensor in = x.contiguous();
+    check_float_contiguous(in, "x");
+    Tensor out = at::empty_like(in);
+    const float* __restrict__ a = in.data_ptr<float>();
+    float* __restrict__ o = out.data_ptr<float>();
+    const int64_t n = in.numel();
+    for (int64_t i = 0; i < n; ++i) o[i] = fast_tanh(a[i]);
+    ctx->save_for_backward({out});
+    return out;
+  }
+  static torch::autograd::variable_list backward(torch::autograd::AutogradContext* ctx,
+                                                 torch::autograd::variable_list grads) {
+    return {at::tanh_backward(grads[0], ctx->get_saved_variables()[0])};
+  }
+};
+
+Tensor kernel_tanh(const Tensor& x) { return KernelTanh::apply(x); }
+
+// x += tanh(h) in place: a residual block's output in one pass.
+void residual_tanh_(Tensor x, const Tensor& h) {
+  check_float_contiguous(x, "x");
+  check_float_contiguous(h, "h");
+  TORCH_CHECK(x.sizes() == h.sizes(), "x and h must have the same shape");
+  float* __restrict__ o = x.data_ptr<float>();
+  const float* __restrict__ in = h.data_ptr<float>();
+  const int64_t n = x.numel();
+  for (int64_t i = 0; i < n; ++i) o[i] += fast_tanh(in[i]);
+}
+
 }  // namespace
 
 TORCH_LIBRARY(smm_sac, m) {
@@ -470,4 +538,6 @@ TORCH_LIBRARY(smm_sac, m) {
         "Tensor[] q_exp_avg_sq, Tensor[] q_steps, Tensor[] target_params, Tensor[] alpha_exp_avg, "
         "Tensor[] alpha_exp_avg_sq, Tensor[] alpha_steps, float[] adam_hyper) -> Tensor[]",
         &update);
+  m.def("tanh(Tensor x) -> Tensor", &kernel_tanh);
+  m.def("residual_tanh_(Tensor(a!) x, Tensor h) -> ()", &residual_tanh_);
 }

@@ -10,8 +10,10 @@ the reward pass (eval-mode logits for a training phase's SAC minibatches) agains
 
 Architecture and batch sizes come from the presets (smm_studio.fmax.config); feature dims from the envs. One thread;
 rates per second of this thread's CPU time (`time.thread_time`), best of `--repeats` alternating measurements.
+`flop_fraction_*`: the rate against the FLOP bound, the multiply-adds of the necessary matmuls (`update_macs`,
+`forward_macs`) at the float32 rate of a [2 * disc_batch, hidden] x [hidden, hidden] matmul measured in the same run.
 
-    python benchmarks/disc_update.py            # about 40 s
+    python benchmarks/disc_update.py            # about 80 s
     python benchmarks/disc_update.py --smoke    # seconds, checks that it runs
 """
 
@@ -24,11 +26,31 @@ import torch
 
 from smm_studio.envs import get_spec
 from smm_studio.fmax.presets import preset_config
-from smm_studio.fmax.discriminator import Discriminator, DiscriminatorTrainer
+from smm_studio.fmax.discriminator import EVAL_CHUNK, Discriminator, DiscriminatorTrainer
 
 from cpu_rate import cpu_rate  # benchmarks/ is on sys.path when run as a script
 
 ENVS = ("point-mass", "pusher-draw")
+
+
+def forward_macs(feature_dim: int, hidden: int, blocks: int) -> int:
+    """Multiply-adds of one row's forward pass: the embedding, the blocks' linear layers, the head."""
+    return feature_dim * hidden + blocks * hidden * hidden + hidden
+
+
+def update_macs(feature_dim: int, hidden: int, blocks: int, batch: int, penalty_rows: int) -> int:
+    """Multiply-adds of one update's necessary matmuls. The BCE pass on 2 * batch rows: the forward, then each
+    layer's weight gradient and input gradient (none for the embedding's input): 3x the forward. The penalty on its
+    interpolates: the forward, the input gradient with its graph, and the backward of both (each layer's input and
+    weight gradient, twice): 6x the forward."""
+    forward = forward_macs(feature_dim, hidden, blocks)
+    return 2 * batch * (3 * forward - feature_dim * hidden) + penalty_rows * 6 * forward
+
+
+def matmul_rate(rows: int, hidden: int, seconds: float) -> float:
+    """FLOP/s of a float32 [rows, hidden] x [hidden, hidden] matmul, this thread."""
+    x, w = torch.randn(rows, hidden), torch.randn(hidden, hidden)
+    return cpu_rate(lambda: x @ w, 2.0 * rows * hidden * hidden, seconds)
 
 
 def make(env: str, preset: str, smoke: bool):
@@ -58,14 +80,22 @@ def main() -> None:
     for env in ENVS:
         for preset in ("paper", "fast"):
             config, disc, trainer, target, policy = make(env, preset, args.smoke)
-            best = 0.0
+            hidden, blocks, dim = disc.embed.out_features, len(disc.blocks), len(disc.feature_mean)
+            penalty_rows = min(config.grad_pen_batch or len(target), len(target))
+            best, rate = 0.0, 0.0
             for _ in range(args.repeats):
                 best = max(best, cpu_rate(lambda: trainer.update(target, policy), 1, args.seconds))
+                rate = max(rate, matmul_rate(2 * len(target), hidden, args.seconds))
+            bound = rate / (2.0 * update_macs(dim, hidden, blocks, len(target), penalty_rows))
             key = f"{env}_{preset}"
             out[f"updates_per_s_{key}"] = round(best, 1)
+            out[f"flop_bound_{key}"] = round(bound, 1)
+            out[f"flop_fraction_{key}"] = round(best / bound, 3)
+            out[f"matmul_gflops_{key}"] = round(rate / 1e9, 1)
             print(f"{env:<12} {preset:<5} batch {len(target)}+{len(policy)}, grad_pen_weight {config.grad_pen_weight:g}"
-                  f" on {min(config.grad_pen_batch or len(target), len(target))} interpolates,"
-                  f" {disc.embed.out_features}x{len(disc.blocks)} blocks: {best:6.1f} updates/s", flush=True)
+                  f" on {penalty_rows} interpolates, {hidden}x{blocks} blocks: {best:6.1f} updates/s,"
+                  f" {best / bound:.0%} of the {bound:.0f}/s float32 FLOP bound at {rate / 1e9:.0f} GFLOP/s",
+                  flush=True)
         # The reward pass of one fast-preset training phase.
         config, disc, trainer, target, policy = make(env, "fast", args.smoke)
         for _ in range(3):
@@ -79,14 +109,19 @@ def main() -> None:
                 disc(features)
             disc.train()
 
-        folded, unfolded = 0.0, 0.0
+        folded, unfolded, rate = 0.0, 0.0, 0.0
+        chunk = min(rows, EVAL_CHUNK)
         for _ in range(args.repeats):
             folded = max(folded, cpu_rate(lambda: disc.logits_eval(features), rows, args.seconds))
             unfolded = max(unfolded, cpu_rate(plain, rows, args.seconds))
+            rate = max(rate, matmul_rate(chunk, disc.embed.out_features, args.seconds))
+        bound = rate / (2.0 * forward_macs(len(disc.feature_mean), disc.embed.out_features, len(disc.blocks)))
         out[f"reward_rows_per_s_{env}"] = round(folded)
         out[f"reward_rows_per_s_plain_{env}"] = round(unfolded)
-        print(f"{env:<12} reward pass, {rows} rows: logits_eval {folded:,.0f} rows/s, eval-mode forward"
-              f" {unfolded:,.0f} rows/s ({folded / unfolded:.2f}x)", flush=True)
+        out[f"reward_flop_fraction_{env}"] = round(folded / bound, 3)
+        print(f"{env:<12} reward pass, {rows} rows: logits_eval {folded:,.0f} rows/s ({folded / bound:.0%} of the"
+              f" {bound:,.0f} rows/s FLOP bound at {chunk}-row matmuls), eval-mode forward {unfolded:,.0f} rows/s"
+              f" ({folded / unfolded:.2f}x)", flush=True)
     print(f"torch {torch.__version__}, 1 thread, best of {args.repeats} x {args.seconds:g} s of CPU time")
     if args.json:
         print(json.dumps(out))

@@ -50,7 +50,8 @@ def test_rollout_throughput_smoke():
 def test_disc_update_smoke():
     out, figures = run_smoke("disc_update.py")
     assert figures["updates_per_s_point-mass_paper"] > 0 and figures["reward_rows_per_s_pusher-draw"] > 0
-    assert "updates/s" in out and "rows/s" in out
+    assert figures["flop_fraction_pusher-draw_fast"] > 0 and figures["reward_flop_fraction_point-mass"] > 0
+    assert "updates/s" in out and "rows/s" in out and "FLOP bound" in out
 
 
 @pytest.mark.slow

@@ -103,8 +103,10 @@ def _iteration_profile(result: dict) -> tuple[list, list]:
     rows = []
     for run in result["runs"]:
         groups, shares = run["groups"], run["shares"]
+        variant = ", ".join(f"{k}={v}" for k, v in run["settings"].items()) or "preset"
         rows.append({
-            "env": run["env"], "variant": ", ".join(f"{k}={v}" for k, v in run["settings"].items()) or "preset",
+            # "label": a record comparing code, not settings, names each run's code
+            "env": run["env"], "variant": run.get("label", variant),
             "thread": "own thread" if run["parallel_discriminator"] else "training thread",
             "wall": f"**{run['wall_ms_per_1k_steps']:.0f}**", "cpu": f"{run['cpu_ms_per_1k_steps']:.0f}",
             "rate": f"{run['env_steps_per_wall_s']:.0f}",
@@ -118,8 +120,28 @@ def _iteration_profile(result: dict) -> tuple[list, list]:
     return columns, rows
 
 
+def _disc_update(result: dict) -> tuple[list, list]:
+    """benchmarks/disc_update.py --json: one row per env and preset's update, one per env's reward pass."""
+    rows = []
+    for key, rate in result.items():
+        if key.startswith("updates_per_s_"):
+            env, preset = key.removeprefix("updates_per_s_").rsplit("_", 1)
+            rows.append({"what": f"{env}, `{preset}` preset: an update", "rate": f"{rate:.1f} updates/s",
+                         "bound": f"**{result[f'flop_fraction_{env}_{preset}']:.0%}** of "
+                                  f"{result[f'flop_bound_{env}_{preset}']:.0f}/s at "
+                                  f"{result[f'matmul_gflops_{env}_{preset}']:.0f} GFLOP/s"})
+        elif key.startswith("reward_rows_per_s_") and not key.startswith("reward_rows_per_s_plain_"):
+            env = key.removeprefix("reward_rows_per_s_")
+            rows.append({"what": f"{env}: the reward pass (`logits_eval`)",
+                         "rate": f"{rate:,.0f} rows/s ({result[f'reward_rows_per_s_plain_{env}']:,.0f} "
+                                 "by an eval-mode forward)",
+                         "bound": f"**{result[f'reward_flop_fraction_{env}']:.0%}**"})
+    columns = [("what", "what"), ("rate", "rate"), ("bound", "of the float32 FLOP bound")]
+    return columns, rows
+
+
 RENDERERS = {"sac_throughput": _sac_throughput, "user_drawings": _user_drawings,
-             "iteration_profile": _iteration_profile}
+             "iteration_profile": _iteration_profile, "disc_update": _disc_update}
 
 
 def _sweep_csv(path: Path) -> tuple[list, list]:

@@ -191,7 +191,7 @@ def test_turned_off_or_failed_build_falls_back_to_torch_with_one_warning(monkeyp
     monkeypatch.setattr(torch.utils.cpp_extension, "load", no_compiler)
     assert kernels.kernels_available.__wrapped__() is False
     err = capsys.readouterr().err
-    assert "C++ SAC kernels unavailable" in err and "g++: command not found" in err
+    assert "C++ kernels unavailable" in err and "g++: command not found" in err
 
 
 def test_a_cached_build_loads_without_building(monkeypatch):

@@ -47,7 +47,7 @@ def kernels_available() -> bool:
              is_python_module=False, verbose=False)
     except Exception as exc:  # no compiler, no ninja, a failed build: the torch path is the same algorithm
         message = str(exc).strip().splitlines()
-        print(f"warning: C++ SAC kernels unavailable, using the slower torch path ({exc.__class__.__name__}"
+        print(f"warning: C++ kernels unavailable, using the slower torch path ({exc.__class__.__name__}"
               f"{': ' + message[-1] if message else ''})", file=sys.stderr)
         return False
     return True

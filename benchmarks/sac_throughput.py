@@ -23,7 +23,10 @@ Rates are per second of this thread's CPU time (`time.thread_time`), the cost of
 machine shared with other jobs wall-clock only says how much of a core we were given. `flop_fraction_*`: ours_update
 against the FLOP bound, i.e. the multiply-adds of one update's necessary matmuls at the float32 matmul rate measured
 here, at the setting's widths, in the same run (bfloat16 layers can take ours_update past it;
-`matmul_bf16_gflops_*` is their rate).
+`matmul_bf16_gflops_*` is their rate). `phase_flop_fraction_*`: ours_trainer against the bound of the phase's
+matmuls, the update's and the reward pass's (each sampled row through the discriminator, `disc_update.forward_macs`,
+at the rate of a matmul of the discriminator's width); the pass's support-term queries and sampling are not matmuls
+and count against it.
 
     python benchmarks/sac_throughput.py [--json]    # about two minutes
     python benchmarks/sac_throughput.py --smoke     # seconds, checks that it runs
@@ -41,6 +44,9 @@ import numpy as np
 import torch
 
 from cpu_rate import cpu_rate  # benchmarks/ is on sys.path when run as a script
+from disc_update import forward_macs
+from disc_update import matmul_rate as disc_matmul_rate
+from smm_studio.fmax.discriminator import EVAL_CHUNK
 
 SETTINGS = {  # name: (env, target, hidden); observation and action sizes come from the env
     "64x4": ("point-mass", "infinity", (64, 64, 64, 64)),
@@ -191,11 +197,18 @@ def main() -> None:
                         best[key] = max(best[key], cpu_rate(work, per_call, args.seconds))
             flops = matmul_flops(hidden, obs_dim, act_dim)
             mm_rate = matmul_rate(hidden, min(args.seconds, 1.0))
+            disc = trainer.agent.disc
+            width = disc.embed.out_features
+            reward_flops = 2.0 * BATCH * forward_macs(len(disc.feature_mean), width, len(disc.blocks))
+            disc_rate = disc_matmul_rate(min(EVAL_CHUNK, steps * BATCH), width, min(args.seconds, 1.0))
+            phase_bound = 1.0 / (flops / mm_rate + reward_flops / disc_rate)
             for key, rate in best.items():
                 out[f"{key}_{name}"] = round(rate, 1)
             out[f"flop_bound_{name}"] = round(mm_rate / flops, 1)
             out[f"flop_fraction_{name}"] = round(best["ours_update"] * flops / mm_rate, 3)
             out[f"matmul_gflops_{name}"] = round(mm_rate / 1e9, 1)
+            out[f"phase_flop_bound_{name}"] = round(phase_bound, 1)
+            out[f"phase_flop_fraction_{name}"] = round(best["ours_trainer"] / phase_bound, 3)
             if reference is not None:
                 out[f"matmul_bf16_gflops_{name}"] = round(
                     matmul_rate(hidden, min(args.seconds, 1.0), torch.bfloat16) / 1e9, 1)
@@ -203,7 +216,9 @@ def main() -> None:
                 out[f"ratio_{name}"] = round(best["ours"] / best["sb3"], 2)
                 out[f"ratio_trainer_{name}"] = round(best["ours_trainer"] / best["sb3"], 2)
             line = (f"{name:>6} ({env}, batch {BATCH}, {steps} updates per phase): ours {best['ours']:7.1f} updates/s"
-                    f" (with the f-MAX reward pass {best['ours_trainer']:.1f}; SAC.update alone"
+                    f" (with the f-MAX reward pass {best['ours_trainer']:.1f},"
+                    f" {out[f'phase_flop_fraction_{name}']:.0%} of the phase's {phase_bound:.0f}/s bound;"
+                    f" SAC.update alone"
                     f" {best['ours_update']:.1f}, {out[f'flop_fraction_{name}']:.0%} of the"
                     f" {out[f'flop_bound_{name}']:.0f}/s float32 FLOP bound at"
                     f" {out[f'matmul_gflops_{name}']:.0f} GFLOP/s)")

@@ -31,7 +31,7 @@ def test_sac_throughput_smoke():
         assert figures[f"ours_{setting}"] > 0 and figures[f"ours_update_{setting}"] > 0
         assert figures[f"ours_trainer_{setting}"] > 0  # with the f-MAX reward pass
         assert figures.get(f"ours_torch_{setting}", 0) > 0 or "C++ kernels not built" in out
-        assert 0 < figures[f"flop_fraction_{setting}"]
+        assert 0 < figures[f"flop_fraction_{setting}"] and 0 < figures[f"phase_flop_fraction_{setting}"]
         if HAVE_SB3:
             assert figures[f"sb3_{setting}"] > 0
         else:

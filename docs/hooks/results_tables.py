@@ -66,10 +66,14 @@ def _sac_throughput(result: dict) -> tuple[list, list]:
             "ratio": f"**{ours / sb3:.2f}x**" if sb3 else "",
             "bound": f"{result[f'flop_fraction_{name}']:.0%} of {result[f'flop_bound_{name}']}/s "
                      f"at {result[f'matmul_gflops_{name}']} GFLOP/s",
+            # records before 2026-12-23 have no bound of the whole phase
+            "phase": (f"{result[f'phase_flop_fraction_{name}']:.0%} of {result[f'phase_flop_bound_{name}']}/s"
+                      if f"phase_flop_fraction_{name}" in result else "not measured"),
         })
     columns = [("setting", "network"), ("ours", "ours: SAC updates/s"), ("torch", "torch-call update"),
                ("trainer", "with the reward pass"), ("sb3", "stable-baselines3"), ("ratio", "ours / sb3"),
-               ("bound", "`SAC.update` vs the float32 FLOP bound")]
+               ("bound", "`SAC.update` vs the float32 FLOP bound"),
+               ("phase", "with the reward pass vs the phase's bound")]
     return columns, rows
 
 

@@ -196,11 +196,13 @@ def main() -> None:
                     for key, (work, per_call) in measures.items():
                         best[key] = max(best[key], cpu_rate(work, per_call, args.seconds))
             flops = matmul_flops(hidden, obs_dim, act_dim)
-            mm_rate = matmul_rate(hidden, min(args.seconds, 1.0))
+            # best of repeats, as the rates above: one slow second on a shared VM would lower the bound
+            mm_rate = max(matmul_rate(hidden, min(args.seconds, 1.0)) for _ in range(args.repeats))
             disc = trainer.agent.disc
             width = disc.embed.out_features
             reward_flops = 2.0 * BATCH * forward_macs(len(disc.feature_mean), width, len(disc.blocks))
-            disc_rate = disc_matmul_rate(min(EVAL_CHUNK, steps * BATCH), width, min(args.seconds, 1.0))
+            disc_rate = max(disc_matmul_rate(min(EVAL_CHUNK, steps * BATCH), width, min(args.seconds, 1.0))
+                            for _ in range(args.repeats))
             phase_bound = 1.0 / (flops / mm_rate + reward_flops / disc_rate)
             for key, rate in best.items():
                 out[f"{key}_{name}"] = round(rate, 1)

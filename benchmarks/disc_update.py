@@ -28,7 +28,7 @@ from smm_studio.envs import get_spec
 from smm_studio.fmax.presets import preset_config
 from smm_studio.fmax.discriminator import EVAL_CHUNK, Discriminator, DiscriminatorTrainer
 
-from cpu_rate import cpu_rate  # benchmarks/ is on sys.path when run as a script
+from cpu_rate import cpu_rate, matmul_rate  # benchmarks/ is on sys.path when run as a script
 
 ENVS = ("point-mass", "pusher-draw")
 
@@ -45,12 +45,6 @@ def update_macs(feature_dim: int, hidden: int, blocks: int, batch: int, penalty_
     weight gradient, twice): 6x the forward."""
     forward = forward_macs(feature_dim, hidden, blocks)
     return 2 * batch * (3 * forward - feature_dim * hidden) + penalty_rows * 6 * forward
-
-
-def matmul_rate(rows: int, hidden: int, seconds: float) -> float:
-    """FLOP/s of a float32 [rows, hidden] x [hidden, hidden] matmul, this thread."""
-    x, w = torch.randn(rows, hidden), torch.randn(hidden, hidden)
-    return cpu_rate(lambda: x @ w, 2.0 * rows * hidden * hidden, seconds)
 
 
 def make(env: str, preset: str, smoke: bool):

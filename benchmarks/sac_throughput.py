@@ -37,15 +37,13 @@ from __future__ import annotations
 import argparse
 import json
 import tempfile
-import time
 import warnings
 
 import numpy as np
 import torch
 
-from cpu_rate import cpu_rate  # benchmarks/ is on sys.path when run as a script
+from cpu_rate import cpu_rate, matmul_rate  # benchmarks/ is on sys.path when run as a script
 from disc_update import forward_macs
-from disc_update import matmul_rate as disc_matmul_rate
 from smm_studio.fmax.discriminator import EVAL_CHUNK
 
 SETTINGS = {  # name: (env, target, hidden); observation and action sizes come from the env
@@ -120,20 +118,6 @@ def matmul_flops(hidden: tuple[int, ...], obs_dim: int, act_dim: int) -> float:
     return 2.0 * BATCH * (critic + actor)
 
 
-def matmul_rate(hidden: tuple[int, ...], seconds: float, dtype: torch.dtype = torch.float32) -> float:
-    """FLOP/s of a [BATCH, h] x [h, h] matmul at the setting's width, one thread."""
-    h = max(hidden)
-    x, w = torch.randn(BATCH, h, dtype=dtype), torch.randn(h, h, dtype=dtype)
-    for _ in range(20):
-        x @ w
-    n, start = 0, time.thread_time()
-    while time.thread_time() - start < seconds:
-        for _ in range(50):
-            x @ w
-        n += 50
-    return 2.0 * BATCH * h * h * n / (time.thread_time() - start)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--repeats", type=int, default=5, help="alternating measurements of each; best shown")
@@ -197,11 +181,11 @@ def main() -> None:
                         best[key] = max(best[key], cpu_rate(work, per_call, args.seconds))
             flops = matmul_flops(hidden, obs_dim, act_dim)
             # best of repeats, as the rates above: one slow second on a shared VM would lower the bound
-            mm_rate = max(matmul_rate(hidden, min(args.seconds, 1.0)) for _ in range(args.repeats))
+            mm_rate = max(matmul_rate(BATCH, max(hidden), min(args.seconds, 1.0)) for _ in range(args.repeats))
             disc = trainer.agent.disc
             width = disc.embed.out_features
             reward_flops = 2.0 * BATCH * forward_macs(len(disc.feature_mean), width, len(disc.blocks))
-            disc_rate = max(disc_matmul_rate(min(EVAL_CHUNK, steps * BATCH), width, min(args.seconds, 1.0))
+            disc_rate = max(matmul_rate(min(EVAL_CHUNK, steps * BATCH), width, min(args.seconds, 1.0))
                             for _ in range(args.repeats))
             phase_bound = 1.0 / (flops / mm_rate + reward_flops / disc_rate)
             for key, rate in best.items():
@@ -213,7 +197,7 @@ def main() -> None:
             out[f"phase_flop_fraction_{name}"] = round(best["ours_trainer"] / phase_bound, 3)
             if reference is not None:
                 out[f"matmul_bf16_gflops_{name}"] = round(
-                    matmul_rate(hidden, min(args.seconds, 1.0), torch.bfloat16) / 1e9, 1)
+                    matmul_rate(BATCH, max(hidden), min(args.seconds, 1.0), torch.bfloat16) / 1e9, 1)
             if have_sb3:
                 out[f"ratio_{name}"] = round(best["ours"] / best["sb3"], 2)
                 out[f"ratio_trainer_{name}"] = round(best["ours_trainer"] / best["sb3"], 2)

@@ -42,9 +42,11 @@ def make_sac(hidden, obs_dim, act_dim, auto_temperature=False, seed=0, kind=Fast
                 auto_temperature=auto_temperature, target_entropy=-float(act_dim))
 
 
+@pytest.mark.parametrize("per_row_discount", [False, True])
 @pytest.mark.parametrize("auto_temperature", [False, True])
 @pytest.mark.parametrize("hidden,obs_dim,act_dim", SETTINGS)
-def test_hand_written_update_equals_the_autograd_reference(float64, hidden, obs_dim, act_dim, auto_temperature):
+def test_hand_written_update_equals_the_autograd_reference(float64, hidden, obs_dim, act_dim, auto_temperature,
+                                                          per_row_discount):
     ours = make_sac(hidden, obs_dim, act_dim, auto_temperature)
     assert not ours.use_kernels  # float64: the hand-written torch passes
     reference = make_sac(hidden, obs_dim, act_dim, auto_temperature, kind=SAC)
@@ -54,10 +56,12 @@ def test_hand_written_update_equals_the_autograd_reference(float64, hidden, obs_
         obs, next_obs = torch.randn(64, obs_dim, generator=data), torch.randn(64, obs_dim, generator=data)
         action = torch.rand(64, act_dim, generator=data) * 2 - 1
         reward = torch.randn(64, generator=data)
+        # An n-step batch's gamma^k per row, k = 1..5.
+        discount = 0.99 ** torch.randint(1, 6, (64,), generator=data).double() if per_row_discount else None
         torch.manual_seed(100 + step)  # the same noise for both (ours draws next_obs's rows first, as they do)
-        got = ours.update(obs, action, reward, next_obs)
+        got = ours.update(obs, action, reward, next_obs, discount)
         torch.manual_seed(100 + step)
-        want = reference.update(obs, action, reward, next_obs)
+        want = reference.update(obs, action, reward, next_obs, discount)
         for key in want:
             torch.testing.assert_close(got[key], want[key], rtol=1e-9, atol=1e-12)
     # Same optimiser state too, so checkpoints written by either load into the other.
@@ -259,13 +263,42 @@ def test_buffer_ring_wraps_and_recent_samples_only_the_newest():
     assert buf.data["obs"][:, 0].tolist() == [10, 11, 12, 3, 4, 5, 6, 7, 8, 9]
     sample = buf.sample(2000)
     assert set(sample["obs"][:, 0].tolist()) == set(range(3, 13))
-    assert all(torch.equal(sample["obs"], sample[k]) for k in ReplayBuffer.FIELDS)
+    assert all(torch.equal(sample["obs"], sample[k]) for k in ReplayBuffer.FIELDS if k != "last")
     assert set(buf.sample_features(2000)[:, 0].tolist()) == set(range(3, 13))
     assert set(buf.sample_recent_features(2000, recent=4)[:, 0].tolist()) == {9, 10, 11, 12}
     assert set(buf.sample_recent_features(500, recent=100)[:, 0].tolist()) == set(range(3, 13))  # capped at size
     restored = ReplayBuffer(capacity=10, obs_dim=1, act_dim=1, feature_dim=1)
     restored.load_state_dict(buf.state_dict())
     assert (restored.pos, restored.size) == (3, 10) and torch.equal(restored.data["obs"], buf.data["obs"])
+
+
+def test_n_step_samples_follow_each_env_to_its_episode_end_or_the_newest_step():
+    # 2 envs, episodes of 3 steps, room for 8 steps: after 10 the first 2 steps are overwritten. Row value 10 t + env.
+    buf = ReplayBuffer(capacity=16, obs_dim=1, act_dim=1, feature_dim=1)
+    for t in range(10):
+        col = torch.tensor([10.0 * t, 10.0 * t + 1])[:, None]
+        buf.add(obs=col, action=col, next_obs=col, next_features=col, last=torch.full((2,), t % 3 == 2))
+    batch = buf.sample_n_step(3000, steps=3, gamma=0.5)
+    returns = (buf.data["next_features"][batch["rows"], 0] * batch["weights"]).sum(1)
+    seen = set()
+    for i in range(3000):
+        t, env = divmod(int(batch["obs"][i, 0]), 10)
+        k = min(3, 3 - t % 3, 10 - t)  # to the episode's end, or to the newest step (t = 9)
+        seen.add((t, k))
+        assert batch["discount"][i] == 0.5 ** k
+        assert batch["next_obs"][i, 0] == 10 * (t + k - 1) + env
+        assert returns[i] == sum(0.5 ** j * (10 * (t + j) + env) for j in range(k))
+    assert {t for t, _ in seen} == set(range(2, 10)) and {k for _, k in seen} == {1, 2, 3}
+    # A checkpoint from before `last` existed: no row continues into the next.
+    state = buf.state_dict()
+    del state["data"]["last"]
+    old = ReplayBuffer(capacity=16, obs_dim=1, act_dim=1, feature_dim=1)
+    old.load_state_dict(state)
+    assert (old.sample_n_step(100, steps=3, gamma=0.5)["discount"] == 0.5).all()
+    # Adds of another size break the stride an env's next row is found by.
+    buf.add(obs=torch.zeros(3, 1), action=torch.zeros(3, 1), next_obs=torch.zeros(3, 1), next_features=torch.zeros(3, 1))
+    with pytest.raises(ValueError, match="fixed size"):
+        buf.sample_n_step(10, steps=3, gamma=0.5)
 
 
 @pytest.mark.parametrize("hidden,wide_layers", [((64, 64), []), ((256, 256), [1]), ((128, 256, 64), [1]),

@@ -99,9 +99,11 @@ def test_a_discriminator_update_with_the_kernel_tanh_equals_the_torch_one(monkey
         torch.testing.assert_close(grads[name], grad, rtol=1e-4, atol=1e-6)
 
 
-def minibatch(generator, n, obs_dim, act_dim):
-    return (torch.randn(n, obs_dim, generator=generator), torch.rand(n, act_dim, generator=generator) * 2 - 1,
-            torch.randn(n, generator=generator), torch.randn(n, obs_dim, generator=generator))
+def minibatch(generator, n, obs_dim, act_dim, per_row_discount=False):
+    """obs, action, reward, next_obs and, with per_row_discount, an n-step batch's discount per row."""
+    batch = (torch.randn(n, obs_dim, generator=generator), torch.rand(n, act_dim, generator=generator) * 2 - 1,
+             torch.randn(n, generator=generator), torch.randn(n, obs_dim, generator=generator))
+    return batch + (0.99 ** torch.randint(1, 6, (n,), generator=generator).float(),) if per_row_discount else batch
 
 
 def run_both(hidden, obs_dim, act_dim, auto_temperature, wide_dtype, steps=6, resume_at=None):
@@ -139,8 +141,9 @@ def test_kernel_update_equals_torch_update_in_float32(hidden, obs_dim, act_dim, 
     assert_same_sac_state(fast, slow, rtol=1e-4, atol=1e-6, moment_atol=1e-7)
 
 
+@pytest.mark.parametrize("per_row_discount", [False, True])
 @pytest.mark.parametrize("auto_temperature", [False, True])
-def test_kernel_update_equals_the_autograd_reference_in_float32(auto_temperature):
+def test_kernel_update_equals_the_autograd_reference_in_float32(auto_temperature, per_row_discount):
     torch.manual_seed(0)
     fast = FastSAC(3, 2, (64, 64, 64, 64), 1e-3, 0.99, 0.05, 0.2, auto_temperature, -2.0)
     assert fast.use_kernels
@@ -148,7 +151,7 @@ def test_kernel_update_equals_the_autograd_reference_in_float32(auto_temperature
     reference.load_state_dict(fast.state_dict())
     data = torch.Generator().manual_seed(1)
     for step in range(6):
-        batch = minibatch(data, 256, 3, 2)
+        batch = minibatch(data, 256, 3, 2, per_row_discount)
         torch.manual_seed(100 + step)  # the same noise: both draw next_obs's rows first
         got = fast.update(*batch)
         torch.manual_seed(100 + step)

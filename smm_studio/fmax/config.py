@@ -111,6 +111,11 @@ class TrainConfig:
     lr: float = 1e-3
     gamma: float = 0.9
     """Short horizon: the matching reward is dense, and value propagates faster (0.9 beat 0.95 and 0.99)."""
+    n_step: int = 1
+    """SAC's critic regresses on n-step returns: the discounted rewards of this many transitions of the replay's
+    episode, then the bootstrap (fewer where the episode, or the replay, ends first). Rewards are those of the
+    current discriminator for every transition summed; the entropy bonuses of the transitions between are left out,
+    as in n-step SAC's usual form, and no off-policy correction is made for the older actions the sum follows."""
     tau: float = 0.01
     reward_scale: float = 1.0
     auto_temperature: bool = False
@@ -184,7 +189,7 @@ class TrainConfig:
     def validate(self) -> None:
         self._check_types()
         for name in ("horizon", "num_envs", "steps_per_iter", "buffer_size", "disc_batch", "sac_batch",
-                     "disc_hidden", "eval_every_steps", "eval_episodes", "threads", "env_threads"):
+                     "disc_hidden", "eval_every_steps", "eval_episodes", "threads", "env_threads", "n_step"):
             if getattr(self, name) < 1:
                 raise UserError(f"{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
         for name in ("warmup_steps", "disc_updates_per_iter", "sac_updates_per_iter", "initial_disc_updates",

@@ -117,15 +117,16 @@ class SAC(nn.Module):
         self.alpha_optim = torch.optim.Adam([self.log_alpha], lr=lr, fused=True) if auto_temperature else None
 
     def update(self, obs: torch.Tensor, action: torch.Tensor, reward: torch.Tensor, next_obs: torch.Tensor,
-               ) -> dict[str, torch.Tensor]:
-        """One SAC step on a minibatch; returns detached losses."""
+               discount: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """One SAC step on a minibatch; returns detached losses. `discount` [batch]: each row's factor on the
+        bootstrap from next_obs (an n-step return's gamma^n), gamma where None."""
         alpha = self.log_alpha.detach().exp()
 
         # Critic: both Q-networks regress on the soft Bellman backup of the target critic.
         with torch.no_grad():
             next_action, next_log_prob = self.policy.sample(next_obs)
             next_q = self.q_target(next_obs, next_action).min(0).values - alpha * next_log_prob
-            q_backup = reward + self.gamma * next_q
+            q_backup = reward + (self.gamma if discount is None else discount) * next_q
         q_loss = (self.q(obs, action) - q_backup).pow(2).mean(1).sum()  # the two critics' MSEs, summed
         self.q_optim.zero_grad(set_to_none=True)
         q_loss.backward()

@@ -143,16 +143,16 @@ class FastSAC(SAC):
     # -- the update ------------------------------------------------------------------------------------------------
     @torch.no_grad()
     def update(self, obs: torch.Tensor, action: torch.Tensor, reward: torch.Tensor, next_obs: torch.Tensor,
-               ) -> dict[str, torch.Tensor]:
-        """One SAC step on a minibatch; returns detached losses (no host sync)."""
+               discount: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """One SAC step on a minibatch; returns detached losses (no host sync). `discount` as `SAC.update`'s."""
         noise = torch.randn(2 * len(obs), self.act_dim)  # next_obs rows first, as the reference's two draws
         if self.use_kernels:
             q_loss, policy_loss, entropy = torch.ops.smm_sac.update(
-                obs, action, reward, next_obs, noise, self._wide, self.gamma, self.tau, self.log_alpha,
+                obs, action, reward, next_obs, discount, noise, self._wide, self.gamma, self.tau, self.log_alpha,
                 self.target_entropy, *self._kernel_adam_args)
             return {"q_loss": q_loss, "policy_loss": policy_loss, "entropy": entropy}
         alpha = self.log_alpha.detach().exp()
-        q_loss, q_grads, sample = self._critic_torch(obs, action, reward, next_obs, noise, alpha)
+        q_loss, q_grads, sample = self._critic_torch(obs, action, reward, next_obs, discount, noise, alpha)
         adam_step(self.q_optim, q_grads)
         policy_loss, policy_grads = self._actor_torch(obs, sample, alpha)
         adam_step(self.policy_optim, policy_grads)
@@ -186,7 +186,7 @@ class FastSAC(SAC):
                                         [g["lr"], *g["betas"], g["eps"]]])
         return self._adam_args[1]
 
-    def _critic_torch(self, obs, action, reward, next_obs, noise, alpha) -> tuple[torch.Tensor, list, _Sample]:
+    def _critic_torch(self, obs, action, reward, next_obs, discount, noise, alpha) -> tuple[torch.Tensor, list, _Sample]:
         """The critic's loss and gradients, and the actor's sample (one policy pass serves both: the policy is
         unchanged until the actor step)."""
         n, a_dim = len(obs), self.act_dim
@@ -201,7 +201,9 @@ class FastSAC(SAC):
 
         qt_layers = self._compute_weights(self._target_w, self._target_b)
         _, next_q = self._q_forward(torch.cat([next_obs, squashed[:n]], -1), qt_layers)
-        q_backup = torch.add(reward, next_q.squeeze(-1).amin(0) - alpha * log_prob[:n], alpha=self.gamma)
+        soft_next = next_q.squeeze(-1).amin(0) - alpha * log_prob[:n]
+        q_backup = (torch.add(reward, soft_next, alpha=self.gamma) if discount is None
+                    else torch.addcmul(reward, discount, soft_next))
         q_layers = self._compute_weights(self._q_w, self._q_b)
         q_acts, q_out = self._q_forward(torch.cat([obs, action], -1), q_layers)
         diff = q_out.squeeze(-1) - q_backup

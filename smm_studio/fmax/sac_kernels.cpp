@@ -282,8 +282,9 @@ std::vector<Tensor> critic_part(TensorList params, int64_t which) {
 
 // The critic's half: policy pass on [next_obs; obs], the soft target, the twin-Q regression gradients.
 std::vector<Tensor> critic(const Tensor& obs, const Tensor& action, const Tensor& reward, const Tensor& next_obs,
-                           const Tensor& noise, TensorList policy_params, TensorList q_params, TensorList target_params,
-                           at::IntArrayRef wide, double alpha, double gamma, Tensor& q_loss, Sample& sample) {
+                           const std::optional<Tensor>& discount, const Tensor& noise, TensorList policy_params,
+                           TensorList q_params, TensorList target_params, at::IntArrayRef wide, double alpha,
+                           double gamma, Tensor& q_loss, Sample& sample) {
   const int64_t n = obs.size(0), act_dim = action.size(1), rows = 2 * n;
   const auto pw = compute_weights(policy_part(policy_params, 0), wide);
   const auto pb = compute_weights(policy_part(policy_params, 1), wide);
@@ -331,14 +332,17 @@ std::vector<Tensor> critic(const Tensor& obs, const Tensor& action, const Tensor
   {
     const Tensor nq = in_dtype(next_q, at::kFloat).contiguous(), qc = in_dtype(q, at::kFloat).contiguous();
     const Tensor rc = reward.contiguous();
+    const Tensor dc = discount.has_value() ? discount->contiguous() : Tensor();
     const float *nqp = nq.data_ptr<float>(), *qp = qc.data_ptr<float>(), *rp = rc.data_ptr<float>();
+    const float* dp = discount.has_value() ? dc.data_ptr<float>() : nullptr;  // per row, else gamma
     const float* lp = log_prob.data_ptr<float>();
     float* gp = grad_q.data_ptr<float>();
     double loss = 0.0;
     for (int64_t r = 0; r < n; ++r) {
       float min_next = nqp[r];
       for (int64_t k = 1; k < num_q; ++k) min_next = std::min(min_next, nqp[k * n + r]);
-      const float backup = rp[r] + static_cast<float>(gamma) * (min_next - static_cast<float>(alpha) * lp[r]);
+      const float d = dp ? dp[r] : static_cast<float>(gamma);
+      const float backup = rp[r] + d * (min_next - static_cast<float>(alpha) * lp[r]);
       for (int64_t k = 0; k < num_q; ++k) {
         const float diff = qp[k * n + r] - backup;
         loss += static_cast<double>(diff) * diff;
@@ -424,9 +428,10 @@ std::vector<Tensor> actor(const Tensor& obs, const Sample& sample, TensorList po
 // FastSAC.update: critic step, actor step through the updated critic, temperature step (when alpha_* are given), target
 // update. Parameters and optimiser state change in place; returns [q_loss, policy_loss, entropy].
 std::vector<Tensor> update(const Tensor& obs, const Tensor& action, const Tensor& reward, const Tensor& next_obs,
-                           const Tensor& noise, at::IntArrayRef wide, double gamma, double tau, const Tensor& log_alpha,
-                           double target_entropy, TensorList policy_params, TensorList policy_exp_avg,
-                           TensorList policy_exp_avg_sq, TensorList policy_steps, TensorList q_params,
+                           const std::optional<Tensor>& discount, const Tensor& noise, at::IntArrayRef wide,
+                           double gamma, double tau, const Tensor& log_alpha, double target_entropy,
+                           TensorList policy_params, TensorList policy_exp_avg, TensorList policy_exp_avg_sq,
+                           TensorList policy_steps, TensorList q_params,
                            TensorList q_exp_avg, TensorList q_exp_avg_sq, TensorList q_steps, TensorList target_params,
                            TensorList alpha_exp_avg, TensorList alpha_exp_avg_sq, TensorList alpha_steps,
                            at::ArrayRef<double> adam_hyper) {
@@ -435,8 +440,8 @@ std::vector<Tensor> update(const Tensor& obs, const Tensor& action, const Tensor
   const double alpha = std::exp(log_alpha.item<double>());
   Tensor q_loss, policy_loss;
   Sample sample;
-  const auto q_grad = critic(obs, action, reward, next_obs, noise, policy_params, q_params, target_params, wide,
-                             alpha, gamma, q_loss, sample);
+  const auto q_grad = critic(obs, action, reward, next_obs, discount, noise, policy_params, q_params, target_params,
+                             wide, alpha, gamma, q_loss, sample);
   adam_step({q_params, q_exp_avg, q_exp_avg_sq, q_steps, lr, beta1, beta2, eps}, q_grad);
   const auto policy_grad = actor(obs, sample, policy_params, q_params, wide, alpha, policy_loss);
   adam_step({policy_params, policy_exp_avg, policy_exp_avg_sq, policy_steps, lr, beta1, beta2, eps}, policy_grad);
@@ -532,10 +537,10 @@ void residual_tanh_(Tensor x, const Tensor& h) {
 }  // namespace
 
 TORCH_LIBRARY(smm_sac, m) {
-  m.def("update(Tensor obs, Tensor action, Tensor reward, Tensor next_obs, Tensor noise, int[] wide, float gamma, "
-        "float tau, Tensor log_alpha, float target_entropy, Tensor[] policy_params, Tensor[] policy_exp_avg, "
-        "Tensor[] policy_exp_avg_sq, Tensor[] policy_steps, Tensor[] q_params, Tensor[] q_exp_avg, "
-        "Tensor[] q_exp_avg_sq, Tensor[] q_steps, Tensor[] target_params, Tensor[] alpha_exp_avg, "
+  m.def("update(Tensor obs, Tensor action, Tensor reward, Tensor next_obs, Tensor? discount, Tensor noise, int[] wide, "
+        "float gamma, float tau, Tensor log_alpha, float target_entropy, Tensor[] policy_params, "
+        "Tensor[] policy_exp_avg, Tensor[] policy_exp_avg_sq, Tensor[] policy_steps, Tensor[] q_params, "
+        "Tensor[] q_exp_avg, Tensor[] q_exp_avg_sq, Tensor[] q_steps, Tensor[] target_params, Tensor[] alpha_exp_avg, "
         "Tensor[] alpha_exp_avg_sq, Tensor[] alpha_steps, float[] adam_hyper) -> Tensor[]",
         &update);
   m.def("tanh(Tensor x) -> Tensor", &kernel_tanh);

@@ -125,6 +125,14 @@ class Learner:
             rewards[off] = self.config.off_support_reward - self.config.off_support_slope * excess[off]
         return self.config.reward_scale * rewards
 
+    def n_step_returns(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        """The discounted reward sums of a `ReplayBuffer.sample_n_step` batch, and the mean reward of the rows they
+        sum. Each buffer row's reward is computed once however many returns share it."""
+        rows, inverse = torch.unique(batch["rows"], return_inverse=True)
+        row_rewards = self.rewards(self.buffer.data["next_features"][rows])[inverse]
+        weights = batch["weights"]
+        return (row_rewards * weights).sum(1), row_rewards[weights > 0].mean()
+
     def fit_discriminator(self, batches: list[tuple[torch.Tensor, torch.Tensor]]) -> dict[str, torch.Tensor]:
         """One discriminator update per (target, policy) minibatch pair; the last update's statistics."""
         stats: dict[str, torch.Tensor] = {}
@@ -371,7 +379,8 @@ class Trainer:
             next_obs, truncated = env.step(action)
             agent.buffer.add(obs=agent.scale_obs(obs), action=torch.from_numpy(action),
                              next_obs=agent.scale_obs(next_obs),
-                             next_features=torch.from_numpy(env.features()).float())
+                             next_features=torch.from_numpy(env.features()).float(),
+                             last=torch.full((env.num_envs,), truncated))
             agent.counters["env_steps"] += env.num_envs
             obs = env.reset(object_starts=self.object_starts()) if truncated else next_obs
         return obs
@@ -430,20 +439,26 @@ class Trainer:
         if config.sac_updates_per_iter == 0:
             return dict(self.disc_stats)
         # All of this phase's minibatches at once: one discriminator pass for every reward (it is fixed here).
-        batch = agent.buffer.sample(config.sac_updates_per_iter * config.sac_batch)
-        rewards = agent.rewards(batch["next_features"])
+        rows = config.sac_updates_per_iter * config.sac_batch
+        if config.n_step == 1:
+            batch = agent.buffer.sample(rows)
+            rewards = mean_reward = agent.rewards(batch["next_features"])
+        else:
+            batch = agent.buffer.sample_n_step(rows, config.n_step, config.gamma)
+            rewards, mean_reward = agent.n_step_returns(batch)
         stats = self.disc_stats | self.sac_updates(batch, rewards)
         agent.update_policy_average(config.steps_per_iter)
-        stats["mean_reward"] = rewards.mean()
+        stats["mean_reward"] = mean_reward.mean()
         return stats
 
     def sac_updates(self, batch: dict[str, torch.Tensor], rewards: torch.Tensor) -> dict[str, torch.Tensor]:
         """One SAC update per `sac_batch` rows of a phase's replay sample; the last update's statistics."""
         config, stats = self.config, {}
+        discount = batch.get("discount")  # n-step returns: gamma^k per row
         for i in range(len(rewards) // config.sac_batch):
             part = slice(i * config.sac_batch, (i + 1) * config.sac_batch)
             stats = self.agent.sac.update(batch["obs"][part], batch["action"][part], rewards[part],
-                                          batch["next_obs"][part])
+                                          batch["next_obs"][part], None if discount is None else discount[part])
             self.agent.counters["sac_updates"] += 1
         return stats
 

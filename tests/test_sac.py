@@ -289,6 +289,10 @@ def test_n_step_samples_follow_each_env_to_its_episode_end_or_the_newest_step():
         assert batch["next_obs"][i, 0] == 10 * (t + k - 1) + env
         assert returns[i] == sum(0.5 ** j * (10 * (t + j) + env) for j in range(k))
     assert {t for t, _ in seen} == set(range(2, 10)) and {k for _, k in seen} == {1, 2, 3}
+    # Envs reset mid-episode (a resumed run): their newest rows end their episodes.
+    buf.end_episodes()
+    assert buf.data["last"][(buf.pos - 1 - torch.arange(2)) % 16].all()
+    assert not buf.data["last"][(buf.pos - 5 - torch.arange(2)) % 16].any()  # t = 7 stays mid-episode
     # A checkpoint from before `last` existed: no row continues into the next.
     state = buf.state_dict()
     del state["data"]["last"]

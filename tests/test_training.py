@@ -389,6 +389,26 @@ def test_without_the_thread_a_phases_rewards_come_from_its_own_discriminator_upd
     assert not np.allclose(before.numpy(), trainer.agent.rewards(features).numpy())
 
 
+def test_n_step_returns_sum_the_current_rewards_of_each_envs_next_steps_within_its_episode(tmp_path):
+    config = preset_config("fast", "point-mass", horizon=40, target_name="blob", env_steps=960, n_step=4, **FAST)
+    trainer = Trainer(create_run(RunStore(tmp_path), config.to_json(), blob_target()))
+    trainer.collect(trainer.env.reset(seed=0), 2 * 40 * 8 + 8 * 10, random=True)  # 2 episodes, 10 steps of a third
+    agent, gamma = trainer.agent, config.gamma
+    rewards = agent.rewards(agent.buffer.data["next_features"][:agent.buffer.size])
+    per_env = rewards.view(-1, 8).t()  # [env, step], the rows in the order they were collected
+    batch = agent.buffer.sample_n_step(2000, 4, gamma)
+    returns, mean_reward = agent.n_step_returns(batch)
+    for i in range(0, 2000, 37):
+        step, env = divmod(int(batch["rows"][i, 0]), 8)
+        k = min(4, 40 - step % 40, 90 - step)  # the episode's end (every 40 steps) or the newest step (89)
+        want = sum(gamma ** j * per_env[env, step + j] for j in range(k))
+        torch.testing.assert_close(returns[i], want)
+        torch.testing.assert_close(batch["discount"][i], torch.tensor(gamma ** k))
+    assert mean_reward.shape == () and torch.isfinite(mean_reward)
+    stats = trainer.train_phase(disc_updates=5)
+    assert all(torch.isfinite(v) for v in stats.values())
+
+
 def test_configs_from_before_a_field_keep_their_behaviour():
     """A run folder written before grad_pen_batch existed penalised every interpolate, and resumes that way;
     a new config round-trips its value."""

@@ -41,6 +41,11 @@ class ReplayBuffer:
         self.pos = (self.pos + n) % self.capacity
         self.size = min(self.size + n, self.capacity)
 
+    def end_episodes(self) -> None:
+        """Mark the newest row of every env as its episode's last (the envs were reset mid-episode)."""
+        if self.size and self.stride:
+            self.data["last"][(self.pos - 1 - torch.arange(self.stride)) % self.capacity] = True
+
     def sample(self, batch_size: int, generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
         idx = torch.randint(0, self.size, (batch_size,), generator=generator)
         return {key: value[idx] for key, value in self.data.items()}

@@ -510,6 +510,7 @@ class Trainer:
                     if in_main_thread else {})
         self._status("running")
         obs = self.env.reset(seed=int(self.rng.integers(2**31)), object_starts=self.object_starts())
+        self.agent.buffer.end_episodes()  # a resumed run's last episodes stop here: the new ones start afresh
         last_row, stats = None, {}
         last_eval_steps = counters["env_steps"]
         last_checkpoint = time.monotonic()

@@ -2,6 +2,7 @@
 (sac), the tanh-Gaussian density, the twin critic, the target update, the direct Adam step, the folded reward pass,
 the ring buffer."""
 
+import copy
 import math
 
 import pytest
@@ -201,6 +202,26 @@ def test_gradient_penalty_on_a_subset_is_the_penalty_of_those_rows():
         mixed = (eps * target[:rows] + (1 - eps) * policy[:rows]).requires_grad_(True)
         (grad,) = torch.autograd.grad(disc(mixed).sum(), mixed)
         torch.testing.assert_close(got, (grad.norm(dim=1) - 1).pow(2).mean())
+
+
+def test_a_lazy_penalty_steps_as_k_times_the_penalty_on_every_kth_update_and_as_none_between():
+    torch.manual_seed(0)
+    lazy = DiscriminatorTrainer(Discriminator(torch.zeros(2), torch.ones(2), hidden=16, blocks=2), lr=1e-2,
+                                grad_pen_weight=0.5, grad_pen_every=3, seed=1)
+    penalties = []
+    for update in range(6):
+        target, policy = torch.randn(64, 2) + 2, torch.randn(64, 2)
+        # The same step by a trainer that penalises every update: 1.5 on the lazy one's penalised updates, else 0.
+        reference = DiscriminatorTrainer(copy.deepcopy(lazy.disc), lr=1e-2,
+                                         grad_pen_weight=1.5 if update % 3 == 0 else 0.0)
+        reference.optim.load_state_dict(copy.deepcopy(lazy.optim.state_dict()))  # its tensors, not shared
+        reference.generator.set_state(lazy.generator.get_state())
+        penalties.append(float(lazy.update(target, policy)["grad_pen"]))
+        reference.update(target, policy)
+        for got, want in zip(lazy.disc.parameters(), reference.disc.parameters()):
+            torch.testing.assert_close(got, want, rtol=1e-6, atol=1e-7)
+    # Between its updates the last penalty computed is reported.
+    assert penalties[0] > 1e-3 and penalties[1] == penalties[2] == penalties[0] != penalties[3]
 
 
 def test_gradient_penalty_per_length_is_the_penalty_of_features_in_that_unit():

@@ -61,6 +61,10 @@ class TrainConfig:
     disc_blocks: int = 5
     disc_lr: float = 3e-4
     grad_pen_weight: float = 0.1
+    grad_pen_every: int = 1
+    """The gradient penalty on every this-many-th discriminator update only, weighted this many times (lazy
+    regularisation, Karras et al. 2020): the same penalty on average, its double backward (a third of an update's
+    cost) that many times less often."""
     grad_pen_per_radius: bool = False
     """Hold the logit's slope near 1 per metric_radius instead of 1 per feature unit: the penalty is
     (|grad l| metric_radius - 1)^2. Per metre, on an arm's features, it keeps the logit from changing by more than ~1
@@ -189,7 +193,8 @@ class TrainConfig:
     def validate(self) -> None:
         self._check_types()
         for name in ("horizon", "num_envs", "steps_per_iter", "buffer_size", "disc_batch", "sac_batch",
-                     "disc_hidden", "eval_every_steps", "eval_episodes", "threads", "env_threads", "n_step"):
+                     "disc_hidden", "eval_every_steps", "eval_episodes", "threads", "env_threads", "n_step",
+                     "grad_pen_every"):
             if getattr(self, name) < 1:
                 raise UserError(f"{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
         for name in ("warmup_steps", "disc_updates_per_iter", "sac_updates_per_iter", "initial_disc_updates",

@@ -90,7 +90,7 @@ class DiscriminatorTrainer:
     """Owns the discriminator's optimiser and its loss (BCE + gradient penalty)."""
 
     def __init__(self, disc: Discriminator, lr: float, grad_pen_weight: float, grad_pen_batch: int | None = None,
-                 grad_pen_length: float = 1.0, seed: int = 0):
+                 grad_pen_length: float = 1.0, seed: int = 0, grad_pen_every: int = 1):
         self.disc = disc
         # Its own random stream: the updates may run on a thread beside SAC's, and draws from torch's shared
         # generator would then interleave in whatever order the threads run.
@@ -98,6 +98,8 @@ class DiscriminatorTrainer:
         self.grad_pen_weight = grad_pen_weight
         self.grad_pen_batch = grad_pen_batch  # interpolates per penalty estimate (None: the whole batch)
         self.grad_pen_length = grad_pen_length  # the penalty holds the logit's slope near 1 per this many feature units
+        self.grad_pen_every = grad_pen_every  # the penalty on every this-many-th update, weighted as many times
+        self.last_grad_pen = torch.zeros(())
         self.optim = torch.optim.Adam(disc.parameters(), lr=lr, betas=(0.0, 0.999), fused=True)
         make_adam_state(self.optim)
 
@@ -111,8 +113,9 @@ class DiscriminatorTrainer:
         labels = torch.cat([torch.ones(n), torch.zeros(len(policy))])
         bce = F.binary_cross_entropy_with_logits(logits, labels)
         loss = bce
-        grad_pen = torch.zeros(())
-        if self.grad_pen_weight > 0:
+        # Lazy regularisation (StyleGAN2's): the updates so far, counted by Adam's step (checkpointed with it).
+        updates_done = int(self.optim.state[self.optim.param_groups[0]["params"][0]]["step"])
+        if self.grad_pen_weight > 0 and updates_done % self.grad_pen_every == 0:
             # The batches are random draws, so their first rows are a random subset: an unbiased, cheaper estimate
             # of the same penalty (its double backward is most of an update's cost).
             m = n if self.grad_pen_batch is None else min(n, self.grad_pen_batch)
@@ -120,10 +123,11 @@ class DiscriminatorTrainer:
             mixed = (eps * target[:m] + (1 - eps) * policy[:m]).requires_grad_(True)
             (grad,) = torch.autograd.grad(self.disc(mixed).sum(), mixed, create_graph=True)
             grad_pen = (grad.norm(dim=1) * self.grad_pen_length - 1).pow(2).mean()
-            loss = loss + self.grad_pen_weight * grad_pen
+            loss = loss + self.grad_pen_weight * self.grad_pen_every * grad_pen
+            self.last_grad_pen = grad_pen.detach()
         self.optim.zero_grad(set_to_none=True)
         loss.backward()
         adam_step(self.optim, [p.grad for p in self.optim.param_groups[0]["params"]])
         with torch.no_grad():
             accuracy = ((logits > 0).float() == labels).float().mean()
-        return {"disc_loss": bce.detach(), "grad_pen": grad_pen.detach(), "disc_accuracy": accuracy}
+        return {"disc_loss": bce.detach(), "grad_pen": self.last_grad_pen, "disc_accuracy": accuracy}

@@ -56,7 +56,7 @@ class Learner:
         self.disc_trainer = DiscriminatorTrainer(self.disc, config.disc_lr, config.grad_pen_weight,
                                                  config.grad_pen_batch,
                                                  config.metric_radius if config.grad_pen_per_radius else 1.0,
-                                                 seed=config.seed)
+                                                 seed=config.seed, grad_pen_every=config.grad_pen_every)
         # The discriminator SAC's rewards come from: a copy taken between phases while the live one is fitted on a
         # thread of its own (config.parallel_discriminator), else the live one.
         self.reward_disc = copy.deepcopy(self.disc) if config.parallel_discriminator else self.disc

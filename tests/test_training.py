@@ -426,6 +426,14 @@ def test_configs_from_before_a_field_keep_their_behaviour():
     assert TrainConfig.from_json(new_fkl.to_json()).divergence == "fkl"
 
 
+def test_a_presets_support_radius_follows_the_match_radius_a_user_sets():
+    assert preset_config("fast", "pusher-draw").support_radius == 0.05
+    assert preset_config("fast", "pusher-draw", metric_radius=0.03).support_radius == 0.03
+    assert preset_config("fast", "pusher-draw", metric_radius=0.03, support_radius=0.08).support_radius == 0.08
+    assert preset_config("fast", "point-mass", divergence="chi2", metric_radius=0.5).support_radius == 0.5
+    assert preset_config("fast", "point-mass").support_radius is None
+
+
 def test_forward_kl_preset_rewards_off_support_states_with_the_support_term():
     """fkl's preset: the logit capped at 2 (u <= e^2) on the target's support (within the match radius of a target
     sample), off_support_reward elsewhere, whatever the discriminator extrapolates there."""

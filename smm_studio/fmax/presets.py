@@ -4,6 +4,8 @@ rule are config.py's."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 from smm_studio.common import UserError
 from smm_studio.fmax.config import TrainConfig
 
@@ -30,6 +32,12 @@ PAPER_COMMON = dict(disc_recent_episodes=None, grad_pen_batch=None, temperature=
 # Precision/recall radius: a property of the env's feature scale, the same under every preset.
 METRIC_RADIUS = {"point-mass": 1.0, "pusher-draw": 0.05, "pusher-push": 0.05, "fetch-push": 0.02}
 
+
+@dataclass(frozen=True)
+class Same:
+    """A preset value that is another field's final value (`--set metric_radius=...` moves what follows it)."""
+    field: str
+
 # Tuned on this project's 2-core CPU target. Why each setting is what it is, with the runs behind it:
 # docs/concepts.md#presets and each task's results page (docs/results/<task>.md#the-preset).
 FAST_SCHEDULES: dict[str, dict] = {
@@ -44,7 +52,7 @@ FAST_SCHEDULES: dict[str, dict] = {
     "pusher-draw": dict(hidden=(128, 128, 128), buffer_size=50_000, num_envs=10,
                         steps_per_iter=1000, warmup_steps=5000, sac_updates_per_iter=50, eval_every_steps=10_000,
                         reward_scale=2.0, grad_pen_per_radius=True,
-                        support_radius=METRIC_RADIUS["pusher-draw"]),
+                        support_radius=Same("metric_radius")),
     # The push pays off only at the dwell, 50-150 steps later: the paper's discount and a low temperature; a logit
     # floor makes the off-target states on the way to the push a valley shallow enough to cross; the weights'
     # average steadies a policy that swings between pushing and approaching (docs/results/pusher-push.md). The
@@ -73,8 +81,8 @@ PRESETS = ("fast", "paper")
 # is of forward KL's kind: the same cure. neyman's 2 - 2e^{-l} plunges at the logit clamp: floored. The runs:
 # docs/concepts.md#divergences and docs/history/point-mass.md.
 DIVERGENCE_SETTINGS: dict[str, dict] = {
-    "fkl": dict(reward_logit_max=2.0, support_radius="metric_radius"),
-    "chi2": dict(reward_logit_max=1.0, support_radius="metric_radius"),
+    "fkl": dict(reward_logit_max=2.0, support_radius=Same("metric_radius")),
+    "chi2": dict(reward_logit_max=1.0, support_radius=Same("metric_radius")),
     "neyman": dict(reward_logit_min=-1.0),
 }
 
@@ -87,7 +95,8 @@ def preset_config(preset: str, env: str, **overrides) -> TrainConfig:
         base = {**PAPER_COMMON, **PAPER_SCHEDULES.get(env, {})}
     else:
         raise UserError(f"unknown preset {preset!r}; choose one of: {', '.join(PRESETS)}")
-    base = {"metric_radius": METRIC_RADIUS.get(env, 1.0), **base}
-    for key, value in DIVERGENCE_SETTINGS.get(overrides.get("divergence", TrainConfig.divergence), {}).items():
-        base[key] = overrides.get(value, base[value]) if isinstance(value, str) else value  # a field's name: its value
-    return TrainConfig(env=env, preset=preset, **{**base, **overrides})
+    base = {"metric_radius": METRIC_RADIUS.get(env, 1.0), **base,
+            **DIVERGENCE_SETTINGS.get(overrides.get("divergence", TrainConfig.divergence), {})}
+    values = {**base, **overrides}
+    return TrainConfig(env=env, preset=preset, **{key: values[value.field] if isinstance(value, Same) else value
+                                                  for key, value in values.items()})

@@ -9,7 +9,7 @@ from __future__ import annotations
 import importlib.resources
 from pathlib import Path
 
-VERSION = "0.1.0"  # smm_studio.__version__ (here so that modules can record it without importing the package root)
+VERSION = "0.1.0"  # smm_studio.__version__ and the wheel's (pyproject.toml reads it here)
 
 # The source checkout (tests and tools that write into the repository use it; an installed package has none).
 REPO_ROOT = Path(__file__).resolve().parent.parent

@@ -38,11 +38,11 @@ def train_blob(tmp_path, divergence: str, env_steps: int = 19_200):
 @pytest.mark.slow
 @pytest.mark.parametrize("divergence", ["rkl", "js"])
 def test_training_moves_the_state_marginal_onto_the_infinity_target(tmp_path, divergence):
-    """The default preset on the paper's infinity target, 72k env steps (about 1.5 minutes on one core; at 48k the
-    rkl run's Chamfer distance had fallen to 0.62 of its first, short of 0.6, once evaluations stopped drawing from
-    training's random numbers)."""
+    """The default preset on the paper's infinity target, 96k env steps (about 30 s). At 72k, under the 64-wide
+    discriminator of 2026-12-24 (more env steps to a match, fewer seconds), the js run's Chamfer distance had fallen
+    to 0.67 of its first, short of 0.6; js first matched infinity at 76.8k (seed 0, time_to_match.py)."""
     config = preset_config("fast", "point-mass", divergence=divergence, horizon=120, target_name="infinity",
-                           env_steps=72_000, checkpoint_every_s=1e9)
+                           env_steps=96_000, checkpoint_every_s=1e9)
     run = create_run(RunStore(tmp_path), config.to_json(), make_scripted("infinity"))
     Trainer(run).train()
     rows = run.metrics()

@@ -41,10 +41,11 @@ class Same:
 # Tuned on this project's 2-core CPU target. Why each setting is what it is, with the runs behind it:
 # docs/concepts.md#presets and each task's results page (docs/results/<task>.md#the-preset).
 FAST_SCHEDULES: dict[str, dict] = {
-    # Shorter phases (the discriminator's thread lags one phase behind), faster learning rates for both players, and
-    # twice as many evaluations, so a match shows sooner (docs/performance.md#time-to-match).
+    # Shorter phases (the discriminator's thread lags one phase behind), faster learning rates for both players,
+    # twice as many evaluations, and a cheaper discriminator (64 wide, the penalty on every fourth update), so a
+    # match shows sooner (docs/performance.md#time-to-match).
     "point-mass": dict(steps_per_iter=480, sac_updates_per_iter=30, disc_updates_per_iter=5, lr=2e-3, disc_lr=6e-4,
-                       eval_every_steps=4800),
+                       eval_every_steps=4800, disc_hidden=64, grad_pen_every=4),
     # The gradient penalty per metric radius: per metre it held the logit too flat across a drawing to tell a thin
     # curve from the disc inside it. The support term at the match radius: the logit alone pulled the tip too
     # weakly onto a curve far from its start, and the approach took a third of the episode

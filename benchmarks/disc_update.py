@@ -3,7 +3,7 @@ the reward pass (eval-mode logits for a training phase's SAC minibatches) agains
 
 - update: `DiscriminatorTrainer.update` on `disc_batch` target and `disc_batch` policy samples: one forward of the
   2 * disc_batch batch, one of the interpolates (the preset's grad_pen_batch of them) with `create_graph` for the
-  penalty, one backward, Adam.
+  penalty (on every grad_pen_every-th update: rates and bounds are averages over updates), one backward, Adam.
 - reward pass: `Discriminator.logits_eval` (input standardisation and eval-mode BatchNorm folded into the linear
   layers, cache-sized chunks) on `sac_updates_per_iter * sac_batch` rows, against `eval()` + `forward` of the same
   rows, alternating; rows per second.
@@ -38,13 +38,14 @@ def forward_macs(feature_dim: int, hidden: int, blocks: int) -> int:
     return feature_dim * hidden + blocks * hidden * hidden + hidden
 
 
-def update_macs(feature_dim: int, hidden: int, blocks: int, batch: int, penalty_rows: int) -> int:
-    """Multiply-adds of one update's necessary matmuls. The BCE pass on 2 * batch rows: the forward, then each
-    layer's weight gradient and input gradient (none for the embedding's input): 3x the forward. The penalty on its
-    interpolates: the forward, the input gradient with its graph, and the backward of both (each layer's input and
-    weight gradient, twice): 6x the forward."""
+def update_macs(feature_dim: int, hidden: int, blocks: int, batch: int, penalty_rows: int,
+                penalty_every: int = 1) -> float:
+    """Multiply-adds of one update's necessary matmuls, on average over `penalty_every` updates (the penalty on one
+    of them). The BCE pass on 2 * batch rows: the forward, then each layer's weight gradient and input gradient (none
+    for the embedding's input): 3x the forward. The penalty on its interpolates: the forward, the input gradient with
+    its graph, and the backward of both (each layer's input and weight gradient, twice): 6x the forward."""
     forward = forward_macs(feature_dim, hidden, blocks)
-    return 2 * batch * (3 * forward - feature_dim * hidden) + penalty_rows * 6 * forward
+    return 2 * batch * (3 * forward - feature_dim * hidden) + penalty_rows * 6 * forward / penalty_every
 
 
 def make(env: str, preset: str, smoke: bool):
@@ -54,7 +55,8 @@ def make(env: str, preset: str, smoke: bool):
     mean, std = torch.randn(dim, generator=gen), torch.rand(dim, generator=gen) + 0.5
     hidden, blocks = (16, 1) if smoke else (config.disc_hidden, config.disc_blocks)
     disc = Discriminator(mean, std, hidden, blocks, config.logit_clamp)
-    trainer = DiscriminatorTrainer(disc, config.disc_lr, config.grad_pen_weight, config.grad_pen_batch)
+    trainer = DiscriminatorTrainer(disc, config.disc_lr, config.grad_pen_weight, config.grad_pen_batch,
+                                   grad_pen_every=config.grad_pen_every)
     batch = 16 if smoke else config.disc_batch
     target, policy = torch.randn(batch, dim, generator=gen) * std + mean, torch.randn(batch, dim, generator=gen)
     return config, disc, trainer, target, policy
@@ -80,15 +82,16 @@ def main() -> None:
             for _ in range(args.repeats):
                 best = max(best, cpu_rate(lambda: trainer.update(target, policy), 1, args.seconds))
                 rate = max(rate, matmul_rate(2 * len(target), hidden, args.seconds))
-            bound = rate / (2.0 * update_macs(dim, hidden, blocks, len(target), penalty_rows))
+            bound = rate / (2.0 * update_macs(dim, hidden, blocks, len(target), penalty_rows, config.grad_pen_every))
             key = f"{env}_{preset}"
             out[f"updates_per_s_{key}"] = round(best, 1)
             out[f"flop_bound_{key}"] = round(bound, 1)
             out[f"flop_fraction_{key}"] = round(best / bound, 3)
             out[f"matmul_gflops_{key}"] = round(rate / 1e9, 1)
             print(f"{env:<12} {preset:<5} batch {len(target)}+{len(policy)}, grad_pen_weight {config.grad_pen_weight:g}"
-                  f" on {penalty_rows} interpolates, {hidden}x{blocks} blocks: {best:6.1f} updates/s,"
-                  f" {best / bound:.0%} of the {bound:.0f}/s float32 FLOP bound at {rate / 1e9:.0f} GFLOP/s",
+                  f" on {penalty_rows} interpolates every {config.grad_pen_every} updates, {hidden}x{blocks} blocks:"
+                  f" {best:6.1f} updates/s, {best / bound:.0%} of the {bound:.0f}/s float32 FLOP bound at"
+                  f" {rate / 1e9:.0f} GFLOP/s",
                   flush=True)
         # The reward pass of one fast-preset training phase.
         config, disc, trainer, target, policy = make(env, "fast", args.smoke)

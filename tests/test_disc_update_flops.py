@@ -47,6 +47,16 @@ def test_update_macs_are_the_matmuls_of_an_update(dim, hidden, blocks, batch, pe
     assert count.macs == pytest.approx(update_macs(dim, hidden, blocks, batch, penalty_rows), rel=0.01)
 
 
+def test_lazy_penalty_macs_are_the_matmuls_of_its_updates_on_average():
+    disc = Discriminator(torch.zeros(2), torch.ones(2), 32, 3)
+    trainer = DiscriminatorTrainer(disc, lr=1e-3, grad_pen_weight=0.1, grad_pen_batch=16, grad_pen_every=4)
+    target, policy = torch.randn(64, 2), torch.randn(64, 2)
+    with MatmulCount() as count:
+        for _ in range(8):
+            trainer.update(target, policy)
+    assert count.macs / 8 == pytest.approx(update_macs(2, 32, 3, 64, 16, penalty_every=4), rel=0.01)
+
+
 def test_forward_macs_are_the_matmuls_of_the_reward_pass():
     disc = Discriminator(torch.zeros(3), torch.ones(3), 32, 4)
     features = torch.randn(100, 3)

@@ -38,6 +38,7 @@ class Same:
     """A preset value that is another field's final value (`--set metric_radius=...` moves what follows it)."""
     field: str
 
+
 # Tuned on this project's 2-core CPU target. Why each setting is what it is, with the runs behind it:
 # docs/concepts.md#presets and each task's results page (docs/results/<task>.md#the-preset).
 FAST_SCHEDULES: dict[str, dict] = {

@@ -230,6 +230,8 @@ CLI_CASES = [
          ["train", "--set", "reward_logit_min=1", "--set", "reward_logit_max=0.5"],
          "reward-logit-min (1) must be below reward-logit-max (0.5)"),
     case("--set env_threads=0", ["train", "--set", "env_threads=0"], "env-threads must be >= 1, got 0"),
+    case("--set n_step=0", ["train", "--set", "n_step=0"], "n-step must be >= 1, got 0"),
+    case("--set grad_pen_every=0", ["train", "--set", "grad_pen_every=0"], "grad-pen-every must be >= 1, got 0"),
     case("--set matmul_precision=float16", ["train", "--set", "matmul_precision=float16"],
          "matmul-precision must be one of auto, float32, bfloat16, got 'float16'"),
     # run folders given to train

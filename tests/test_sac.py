@@ -321,7 +321,8 @@ def test_n_step_samples_follow_each_env_to_its_episode_end_or_the_newest_step():
     old.load_state_dict(state)
     assert (old.sample_n_step(100, steps=3, gamma=0.5)["discount"] == 0.5).all()
     # Adds of another size break the stride an env's next row is found by.
-    buf.add(obs=torch.zeros(3, 1), action=torch.zeros(3, 1), next_obs=torch.zeros(3, 1), next_features=torch.zeros(3, 1))
+    zeros = torch.zeros(3, 1)
+    buf.add(obs=zeros, action=zeros, next_obs=zeros, next_features=zeros)
     with pytest.raises(ValueError, match="fixed size"):
         buf.sample_n_step(10, steps=3, gamma=0.5)
 

@@ -186,7 +186,8 @@ class FastSAC(SAC):
                                         [g["lr"], *g["betas"], g["eps"]]])
         return self._adam_args[1]
 
-    def _critic_torch(self, obs, action, reward, next_obs, discount, noise, alpha) -> tuple[torch.Tensor, list, _Sample]:
+    def _critic_torch(self, obs, action, reward, next_obs, discount, noise, alpha,
+                      ) -> tuple[torch.Tensor, list, _Sample]:
         """The critic's loss and gradients, and the actor's sample (one policy pass serves both: the policy is
         unchanged until the actor step)."""
         n, a_dim = len(obs), self.act_dim

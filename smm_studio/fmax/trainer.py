@@ -442,13 +442,14 @@ class Trainer:
         rows = config.sac_updates_per_iter * config.sac_batch
         if config.n_step == 1:
             batch = agent.buffer.sample(rows)
-            rewards = mean_reward = agent.rewards(batch["next_features"])
+            rewards = agent.rewards(batch["next_features"])
+            mean_reward = rewards.mean()
         else:
             batch = agent.buffer.sample_n_step(rows, config.n_step, config.gamma)
             rewards, mean_reward = agent.n_step_returns(batch)
         stats = self.disc_stats | self.sac_updates(batch, rewards)
         agent.update_policy_average(config.steps_per_iter)
-        stats["mean_reward"] = mean_reward.mean()
+        stats["mean_reward"] = mean_reward
         return stats
 
     def sac_updates(self, batch: dict[str, torch.Tensor], rewards: torch.Tensor) -> dict[str, torch.Tensor]:

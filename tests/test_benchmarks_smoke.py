@@ -46,6 +46,26 @@ def test_rollout_throughput_smoke():
     assert "collect/raw" in out
 
 
+def test_scripted_push_smoke():
+    out, figures = run_smoke("scripted_push.py")
+    assert figures["episodes"] == 4 and 0 <= figures["push_success"] <= 1
+    assert figures["by_start"]["dx < 0"]["episodes"] + figures["by_start"]["dx >= 0"]["episodes"] == 4
+    assert "within 0.1 m of the goal" in out
+
+
+def test_scripted_push_needs_the_fork_inside_the_object():
+    """The object is nearly massless against its joints' damping: the fork held 5 cm inside it pushes it from the
+    corner the learned policies miss and from the far side to the goal; merely touching it barely moves it."""
+    sys.path.insert(0, str(BENCHMARKS))
+    from scripted_push import GOAL, scripted_rollouts
+
+    starts = GOAL + np.array([[0.15, -0.25], [-0.15, -0.25]])
+    pushing = scripted_rollouts(2, 0, depth=0.05, object_starts=starts)
+    assert (np.linalg.norm(pushing[:, -1, 3:5] - GOAL, axis=1) < 0.1).all()
+    touching = scripted_rollouts(2, 0, depth=0.0, object_starts=starts)
+    assert (np.linalg.norm(touching[:, -1, 3:5] - touching[:, 0, 3:5], axis=1) < 0.1).all()
+
+
 @pytest.mark.slow
 def test_disc_update_smoke():
     out, figures = run_smoke("disc_update.py")

@@ -303,6 +303,17 @@ def test_fetch_object_starts_place_the_block_and_keep_it_off_the_gripper_and_on_
         env.reset(object_starts=np.zeros((3, 2)))
 
 
+def test_pusher_push_places_its_object_where_asked():
+    env = make_vector_env("pusher-push", 2)
+    env.reset(seed=0, object_starts=np.array([[0.6, -0.3], [np.nan, np.nan]]))
+    features = env.features()
+    np.testing.assert_allclose(features[0, 3:], (0.6, -0.3))
+    assert np.linalg.norm(features[1, 3:] - (0.45, -0.05)) > 0.17  # a NaN row keeps the env's own draw
+    for _ in range(10):
+        env.step(np.zeros((2, 7)))
+    np.testing.assert_allclose(env.features()[0, 3:], (0.6, -0.3), atol=1e-6)  # untouched, it stays
+
+
 def test_envs_without_an_object_refuse_object_starts():
     assert get_spec("pusher-draw").object_columns is None
     with pytest.raises(ValueError, match="no object"):

@@ -144,8 +144,20 @@ def _disc_update(result: dict) -> tuple[list, list]:
     return columns, rows
 
 
+def _scripted_push(result: dict) -> tuple[list, list]:
+    """benchmarks/scripted_push.py --json: one row for every start, one per start region."""
+    rows = [{"starts": "every start", "episodes": result["episodes"], "success": f"**{result['push_success']:.0%}**"}]
+    for name, region in result["by_start"].items():
+        share = region["push_success"]
+        rows.append({"starts": f"object at {name} from the goal", "episodes": region["episodes"],
+                     "success": "-" if share is None else f"{share:.0%}"})
+    columns = [("starts", "object starts"), ("episodes", "episodes"),
+               ("success", "scripted pushes ending within 0.1 m of the goal")]
+    return columns, rows
+
+
 RENDERERS = {"sac_throughput": _sac_throughput, "user_drawings": _user_drawings,
-             "iteration_profile": _iteration_profile, "disc_update": _disc_update}
+             "iteration_profile": _iteration_profile, "disc_update": _disc_update, "scripted_push": _scripted_push}
 
 
 def _sweep_csv(path: Path) -> tuple[list, list]:

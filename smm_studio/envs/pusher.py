@@ -120,6 +120,7 @@ PUSH_SPEC = EnvSpec(
     obs_names=_ARM_OBS_NAMES + ("object_x", "object_y", "object_vx", "object_vy", "t/T"),
     act_names=_ARM_ACT_NAMES,
     task=PUSH_TASK,
+    object_columns=(3, 4),
     sketch_templates=("pusher_push", "pusher_push_guided"),
 )
 
@@ -205,6 +206,10 @@ class PusherPushVectorEnv(_PusherVectorEnv):
             offset = np.array([rng.uniform(-0.2, 0.2), rng.uniform(-0.3, 0.0)])
         # The slide joints measure the object's displacement from its body position, the goal.
         data.qpos[list(self._obj_qpos)] = offset
+        mujoco.mj_kinematics(self.model, data)
+
+    def _place_object_start(self, data: mujoco.MjData, xy: np.ndarray) -> None:
+        data.qpos[list(self._obj_qpos)] = np.asarray(xy, np.float64) - GOAL_XY
         mujoco.mj_kinematics(self.model, data)
 
     def _observe(self, data: mujoco.MjData, out: np.ndarray) -> None:

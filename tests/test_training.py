@@ -588,13 +588,14 @@ def test_pusher_draw_tip_moves_onto_a_blob(tmp_path):
     of CPU). Over seeds 0-2 (2026-12-20) the lowest chamfer of the second half was 0.41-0.73 of the first
     evaluation's and the best recall 0.48-0.84 (a tip that never arrives has recall 0); with the penalty per metre
     instead of per radius (grad_pen_per_radius=False), 0.35-0.44 and 0.67-0.84: the sharper logit approaches a far
-    blob more slowly."""
+    blob more slowly. The discriminator in step, as when those were measured: with its thread's one-phase lag seed 0
+    on an AVX-512 VM reached recall 0.24 in 30k env steps; in step seeds 0-2 reached 0.80-0.88 (2026-12-24)."""
     samples = np.random.default_rng(0).normal((0.5, -0.1, -0.1), 0.03, size=(2000, 3))
     target = Target(samples=samples, feature_names=("tip_x", "tip_y", "tip_z"), env="pusher-draw", horizon=50,
                     name="blob")
     config = preset_config("fast", "pusher-draw", horizon=50, target_name="blob", env_steps=30_000,
                            warmup_steps=2000, eval_every_steps=4000, initial_disc_updates=50, eval_episodes=8,
-                           checkpoint_every_s=1e9, support_radius=None)
+                           checkpoint_every_s=1e9, support_radius=None, parallel_discriminator=False)
     run = create_run(RunStore(tmp_path), config.to_json(), target)
     Trainer(run).train()
     rows = run.metrics()

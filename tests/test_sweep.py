@@ -121,9 +121,11 @@ def test_local_2x2_sweep_writes_four_run_folders_and_retries_a_killed_trial(tmp_
 @pytest.mark.slow
 def test_a_killed_driver_resumes_without_rerunning_finished_trials(tmp_path, smm, wait_for):
     pytest.importorskip("ray")
+    # Trials long enough to be seen running past a checkpoint: at 3840 env steps a fast CPU finished the second
+    # before its first 0.5 s checkpoint.
     spec = write_spec(tmp_path, f"""
         env = "point-mass"
-        env_steps = 3840
+        env_steps = 19200
         max_concurrent = 1
         [params]
         seed = [0, 1]

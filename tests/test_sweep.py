@@ -62,10 +62,10 @@ def running_pid(run_dir: Path, min_env_steps: int = 0) -> int | None:
 @pytest.mark.slow
 def test_local_2x2_sweep_writes_four_run_folders_and_retries_a_killed_trial(tmp_path, smm, wait_for):
     pytest.importorskip("ray")
-    # Trials long enough to be seen running past a checkpoint on a fast CPU (at 2880 env steps one was not).
+    trial_steps = 14400  # long enough to be seen running past a checkpoint on a fast CPU (at 2880 one was not)
     spec = write_spec(tmp_path, f"""
         env = "point-mass"
-        env_steps = 14400
+        env_steps = {trial_steps}
         [params]
         target = ["infinity", "spiral"]
         divergence = ["rkl", "js"]
@@ -91,7 +91,7 @@ def test_local_2x2_sweep_writes_four_run_folders_and_retries_a_killed_trial(tmp_
         assert config["horizon"] == (120 if config["target_name"] == "infinity" else 480)
         assert read_json(run / "status.json")["state"] == "finished"
         steps = [json.loads(line)["env_steps"] for line in (run / "metrics.jsonl").read_text().splitlines()]
-        assert steps == sorted(set(steps)) and steps[-1] >= 14400
+        assert steps == sorted(set(steps)) and steps[-1] >= trial_steps
 
     attempts = read_json(victim / "trial.json")["attempts"]
     assert len(attempts) == 2 and attempts[0]["pid"] == pid
@@ -116,7 +116,7 @@ def test_local_2x2_sweep_writes_four_run_folders_and_retries_a_killed_trial(tmp_
     assert [line.split()[0] for line in shown[1:5]] == [r["trial"] for r in rows]
     # An ordinary run folder: eval works on it unchanged.
     metrics = json.loads(smm("eval", victim, "--episodes", "2", "--json", cwd=tmp_path, timeout=600).stdout)
-    assert metrics["env_steps"] >= 14400
+    assert metrics["env_steps"] >= trial_steps
 
 
 @pytest.mark.slow

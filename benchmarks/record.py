@@ -32,7 +32,19 @@ def machine() -> str:
     except OSError:
         pass
     load = f", load average {os.getloadavg()[0]:.1f} at the start" if hasattr(os, "getloadavg") else ""
-    return f"{model}, {os.cpu_count()} logical cores{load}; Python {platform.python_version()}"
+    return f"{model}, {os.cpu_count()} logical cores{vector_units()}{load}; Python {platform.python_version()}"
+
+
+def vector_units() -> str:
+    """What decides matmul speed here: AVX-512, native bfloat16 (AVX512-BF16, AMX tiles), from /proc/cpuinfo."""
+    try:
+        flags = next(line for line in Path("/proc/cpuinfo").read_text().splitlines()
+                     if line.startswith("flags")).split(":", 1)[1].split()
+    except (OSError, StopIteration):
+        return ""
+    names = {"avx2": "AVX2", "avx512f": "AVX-512", "avx512_bf16": "AVX512-BF16", "amx_tile": "AMX"}
+    present = [label for flag, label in names.items() if flag in flags]
+    return f" ({', '.join(present)})" if present else ""
 
 
 def commit() -> str | None:

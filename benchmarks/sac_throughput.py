@@ -13,7 +13,7 @@ Draw dims (obs 18, act 7); batch 256, Adam, twin critics, target update every st
 - ours_torch: as ours with the C++ kernels off (`SAC.use_kernels = False`: the same update in torch calls), shown
   when the kernels are built, so their gain is visible in the same run.
 - ours_float32: as ours with `matmul_precision=float32`, shown where the default ("auto") runs wide layers in
-  bfloat16 (CPUs with AMX tiles).
+  bfloat16 (CPUs that multiply bfloat16 natively).
 - sb3: `stable_baselines3.SAC.train(gradient_steps, batch_size=256)` on a filled replay buffer (its sampling
   included); needs the `bench` extra. Skipped, with a note, when stable-baselines3 is not installed.
 
@@ -26,7 +26,8 @@ here, at the setting's widths, in the same run (bfloat16 layers can take ours_up
 `matmul_bf16_gflops_*` is their rate). `phase_flop_fraction_*`: ours_trainer against the bound of the phase's
 matmuls, the update's and the reward pass's (each sampled row through the discriminator, `disc_update.forward_macs`,
 at the rate of a matmul of the discriminator's width); the pass's support-term queries and sampling are not matmuls
-and count against it.
+and count against it. `mixed_*` (where wide layers run in bfloat16): the same two bounds with those layers' matmuls
+at the bfloat16 rate measured here, the machine's limit for the update as it runs.
 
     python benchmarks/sac_throughput.py [--json]    # about two minutes
     python benchmarks/sac_throughput.py --smoke     # seconds, checks that it runs
@@ -118,6 +119,15 @@ def matmul_flops(hidden: tuple[int, ...], obs_dim: int, act_dim: int) -> float:
     return 2.0 * BATCH * (critic + actor)
 
 
+def wide_matmul_flops(hidden: tuple[int, ...], layer_dtypes: list) -> float:
+    """The part of `matmul_flops` in the layers that run in bfloat16: a hidden-to-hidden layer's matmul runs 4 times
+    in the policy's passes (next action, actor forward, its input and weight gradients) and 6 in each critic's (target,
+    forward, weight gradient, input gradient in the critic loss; forward and input gradient in the actor's)."""
+    sizes = [None, *hidden]
+    macs = sum(sizes[i] * sizes[i + 1] for i, dtype in enumerate(layer_dtypes) if dtype is torch.bfloat16)
+    return 2.0 * BATCH * (4 + 2 * 6) * macs
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--repeats", type=int, default=5, help="alternating measurements of each; best shown")
@@ -196,8 +206,15 @@ def main() -> None:
             out[f"phase_flop_bound_{name}"] = round(phase_bound, 1)
             out[f"phase_flop_fraction_{name}"] = round(best["ours_trainer"] / phase_bound, 3)
             if reference is not None:
-                out[f"matmul_bf16_gflops_{name}"] = round(
-                    matmul_rate(BATCH, max(hidden), min(args.seconds, 1.0), torch.bfloat16) / 1e9, 1)
+                bf16_rate = max(matmul_rate(BATCH, max(hidden), min(args.seconds, 1.0), torch.bfloat16)
+                                for _ in range(args.repeats))
+                wide = wide_matmul_flops(hidden, sac._layer_dtypes)
+                mixed_time = (flops - wide) / mm_rate + wide / bf16_rate
+                out[f"matmul_bf16_gflops_{name}"] = round(bf16_rate / 1e9, 1)
+                out[f"mixed_flop_bound_{name}"] = round(1.0 / mixed_time, 1)
+                out[f"mixed_flop_fraction_{name}"] = round(best["ours_update"] * mixed_time, 3)
+                out[f"mixed_phase_flop_fraction_{name}"] = round(
+                    best["ours_trainer"] * (mixed_time + reward_flops / disc_rate), 3)
             if have_sb3:
                 out[f"ratio_{name}"] = round(best["ours"] / best["sb3"], 2)
                 out[f"ratio_trainer_{name}"] = round(best["ours_trainer"] / best["sb3"], 2)
@@ -213,8 +230,11 @@ def main() -> None:
             else:
                 line += "; C++ kernels not built (torch path)"
             if reference is not None:
-                line += (f"; all-float32 {best['ours_float32']:.1f} (wide layers in bfloat16 at"
-                         f" {out[f'matmul_bf16_gflops_{name}']:.0f} GFLOP/s)")
+                line += (f"; all-float32 {best['ours_float32']:.1f}; wide layers in bfloat16 at"
+                         f" {out[f'matmul_bf16_gflops_{name}']:.0f} GFLOP/s, against the mixed bound of"
+                         f" {out[f'mixed_flop_bound_{name}']:.0f}/s: SAC.update"
+                         f" {out[f'mixed_flop_fraction_{name}']:.0%}, the phase"
+                         f" {out[f'mixed_phase_flop_fraction_{name}']:.0%}")
             if have_sb3:
                 line += (f"; sb3 {best['sb3']:7.1f}; ours/sb3 {out[f'ratio_{name}']:.2f}x"
                          f" ({out[f'ratio_trainer_{name}']:.2f}x with the reward pass)")

@@ -13,6 +13,7 @@ from smm_studio.fmax.buffer import ReplayBuffer
 from smm_studio.fmax.discriminator import Discriminator, DiscriminatorTrainer
 from smm_studio.fmax.sac import SAC, Policy, TwinQ
 from smm_studio.fmax.adam import adam_step, make_adam_state
+from smm_studio.fmax import sac_fast
 from smm_studio.fmax.sac_fast import FastSAC
 
 SETTINGS = [((64, 64, 64, 64), 3, 2), ((32, 32), 18, 7)]
@@ -333,6 +334,16 @@ def test_bfloat16_runs_only_wide_hidden_to_hidden_layers(hidden, wide_layers):
     sac = FastSAC(18, 7, hidden, 1e-3, 0.9, 0.01, 1.0, False, -7.0, wide_dtype=torch.bfloat16)
     assert [i for i, d in enumerate(sac._layer_dtypes) if d is torch.bfloat16] == wide_layers
     assert sac._layer_dtypes.count(None) == len(hidden) + 1 - len(wide_layers)
+
+
+@pytest.mark.parametrize("speedup,expected", [(0.4, None), (1.2, None), (1.3, torch.bfloat16), (3.0, torch.bfloat16)])
+def test_auto_precision_follows_the_measured_bfloat16_speedup(monkeypatch, speedup, expected):
+    """"auto" decides by the matmul timing, not by a CPU flag: emulated bfloat16 (slower) and a marginal gain keep
+    float32; "float32" and "bfloat16" ignore the measurement."""
+    monkeypatch.setattr(sac_fast, "bfloat16_speedup", lambda: speedup)
+    assert sac_fast.wide_dtype("auto") is expected
+    assert sac_fast.wide_dtype("float32") is None
+    assert sac_fast.wide_dtype("bfloat16") is torch.bfloat16
 
 
 def relative_error(got: torch.Tensor, want: torch.Tensor) -> float:

@@ -69,11 +69,17 @@ def _sac_throughput(result: dict) -> tuple[list, list]:
             # records before 2026-12-23 have no bound of the whole phase
             "phase": (f"{result[f'phase_flop_fraction_{name}']:.0%} of {result[f'phase_flop_bound_{name}']}/s"
                       if f"phase_flop_fraction_{name}" in result else "not measured"),
+            # only where wide layers ran in bfloat16 (and records from 2026-12-24 on)
+            "mixed": (f"{result[f'mixed_flop_fraction_{name}']:.0%} of {result[f'mixed_flop_bound_{name}']}/s "
+                      f"(bfloat16 at {result[f'matmul_bf16_gflops_{name}']} GFLOP/s); the phase "
+                      f"{result[f'mixed_phase_flop_fraction_{name}']:.0%}"
+                      if f"mixed_flop_fraction_{name}" in result else "-"),
         })
     columns = [("setting", "network"), ("ours", "ours: SAC updates/s"), ("torch", "torch-call update"),
                ("trainer", "with the reward pass"), ("sb3", "stable-baselines3"), ("ratio", "ours / sb3"),
                ("bound", "`SAC.update` vs the float32 FLOP bound"),
-               ("phase", "with the reward pass vs the phase's bound")]
+               ("phase", "with the reward pass vs the phase's bound"),
+               ("mixed", "`SAC.update` vs the bound with its bfloat16 layers at bfloat16's rate")]
     return columns, rows
 
 

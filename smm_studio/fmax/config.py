@@ -111,7 +111,8 @@ class TrainConfig:
     hidden: tuple[int, ...] = (64, 64, 64, 64)
     matmul_precision: str = "auto"
     """SAC matmuls between hidden layers >= 128 wide: "bfloat16" (float32 weights, optimiser and everything else),
-    "float32", or "auto": bfloat16 on CPUs with AMX tiles (1.2-1.7x faster updates at widths 128-256)."""
+    "float32", or "auto": bfloat16 where a start-up timing finds it at least 1.3x faster than float32 (AMX tiles,
+    AVX512-BF16: 1.2-2.3x faster updates at widths 128-256; `sac_fast.bfloat16_speedup`)."""
     lr: float = 1e-3
     gamma: float = 0.9
     """Short horizon: the matching reward is dense, and value propagates faster (0.9 beat 0.95 and 0.99)."""

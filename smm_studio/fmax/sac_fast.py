@@ -8,13 +8,15 @@ the torch passes here are what it is tested against and the fallback. The result
 (tests/test_sac.py and tests/test_sac_kernels.py check all three).
 
 Mixed precision: with `wide_dtype=torch.bfloat16` the hidden-to-hidden matmuls of layers at least `WIDE` units wide
-run in bfloat16 (on CPUs with AMX tiles these are ~2x faster at width 128 and ~5x at 256); weights, gradients,
-optimiser state, first and last layers and all elementwise arithmetic stay float32, so Q-values and log-probs keep
-full precision.
+run in bfloat16 (2-5x faster where the CPU multiplies bfloat16 natively: AMX tiles, AVX512-BF16); weights,
+gradients, optimiser state, first and last layers and all elementwise arithmetic stay float32, so Q-values and
+log-probs keep full precision.
 """
 
 from __future__ import annotations
 
+import functools
+import time
 from typing import NamedTuple
 
 import torch
@@ -29,12 +31,36 @@ WIDE = 128  # narrower bfloat16 matmuls are no faster than float32 here (benchma
 def wide_dtype(matmul_precision: str) -> torch.dtype | None:
     """The dtype of wide hidden matmuls for a `TrainConfig.matmul_precision`; None: the parameters' own dtype.
 
-    "auto" is bfloat16 only where the CPU multiplies it in AMX tiles: elsewhere bfloat16 matmuls are emulated and
-    slower than float32.
+    "auto" is bfloat16 where this CPU multiplies it at least `BFLOAT16_MIN_SPEEDUP` times faster than float32 at
+    width `WIDE`, measured (`bfloat16_speedup`): natively (AMX tiles, AVX512-BF16) it is 2-4x, emulated it is slower.
     """
-    if matmul_precision == "bfloat16" or (matmul_precision == "auto" and torch.cpu._is_amx_tile_supported()):
+    if matmul_precision == "bfloat16" or (matmul_precision == "auto" and bfloat16_speedup() >= BFLOAT16_MIN_SPEEDUP):
         return torch.bfloat16
     return None
+
+
+BFLOAT16_MIN_SPEEDUP = 1.3  # the updates also cast and run float32 layers: a smaller matmul gain is no gain
+
+
+@functools.cache
+def bfloat16_speedup(width: int = WIDE, batch: int = 256) -> float:
+    """float32's time over bfloat16's for a [batch, width] x [width, width] matmul on this CPU at the current thread
+    count: the best of a few timed tries of each (~10 ms in all, once a process), so a busy core slows both."""
+    def best_time(dtype: torch.dtype) -> float:
+        generator = torch.Generator().manual_seed(0)
+        x = torch.randn(batch, width, generator=generator).to(dtype)
+        w = torch.randn(width, width, generator=generator).to(dtype)
+        out = torch.empty(batch, width, dtype=dtype)
+        torch.mm(x, w, out=out)  # the first call may pick and pack a kernel
+        times = []
+        for _ in range(5):
+            start = time.perf_counter()
+            for _ in range(10):
+                torch.mm(x, w, out=out)
+            times.append(time.perf_counter() - start)
+        return min(times)
+
+    return best_time(torch.float32) / best_time(torch.bfloat16)
 
 
 _relu_backward = torch.ops.aten.threshold_backward  # grad where the ReLU's output > 0, else 0 (one call)

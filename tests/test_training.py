@@ -426,6 +426,13 @@ def test_configs_from_before_a_field_keep_their_behaviour():
     assert TrainConfig.from_json(new_fkl.to_json()).divergence == "fkl"
 
 
+def test_point_mass_discount_looks_a_24th_of_a_long_episode_ahead_and_is_never_shorter_than_at_120_steps():
+    gammas = {h: preset_config("fast", "point-mass", horizon=h).gamma for h in (40, 120, 240, 480, 960)}
+    assert gammas == {40: 0.9, 120: 0.9, 240: 0.9, 480: pytest.approx(0.95), 960: pytest.approx(0.975)}
+    assert preset_config("fast", "point-mass", horizon=480, gamma=0.99).gamma == 0.99  # --set wins
+    assert preset_config("fast", "pusher-draw", horizon=500).gamma == TrainConfig.gamma  # point-mass only
+
+
 def test_a_presets_support_radius_follows_the_match_radius_a_user_sets():
     assert preset_config("fast", "pusher-draw").support_radius == 0.05
     assert preset_config("fast", "pusher-draw", metric_radius=0.03).support_radius == 0.03

@@ -115,7 +115,8 @@ class TrainConfig:
     AVX512-BF16: 1.2-2.3x faster updates at widths 128-256; `sac_fast.bfloat16_speedup`)."""
     lr: float = 1e-3
     gamma: float = 0.9
-    """Short horizon: the matching reward is dense, and value propagates faster (0.9 beat 0.95 and 0.99)."""
+    """Short horizon: the matching reward is dense, and value propagates faster (0.9 beat 0.95 and 0.99 on 120-step
+    episodes; the point-mass preset looks further ahead on longer ones, `presets.DiscountOverHorizon`)."""
     n_step: int = 1
     """SAC's critic regresses on n-step returns: the discounted rewards of this many transitions of the replay's
     episode, then the bootstrap (fewer where the episode, or the replay, ends first). Rewards are those of the

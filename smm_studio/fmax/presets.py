@@ -39,14 +39,28 @@ class Same:
     field: str
 
 
+@dataclass(frozen=True)
+class DiscountOverHorizon:
+    """A discount whose lookahead 1 / (1 - gamma), in env steps, is `fraction` of the run's horizon, and no shorter
+    than `at_least`'s."""
+    fraction: float
+    at_least: float
+
+    def gamma(self, horizon: int) -> float:
+        return max(self.at_least, 1.0 - 1.0 / (self.fraction * horizon))
+
+
 # Tuned on this project's 2-core CPU target. Why each setting is what it is, with the runs behind it:
 # docs/concepts.md#presets and each task's results page (docs/results/<task>.md#the-preset).
 FAST_SCHEDULES: dict[str, dict] = {
     # Shorter phases (the discriminator's thread lags one phase behind), faster learning rates for both players,
     # twice as many evaluations, and a cheaper discriminator (64 wide, the penalty on every fourth update), so a
-    # match shows sooner (docs/performance.md#time-to-match).
+    # match shows sooner (docs/performance.md#time-to-match). The discount looks a 24th of the episode ahead, and
+    # never less than 0.9, where it was tuned on 120 steps: at 0.9 the spiral's 480-step episodes lost its outer
+    # turn after the match, 0.95 kept most of it, 0.98 swung more (docs/history/point-mass.md).
     "point-mass": dict(steps_per_iter=480, sac_updates_per_iter=30, disc_updates_per_iter=5, lr=2e-3, disc_lr=6e-4,
-                       eval_every_steps=4800, disc_hidden=64, grad_pen_every=4),
+                       eval_every_steps=4800, disc_hidden=64, grad_pen_every=4,
+                       gamma=DiscountOverHorizon(1 / 24, at_least=0.9)),
     # The gradient penalty per metric radius: per metre it held the logit too flat across a drawing to tell a thin
     # curve from the disc inside it. The support term at the match radius: the logit alone pulled the tip too
     # weakly onto a curve far from its start, and the approach took a third of the episode
@@ -101,5 +115,8 @@ def preset_config(preset: str, env: str, **overrides) -> TrainConfig:
     base = {"metric_radius": METRIC_RADIUS.get(env, 1.0), **base,
             **DIVERGENCE_SETTINGS.get(overrides.get("divergence", TrainConfig.divergence), {})}
     values = {**base, **overrides}
-    return TrainConfig(env=env, preset=preset, **{key: values[value.field] if isinstance(value, Same) else value
-                                                  for key, value in values.items()})
+    horizon = values.get("horizon", TrainConfig.horizon)
+    return TrainConfig(env=env, preset=preset, **{
+        key: values[value.field] if isinstance(value, Same)
+        else value.gamma(horizon) if isinstance(value, DiscountOverHorizon) else value
+        for key, value in values.items()})

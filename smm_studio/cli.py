@@ -194,6 +194,9 @@ def cmd_train(args) -> int:
     trainer = Trainer(run, resume=args.resume, **more)  # may still refuse a spent run: nothing printed yet
     trainer.on_progress = None if args.no_progress else progress_bar(trainer.config)
     print(f"run folder: {run.path}", file=sys.stderr)
+    if trainer.agent.sac.bfloat16_layers and trainer.config.matmul_precision == "auto":
+        print("SAC's wide hidden layers run in bfloat16 on this CPU, which multiplies it faster than float32 "
+              "(--set matmul_precision=float32 keeps float32)", file=sys.stderr)
     if trainer.resumed_from is not None:
         print(f"resumed from {trainer.resumed_from.name} at {trainer.agent.counters['env_steps']} env steps",
               file=sys.stderr)

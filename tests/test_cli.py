@@ -151,3 +151,15 @@ def test_a_training_process_starts_without_importing_torch_dynamo(tmp_path):
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == "False"
     assert json.loads((tmp_path / "status.json").read_text())["state"] == "finished"
+
+
+@pytest.mark.parametrize("speedup,says", [(3.0, True), (0.5, False)])
+def test_train_says_when_auto_precision_took_bfloat16(tmp_path, speedup, says):
+    """The start-up timing decides (stubbed here on both sides of the threshold), and the user is told."""
+    script = ("import smm_studio.fmax.sac_fast as sac_fast; from smm_studio.cli import main; "
+              f"sac_fast.bfloat16_speedup = lambda: {speedup}; "
+              f"code = main(['train', '--target', 'infinity', '--env-steps', '960', '--run-dir', {str(tmp_path)!r}, "
+              f"'--no-progress', '--set', 'hidden=[128, 128]', *{TINY!r}]); assert code == 0")
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    assert ("wide hidden layers run in bfloat16" in result.stderr) is says, result.stderr

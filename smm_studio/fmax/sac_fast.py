@@ -102,6 +102,7 @@ class FastSAC(SAC):
             wide_dtype if wide_dtype is not None and 0 < i < len(hidden) and min(sizes[i], sizes[i + 1]) >= WIDE
             else None for i in range(len(hidden) + 1)]
         self._wide = [int(d is not None) for d in self._layer_dtypes]
+        self.bfloat16_layers = sum(self._wide)  # per network: how many of its matmuls run in bfloat16
         # The C++ update (the same passes, float32 only); False runs the torch passes below.
         self.use_kernels = all(p.dtype == torch.float32 for p in self.parameters()) and kernels_available()
 

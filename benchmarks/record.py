@@ -22,29 +22,29 @@ RESULTS = ROOT / "docs" / "results"
 
 
 def machine() -> str:
-    """CPU model, logical cores and the load at the start: runs on shared machines are only comparable with this."""
-    model = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    load = f", load average {os.getloadavg()[0]:.1f} at the start" if hasattr(os, "getloadavg") else ""
-    return f"{model}, {os.cpu_count()} logical cores{vector_units()}{load}; Python {platform.python_version()}"
-
-
-def vector_units() -> str:
-    """What decides matmul speed here: AVX-512, native bfloat16 (AVX512-BF16, AMX tiles), from /proc/cpuinfo."""
-    try:
-        flags = next(line for line in Path("/proc/cpuinfo").read_text().splitlines()
-                     if line.startswith("flags")).split(":", 1)[1].split()
-    except (OSError, StopIteration):
-        return ""
+    """CPU model, logical cores, the vector units that decide matmul speed (AVX-512, native bfloat16) and the load at
+    the start: runs on shared machines are only comparable with this."""
+    fields = cpuinfo()
+    model = fields.get("model name") or platform.processor() or platform.machine()
     names = {"avx2": "AVX2", "avx512f": "AVX-512", "avx512_bf16": "AVX512-BF16", "amx_tile": "AMX"}
-    present = [label for flag, label in names.items() if flag in flags]
-    return f" ({', '.join(present)})" if present else ""
+    flags = fields.get("flags", "").split()
+    units = [label for flag, label in names.items() if flag in flags]
+    units_text = f" ({', '.join(units)})" if units else ""
+    load = f", load average {os.getloadavg()[0]:.1f} at the start" if hasattr(os, "getloadavg") else ""
+    return f"{model}, {os.cpu_count()} logical cores{units_text}{load}; Python {platform.python_version()}"
+
+
+def cpuinfo() -> dict[str, str]:
+    """The first CPU's fields of /proc/cpuinfo ({} where there is none)."""
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return {}
+    fields = {}
+    for line in text.split("\n\n", 1)[0].splitlines():
+        key, _, value = line.partition(":")
+        fields[key.strip()] = value.strip()
+    return fields
 
 
 def commit() -> str | None:

@@ -102,7 +102,6 @@ class FastSAC(SAC):
             wide_dtype if wide_dtype is not None and 0 < i < len(hidden) and min(sizes[i], sizes[i + 1]) >= WIDE
             else None for i in range(len(hidden) + 1)]
         self._wide = [int(d is not None) for d in self._layer_dtypes]
-        self.bfloat16_layers = sum(self._wide)  # per network: how many of its matmuls run in bfloat16
         # The C++ update (the same passes, float32 only); False runs the torch passes below.
         self.use_kernels = all(p.dtype == torch.float32 for p in self.parameters()) and kernels_available()
 
@@ -166,6 +165,11 @@ class FastSAC(SAC):
             if i > 0:
                 g = _relu_backward(torch.bmm(g, w.transpose(1, 2)), x, 0)
         return weight_grads[::-1] + bias_grads[::-1]
+
+    @property
+    def bfloat16_layers(self) -> int:
+        """How many layers of each network multiply in bfloat16."""
+        return sum(self._wide)
 
     # -- the update ------------------------------------------------------------------------------------------------
     @torch.no_grad()

@@ -163,3 +163,6 @@ def test_train_says_when_auto_precision_took_bfloat16(tmp_path, speedup, says):
     result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr
     assert ("wide hidden layers run in bfloat16" in result.stderr) is says, result.stderr
+    # The run records what "auto" came to, for whoever reads its figures later.
+    status = json.loads((tmp_path / "status.json").read_text())
+    assert status["sac_wide_matmuls"] == ("bfloat16" if says else "float32")

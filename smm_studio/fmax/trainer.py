@@ -360,6 +360,7 @@ class Trainer:
         counters = self.agent.counters
         self.run.write_status(state, pid=os.getpid(), env_steps=counters["env_steps"], wall_s=counters["wall_s"],
                               best=self.best,
+                              sac_wide_matmuls="bfloat16" if self.agent.sac.bfloat16_layers else "float32",
                               total_env_steps=self.config.env_steps,
                               deadline_s=self.config.minutes * 60 if self.config.minutes else None, **extra)
 

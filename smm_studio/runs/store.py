@@ -3,7 +3,8 @@
 runs/<run-id>/
   config.json      the TrainConfig as JSON (written once at creation)
   target.npz       the target the run matches
-  status.json      {"state", "pid", "env_steps", "total_env_steps", "deadline_s", "wall_s", "message", "updated"}
+  status.json      {"state", "pid", "env_steps", "total_env_steps", "deadline_s", "wall_s", "message", "updated",
+                    "best", "sac_wide_matmuls": what matmul_precision came to on this CPU, "bfloat16" or "float32"}
   metrics.jsonl    one JSON object per evaluation (env_steps, sac_updates, disc_updates, wall_s, match metrics, ...)
   marginals/       latest.npz (+ step-numbered snapshots): features [N, d] of recent policy states, rollouts [E, T, d]
   checkpoints/     see smm_studio.runs.checkpoint

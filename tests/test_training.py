@@ -2,6 +2,7 @@
 
 import json
 import re
+import warnings
 
 import numpy as np
 import pytest
@@ -275,6 +276,19 @@ def test_how_often_a_run_evaluates_does_not_change_what_it_learns(tmp_path):
     rows = [{r["env_steps"]: r for r in t.run.metrics()} for t in trainers]
     assert sorted(rows[0]) == [960, 1920, 2880] and sorted(rows[1]) == [2880]
     assert rows[0][2880]["kl_policy_target"] == rows[1][2880]["kl_policy_target"]
+
+
+def test_a_learned_temperature_is_recorded_in_every_evaluation(tmp_path):
+    """With auto_temperature the evaluations record the temperature as it moves (and reading it warns of nothing)."""
+    config = preset_config("fast", "point-mass", horizon=40, target_name="blob", env_steps=2880,
+                           **FAST | {"eval_every_steps": 960, "auto_temperature": True, "temperature": 2.0})
+    trainer = Trainer(create_run(RunStore(tmp_path), config.to_json(), blob_target()))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)
+        trainer.train()
+    temperatures = [row["temperature"] for row in trainer.run.metrics()]
+    assert len(temperatures) == 3 and temperatures[0] != 2.0 and len(set(temperatures)) == 3
+    assert temperatures[-1] == pytest.approx(np.exp(trainer.agent.sac.log_alpha.item()))
 
 
 def test_anneal_lowers_learning_rates_and_temperature_linearly_from_its_start():

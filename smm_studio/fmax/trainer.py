@@ -478,7 +478,7 @@ class Trainer:
         row |= self.target_index.metrics(features, config.metric_radius)
         row |= task_metrics(config.env, rollouts)
         row |= {k: float(v) for k, v in stats.items()}
-        row["temperature"] = float(agent.sac.log_alpha.exp())
+        row["temperature"] = float(agent.sac.log_alpha.detach().exp())
         row["lr"] = agent.sac.q_optim.param_groups[0]["lr"]
         counters["evals"] += 1
         self.run.append_metrics(row)

@@ -185,3 +185,38 @@ def test_studio_benchmarks_refuse_bad_sizes(script, bad):
     proc = subprocess.run([sys.executable, str(BENCHMARKS / script), *bad], capture_output=True, text=True,
                           timeout=60, cwd=BENCHMARKS.parent)
     assert proc.returncode == 2 and bad[0] in proc.stderr
+
+
+def test_policy_mixture_of_one_is_the_runs_last_evaluation_and_more_members_draw_from_older_ones(tmp_path):
+    """K=1 is the last evaluation's own states (subsampled to their own size: a permutation), so its figures are
+    the metrics row's; K=2 mixes in the evaluation before at the same sample size."""
+    from smm_studio.fmax.presets import preset_config
+    from smm_studio.fmax.trainer import Trainer
+    from smm_studio.runs import RunStore
+    from smm_studio.runs.store import create_run
+    from smm_studio.targets import Target
+
+    samples = np.random.default_rng(0).normal((6.0, 0.0), 0.7, size=(2000, 2))
+    target = Target(samples=samples, feature_names=("x", "y"), env="point-mass", horizon=40, name="blob")
+    config = preset_config("fast", "point-mass", horizon=40, target_name="blob", env_steps=2880, num_envs=8,
+                           steps_per_iter=480, warmup_steps=960, eval_every_steps=960, initial_disc_updates=20,
+                           eval_episodes=16, checkpoint_every_s=1e9, snapshot_every_evals=1)
+    run = create_run(RunStore(tmp_path), config.to_json(), target)
+    Trainer(run).train()
+    proc = subprocess.run([sys.executable, str(BENCHMARKS / "policy_mixture.py"), str(run.path), "--mixtures", "1",
+                           "2", "9", "--json"], capture_output=True, text=True, timeout=120, cwd=BENCHMARKS.parent)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    rows = json.loads(proc.stdout.strip().splitlines()[-1])["rows"]
+    assert [r["mixture"] for r in rows] == [1, 2]  # 3 evaluations kept: a mixture of 9 is skipped
+    last = run.metrics()[-1]
+    for key in ("precision", "recall", "mass_tv", "mass_tv_floor"):
+        assert rows[0][key] == pytest.approx(last[key])
+    assert rows[1]["states"] == rows[0]["states"] == 16 * 40 and rows[1]["first_member_env_steps"] == 1920
+    assert rows[1]["mass_tv_floor"] == pytest.approx(last["mass_tv_floor"]) and rows[1]["mass_tv"] != last["mass_tv"]
+    assert "| 2 (2k-3k) |" in proc.stdout  # the members' env steps, first to last
+
+
+def test_policy_mixture_refuses_a_folder_without_kept_evaluations(tmp_path):
+    proc = subprocess.run([sys.executable, str(BENCHMARKS / "policy_mixture.py"), str(tmp_path)],
+                          capture_output=True, text=True, timeout=60, cwd=BENCHMARKS.parent)
+    assert proc.returncode == 2 and "not a run folder" in proc.stderr

@@ -9,7 +9,8 @@ each K, the union subsampled to one evaluation's size (so its mass TV floor is t
 
     python benchmarks/policy_mixture.py RUN_DIR [RUN_DIR ...] [--mixtures 1 4 8 16 32] [--json]
 
-Runs with fewer kept evaluations than K skip that K. Results: docs/history/point-mass.md (2026-12-24 entry).
+Runs with fewer kept evaluations than K skip that K. Results: docs/history/point-mass.md, the entry "a curve's mass
+is a walk from where the point arrives; a mixture of past policies".
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -30,8 +32,11 @@ def kept_evaluations(run_dir: Path) -> list[tuple[int, np.ndarray]]:
     """(env steps, states [N, d]) of each kept evaluation, oldest first."""
     out = []
     for path in sorted((run_dir / "marginals").glob("step_*.npz")):
-        with np.load(path, allow_pickle=False) as z:
-            out.append((int(z["env_steps"]), z["features"]))
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                out.append((int(z["env_steps"]), z["features"]))
+        except (OSError, ValueError, KeyError, zipfile.BadZipFile) as error:
+            raise UserError(f"evaluation file {str(path)!r} is unreadable: {error}") from None
     return out
 
 
@@ -73,7 +78,8 @@ def main(argv: list[str] | None = None) -> int:
     for r in rows:
         shares = r.get("stroke_shares", {})
         shares = " / ".join(f"{v:.2f}" for v in shares.values()) if len(shares) > 1 else "-"
-        print(f"| {r['run']} | {r['mixture']} ({r['first_member_env_steps'] / 1000:.0f}k-{r['env_steps'] / 1000:.0f}k) | {r['precision']:.2f} / {r['recall']:.2f} "
+        members = f"{r['first_member_env_steps'] / 1000:.0f}k-{r['env_steps'] / 1000:.0f}k"
+        print(f"| {r['run']} | {r['mixture']} ({members}) | {r['precision']:.2f} / {r['recall']:.2f} "
               f"| {r['mass_tv']:.3f} ({r['mass_tv_floor']:.3f}) | {shares} |")
     if args.json:
         print(json.dumps({"rows": rows}))

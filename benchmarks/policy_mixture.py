@@ -18,45 +18,33 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import zipfile
 from pathlib import Path
 
 import numpy as np
 
 from smm_studio.common import UserError
+from smm_studio.fmax.config import TrainConfig
 from smm_studio.metrics import TargetIndex
 from smm_studio.runs.store import Run
 
 
-def kept_evaluations(run_dir: Path) -> list[tuple[int, np.ndarray]]:
-    """(env steps, states [N, d]) of each kept evaluation, oldest first."""
-    out = []
-    for path in sorted((run_dir / "marginals").glob("step_*.npz")):
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                out.append((int(z["env_steps"]), z["features"]))
-        except (OSError, ValueError, KeyError, zipfile.BadZipFile) as error:
-            raise UserError(f"evaluation file {str(path)!r} is unreadable: {error}") from None
-    return out
-
-
 def mixture_rows(run_dir: Path, mixtures: list[int], seed: int = 0) -> list[dict]:
     run = Run(run_dir)
-    config, target = run.config(), run.target()
-    index = TargetIndex(target.samples, config["knn_k"], target.stroke_labels, target.stroke_names)
-    evaluations = kept_evaluations(run_dir)
+    config, target = TrainConfig.from_json(run.config()), run.target()
+    index = TargetIndex(target.samples, config.knn_k, target.stroke_labels, target.stroke_names)
+    evaluations = run.kept_marginals()
     if not evaluations:
-        raise UserError(f"{run_dir} has no kept evaluations (marginals/step_*.npz)")
-    size = len(evaluations[-1][1])
+        raise UserError(f"{run_dir} has no kept evaluations (train with --set snapshot_every_evals=1)")
+    size = len(evaluations[-1]["features"])
     rows = []
     for k in mixtures:
         if k > len(evaluations):
             continue
-        states = np.concatenate([features for _, features in evaluations[-k:]])
+        states = np.concatenate([e["features"] for e in evaluations[-k:]])
         sample = states[np.random.default_rng(seed).choice(len(states), size, replace=False)]
-        metrics = index.metrics(sample, config["metric_radius"])
-        rows.append({"run": run_dir.name, "mixture": k, "states": size,
-                     "env_steps": evaluations[-1][0], "first_member_env_steps": evaluations[-k][0], **metrics})
+        rows.append({"run": run_dir.name, "mixture": k, "states": size, "env_steps": evaluations[-1]["env_steps"],
+                     "first_member_env_steps": evaluations[-k]["env_steps"],
+                     **index.metrics(sample, config.metric_radius)})
     return rows
 
 

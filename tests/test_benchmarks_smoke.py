@@ -217,18 +217,7 @@ def test_policy_mixture_of_one_is_the_runs_last_evaluation_and_more_members_draw
     assert "| 2 (2k-3k) |" in proc.stdout  # the members' env steps, first to last
 
 
-def test_policy_mixture_refuses_a_folder_that_is_no_run_and_a_broken_evaluation_file(tmp_path):
+def test_policy_mixture_refuses_a_folder_that_is_no_run(tmp_path):
     proc = subprocess.run([sys.executable, str(BENCHMARKS / "policy_mixture.py"), str(tmp_path)],
                           capture_output=True, text=True, timeout=60, cwd=BENCHMARKS.parent)
     assert proc.returncode == 2 and "not a run folder" in proc.stderr
-    (tmp_path / "config.json").write_text("{}")
-    (tmp_path / "marginals").mkdir()
-    (tmp_path / "marginals" / "step_000000000960.npz").write_bytes(b"not an archive")
-    from smm_studio.common import UserError
-    sys.path.insert(0, str(BENCHMARKS))
-    try:
-        import policy_mixture
-    finally:
-        sys.path.remove(str(BENCHMARKS))
-    with pytest.raises(UserError, match="step_000000000960.npz.*unreadable"):
-        policy_mixture.kept_evaluations(tmp_path)

@@ -221,6 +221,24 @@ def test_a_torn_last_metrics_line_is_skipped_and_the_next_row_kept(tmp_path):
     assert run.metrics() == [{"env_steps": 960}]
 
 
+def test_kept_marginals_come_oldest_first_and_a_damaged_one_is_named_while_latest_reads_as_none(tmp_path):
+    import numpy as np
+    run = Run(tmp_path)
+    run.marginals_dir.mkdir(parents=True)
+    for steps, keep in ((960, True), (1920, False), (2880, True)):
+        features = np.full((4, 2), steps, np.float32)
+        run.save_marginal(steps, features, features.reshape(2, 2, 2), keep_snapshot=keep)
+    kept = run.kept_marginals()
+    assert [m["env_steps"] for m in kept] == [960, 2880] and kept[1]["features"][0, 0] == 2880
+    assert run.latest_marginal()["env_steps"] == 2880
+    for damage in (b"not an archive", (run.marginals_dir / "latest.npz").read_bytes()[:40]):  # a torn zip too
+        (run.marginals_dir / "step_000000002880.npz").write_bytes(damage)
+        (run.marginals_dir / "latest.npz").write_bytes(damage)
+        with pytest.raises(UserError, match="step_000000002880.npz.*unreadable"):
+            run.kept_marginals()
+        assert run.latest_marginal() is None
+
+
 def test_last_metrics_reads_the_newest_whole_row_from_the_tail(tmp_path):
     run = Run(tmp_path)
     assert run.last_metrics() is None

@@ -18,6 +18,7 @@ import json
 import os
 import re
 import time
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -81,6 +82,14 @@ def _best_of(status: dict) -> dict | None:
                                                                                         "recall")):
         return best
     return None
+
+
+MARGINAL_READ_ERRORS = (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile)
+
+
+def _read_marginal(path: Path) -> dict:
+    with np.load(path, allow_pickle=False) as z:
+        return {"features": z["features"], "rollouts": z["rollouts"], "env_steps": int(z["env_steps"])}
 
 
 @dataclass
@@ -253,12 +262,21 @@ class Run:
 
     def latest_marginal(self) -> dict | None:
         """{'features', 'rollouts', 'env_steps'} of the newest snapshot, or None."""
-        path = self.marginals_dir / "latest.npz"
         try:
-            with np.load(path, allow_pickle=False) as z:
-                return {"features": z["features"], "rollouts": z["rollouts"], "env_steps": int(z["env_steps"])}
-        except (OSError, ValueError, KeyError, EOFError):
+            return _read_marginal(self.marginals_dir / "latest.npz")
+        except MARGINAL_READ_ERRORS:
             return None
+
+    def kept_marginals(self) -> list[dict]:
+        """Every kept evaluation's snapshot (`save_marginal(keep_snapshot=True)`), oldest first, as latest_marginal's;
+        an unreadable one is a UserError naming it."""
+        out = []
+        for path in sorted(self.marginals_dir.glob("step_*.npz")):
+            try:
+                out.append(_read_marginal(path))
+            except MARGINAL_READ_ERRORS as exc:
+                raise UserError(f"evaluation snapshot {str(path)!r} is unreadable: {exc}") from None
+        return out
 
     def frame_path(self) -> Path:
         """Latest rendered frame (JPEG) of a MuJoCo run, written by the trainer when frame rendering is on."""

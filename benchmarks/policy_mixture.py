@@ -50,8 +50,9 @@ def mixture_rows(run_dir: Path, mixtures: list[int], seed: int = 0) -> list[dict
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("runs", nargs="+", type=Path)
-    parser.add_argument("--mixtures", nargs="+", type=int, default=[1, 4, 8, 16, 32])
+    parser.add_argument("runs", nargs="+", type=Path, help="run folders trained with --set snapshot_every_evals=1")
+    parser.add_argument("--mixtures", nargs="+", type=int, default=[1, 4, 8, 16, 32],
+                        help="mixture sizes K: the last K kept evaluations (default: 1 4 8 16 32)")
     parser.add_argument("--json", action="store_true", help="end with one JSON line of every row")
     args = parser.parse_args(argv)
     if any(k < 1 for k in args.mixtures):

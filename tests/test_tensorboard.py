@@ -5,7 +5,7 @@ import math
 
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from smm_studio.fmax.trainer import Trainer
+from smm_studio.fmax.trainer import Trainer, open_tensorboard
 from smm_studio.launch import create_training_run
 
 TINY = dict(warmup_steps=960, eval_every_steps=480, initial_disc_updates=5, num_envs=8, steps_per_iter=480,
@@ -51,3 +51,22 @@ def test_every_metrics_row_is_a_tensorboard_scalar_even_after_resuming_from_an_o
     after = dict(scalars(run)["precision"])
     assert sorted(after) == [960, 1440, 1920, 2400, 2880, 3360]
     assert {s: after[s] for s in (960, 1440, 1920)} == {s: before[s] for s in (960, 1440, 1920)}
+
+
+def test_a_writer_opened_in_the_same_second_is_read_after_the_older_file(tmp_path, monkeypatch):
+    # Per-process writer counters 9 then 10: by name "...10" sorts before "...9", so without care TensorBoard would
+    # read the newer file first and let the older file's purge hide the newer events.
+    from tensorboard.summary.writer import event_file_writer
+
+    monkeypatch.setattr(event_file_writer._global_uid, "_value", 9)
+    older = open_tensorboard(tmp_path, purge_step=1)
+    for step in (1, 2, 3):
+        older.add_scalar("x", 0.0, global_step=step)
+    older.close()
+    newer = open_tensorboard(tmp_path, purge_step=2)  # a resume from step 1 writes 2 and 3 again
+    for step in (2, 3):
+        newer.add_scalar("x", 1.0, global_step=step)
+    newer.close()
+    events = EventAccumulator(str(tmp_path), size_guidance={"scalars": 0})
+    events.Reload()
+    assert sorted((e.step, e.value) for e in events.Scalars("x")) == [(1, 0.0), (2, 1.0), (3, 1.0)]

@@ -266,6 +266,23 @@ class BudgetSpentError(UserError):
     """A run resumed with no budget left and none given: training it would do nothing."""
 
 
+def open_tensorboard(tb_dir: Path, purge_step: int):
+    """A SummaryWriter whose event file TensorBoard reads after every file already in tb_dir.
+
+    TensorBoard reads a directory's files in name order, and a name is (whole seconds, host, pid, a per-process
+    counter): a writer opened in the same second as the last one can sort before it (counter "10" < "9"), and then
+    the older file's purge hides the newer events. Waiting for the next second (at most one) keeps the order.
+    """
+    from torch.utils.tensorboard import SummaryWriter
+
+    stamps = [int(p.name.split(".")[3]) for p in Path(tb_dir).glob("events.out.tfevents.*")
+              if p.name.split(".")[3].isdigit()]
+    wait = max(stamps, default=0) + 1 - time.time()
+    if 0 < wait <= 2:  # a longer wait means a clock set back, which waiting cannot mend
+        time.sleep(wait)
+    return SummaryWriter(str(tb_dir), purge_step=purge_step)
+
+
 class Trainer:
     """Runs one run folder's training until its budget is spent or it is asked to stop: `request_stop()` from any
     thread, or SIGTERM/SIGINT when `train()` runs in the main thread (signal handlers can only be set there).
@@ -493,11 +510,9 @@ class Trainer:
     def _write_tensorboard(self, row: dict) -> None:
         """The row's numbers as TensorBoard scalars at step env_steps, in RUN/tb/ (flushed: a viewer sees them now)."""
         if self._tensorboard is None:
-            from torch.utils.tensorboard import SummaryWriter
-
             # purge_step: a run resumed from an older checkpoint hides the events it is about to write again, as
             # truncate_metrics drops those rows.
-            self._tensorboard = SummaryWriter(str(self.run.tb_dir), purge_step=self._start_env_steps + 1)
+            self._tensorboard = open_tensorboard(self.run.tb_dir, purge_step=self._start_env_steps + 1)
         for key, value in row.items():
             if key != "env_steps" and isinstance(value, (int, float)) and not isinstance(value, bool):
                 self._tensorboard.add_scalar(key, value, global_step=row["env_steps"])

@@ -28,15 +28,19 @@ from smm_studio.targets import load_target
 
 def rollout(session: ort.InferenceSession, meta: dict, episodes: int, seed: int) -> np.ndarray:
     """Matched features of `episodes` episodes, [episodes, horizon, d]; episode e starts from reset(seed + e). A
-    stochastic model (`smm-studio export --stochastic`) gets fresh standard normal noise every step."""
+    stochastic model (`smm-studio export --stochastic`) gets fresh standard normal noise every step; a policy
+    mixture's (a run with `policy_mixture`) gets a member drawn at each episode's start."""
     env = gym.make(meta["gym_id"], horizon=meta["horizon"])
     rng = np.random.default_rng(seed)
     act_dim = meta["output"]["shape"][1]
     features = np.empty((episodes, meta["horizon"], len(meta["features"]["names"])))
     for e in range(episodes):
         obs, _ = env.reset(seed=seed + e)
+        member = rng.integers(meta["member"]["members"], size=1) if "member" in meta else None
         for t in range(meta["horizon"]):
             inputs = {"obs": obs[None]}  # a batch of one: [1, obs_dim] -> [1, act_dim]
+            if member is not None:
+                inputs["member"] = member
             if "noise" in meta:
                 inputs["noise"] = rng.standard_normal((1, act_dim), dtype=np.float32)
             (action,) = session.run(["action"], inputs)

@@ -243,7 +243,8 @@ class FMax:
     def predict(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
         """Actions in [-1, 1]^act_dim for env observations: one observation [obs_dim] gives [act_dim], a batch
         [n, obs_dim] gives [n, act_dim]. Stochastic (the policy the state marginal was matched with) unless
-        `deterministic`."""
+        `deterministic`. A policy mixture (config policy_mixture) keeps one member per batch row: a row whose
+        time entry t/T is 0 starts an episode and draws its member, which acts until that row's next start."""
         obs = np.asarray(obs, np.float32)
         obs_dim = self.agent.spec.obs_dim
         if obs.shape[-1:] != (obs_dim,) or obs.ndim not in (1, 2):

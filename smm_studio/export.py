@@ -7,7 +7,8 @@ observation scaling and the time input (config `observe_time`) are inside the gr
 action is tanh of the policy's Gaussian mean; the stochastic head takes standard normal `noise` [n, act_dim] as a
 second input and returns tanh(mean + std * noise), the policy's own sample (the one whose state marginal was
 matched). The exported weights are the run's policy, the one `eval` and `predict` act with: for presets with
-`policy_average_steps` (Pusher Push, Fetch Push) the weights' average.
+`policy_average_steps` (Pusher Push, Fetch Push) the weights' average; for runs with `policy_mixture` the
+mixture, with a second input `member` [n] int64 that picks each row's member (draw it at each episode's start).
 
 Beside the model, the same name with .json describes it (`export_metadata`); the same JSON is inside the model too
 (ONNX metadata_props, TorchScript extra file), so a model that travels alone still says what it expects.
@@ -51,6 +52,7 @@ class ExportedPolicy(nn.Module):
         self.trunk = copy.deepcopy(policy.trunk)
         self.head = copy.deepcopy(policy.head)
         self.act_dim = policy.act_dim
+        self.log_std_min, self.log_std_max = LOG_STD_MIN, LOG_STD_MAX  # attributes: TorchScript reads no globals
         keep = torch.ones(agent.spec.obs_dim)
         if not agent.config.observe_time:
             keep[-1] = 0.0  # as Learner.scale_obs zeroes the time entry
@@ -67,10 +69,6 @@ class StochasticExportedPolicy(ExportedPolicy):
     """The policy's sampling with the randomness as an input: tanh(mean + exp(log_std) * noise) for noise ~ N(0, 1),
     as `Policy.act` draws it (zeros give the deterministic action)."""
 
-    def __init__(self, agent: Learner):
-        super().__init__(agent)
-        self.log_std_min, self.log_std_max = LOG_STD_MIN, LOG_STD_MAX  # attributes: TorchScript reads no globals
-
     def forward(self, obs: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
         x = obs / self.obs_scale * self.obs_keep
         out = self.head(self.trunk(x))
@@ -78,8 +76,48 @@ class StochasticExportedPolicy(ExportedPolicy):
         return torch.tanh(out[..., : self.act_dim] + log_std.exp() * noise)
 
 
+class ExportedMixture(ExportedPolicy):
+    """A run's policy mixture (config.policy_mixture): a second input `member` [n] int64 picks each row's member;
+    draw it uniformly from 0..members-1 at each episode's start and keep it for the episode."""
+
+    def __init__(self, agent: Learner):
+        super().__init__(agent)
+        members = agent.mixture.members
+        self.trunk = copy.deepcopy(agent.mixture.trunk)
+        self.head = copy.deepcopy(agent.mixture.head)
+        for layer in [*self.trunk, self.head]:  # only the members there are
+            layer.weight, layer.bias = layer.weight[:members].clone(), layer.bias[:members].clone()
+
+    def mixture_out(self, obs: torch.Tensor, member: torch.Tensor) -> torch.Tensor:
+        x = obs / self.obs_scale * self.obs_keep
+        for layer in self.trunk:
+            x = layer(x, member).relu()
+        return self.head(x, member)
+
+    def forward(self, obs: torch.Tensor, member: torch.Tensor) -> torch.Tensor:
+        return torch.tanh(self.mixture_out(obs, member)[..., : self.act_dim])
+
+
+class StochasticExportedMixture(ExportedMixture):
+    """The mixture's sampling: inputs obs, member and noise, as StochasticExportedPolicy's with ExportedMixture's
+    member."""
+
+    def forward(self, obs: torch.Tensor, member: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
+        out = self.mixture_out(obs, member)
+        log_std = out[..., self.act_dim :].clamp(self.log_std_min, self.log_std_max)
+        return torch.tanh(out[..., : self.act_dim] + log_std.exp() * noise)
+
+
 def exported_module(agent: Learner, stochastic: bool = False) -> ExportedPolicy:
+    if agent.mixture is not None and agent.mixture.members:
+        return StochasticExportedMixture(agent) if stochastic else ExportedMixture(agent)
     return StochasticExportedPolicy(agent) if stochastic else ExportedPolicy(agent)
+
+
+def input_names(module: ExportedPolicy) -> list[str]:
+    """The model's inputs in order."""
+    return ["obs", *(["member"] if isinstance(module, ExportedMixture) else []),
+            *(["noise"] if isinstance(module, (StochasticExportedPolicy, StochasticExportedMixture)) else [])]
 
 
 def check_format(format: str) -> None:
@@ -123,6 +161,12 @@ def export_metadata(agent: Learner, run: Run, policy: str, format: str, evaluati
         "name": "noise", "shape": ["batch", spec.act_dim], "dtype": "float32",
         "about": "independent standard normal draws, new ones every step (zeros give the deterministic action)",
     }} if stochastic else {}
+    members = agent.mixture.members if agent.mixture is not None else 0
+    member = {"member": {
+        "name": "member", "shape": ["batch"], "dtype": "int64", "members": members,
+        "about": f"which of the mixture's {members} policies acts in the row's episode: draw it uniformly from "
+                 f"0..{members - 1} at each episode's start and keep it to the episode's end",
+    }} if members else {}
     return {
         "smm_studio_version": VERSION,
         "format": format,
@@ -137,6 +181,7 @@ def export_metadata(agent: Learner, run: Run, policy: str, format: str, evaluati
         "seed": config.seed,
         "env_steps": int(agent.counters["env_steps"]),
         "policy_average_steps": config.policy_average_steps,
+        "policy_mixture": config.policy_mixture,
         "input": {
             "name": "obs", "shape": ["batch", spec.obs_dim], "dtype": "float32", "names": list(spec.obs_names),
             "scale": list(spec.obs_scale or (1.0,) * spec.obs_dim), "time_input": config.observe_time,
@@ -144,6 +189,7 @@ def export_metadata(agent: Learner, run: Run, policy: str, format: str, evaluati
                      f"{config.horizon}, since t/T is the last entry. The model divides by scale"
                      + ("" if config.observe_time else " and zeroes t/T (this run trained without time)"),
         },
+        **member,
         **noise,
         "output": {
             "name": "action", "shape": ["batch", spec.act_dim], "dtype": "float32", "names": list(spec.act_names),
@@ -178,18 +224,19 @@ def model_bytes(module: ExportedPolicy, format: str, metadata: dict) -> bytes:
         # The TorchScript-based exporter: the default one (dynamo) needs onnxscript too, and an MLP gains nothing
         # from it. It is deprecated from torch 2.9 on, not removed (pyproject pins torch <= 2.13).
         warnings.simplefilter("ignore", DeprecationWarning)
-        inputs = {"obs": torch.zeros(1, len(module.obs_scale))}
-        if isinstance(module, StochasticExportedPolicy):
-            inputs["noise"] = torch.zeros(1, module.act_dim)
+        examples = {"obs": torch.zeros(1, len(module.obs_scale)), "member": torch.zeros(1, dtype=torch.long),
+                    "noise": torch.zeros(1, module.act_dim)}
+        inputs = {name: examples[name] for name in input_names(module)}
         torch.onnx.export(module, tuple(inputs.values()), buffer, dynamo=False, input_names=list(inputs),
                           output_names=["action"], opset_version=ONNX_OPSET,
                           dynamic_axes={name: {0: "batch"} for name in [*inputs, "action"]})
     model = onnx.load_model_from_string(buffer.getvalue())
     onnx.helper.set_model_props(model, {METADATA_KEY: text})
-    noise = f" and noise [batch, {module.act_dim}]" if isinstance(module, StochasticExportedPolicy) else ""
+    more = {"member": "member [batch] (int64)", "noise": f"noise [batch, {module.act_dim}]"}
+    others = " and ".join(more[name] for name in input_names(module)[1:])
     model.doc_string = (f"smm-studio policy of run {metadata['run_id']} ({metadata['env']}): raw observations "
-                        f"[batch, {len(module.obs_scale)}]{noise} to actions in [-1, 1]; metadata_props "
-                        f"'{METADATA_KEY}' describes it")
+                        f"[batch, {len(module.obs_scale)}]{f' with {others}' if others else ''} to actions in "
+                        f"[-1, 1]; metadata_props '{METADATA_KEY}' describes it")
     onnx.checker.check_model(model)
     return model.SerializeToString()
 

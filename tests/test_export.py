@@ -216,3 +216,38 @@ def test_cli_refusals_exit_2(env_run, tmp_path, capsys):
     with pytest.raises(SystemExit) as exited:
         main(["export", str(run.path), "--format", "tflite"])
     assert exited.value.code == 2 and "invalid choice: 'tflite'" in capsys.readouterr().err
+
+
+def test_a_policy_mixture_exports_with_a_member_input_that_picks_each_rows_policy(tmp_path):
+    ort = need_onnx()
+    agent = FMax(env="point-mass", seed=0, run_dir=tmp_path / "pm", warmup_steps=960, eval_every_steps=480,
+                 initial_disc_updates=5, num_envs=8, steps_per_iter=480, sac_updates_per_iter=10, eval_episodes=8,
+                 policy_mixture=3)
+    agent.learn(env_steps=2880, progress=False)
+    obs = np.random.default_rng(0).normal(0, 5, (64, 3)).astype(np.float32)
+    obs[:, 2] = 0.0  # every row starts an episode: predict draws its member
+    expected = agent.predict(obs, deterministic=True)
+    member = agent.agent.mixture.row_members.numpy().copy()
+    assert set(member) == {0, 1, 2}
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(0)
+        sampled = agent.predict(obs * [1, 1, 0] + [0, 0, 0.5])  # mid-episode: the same members
+        torch.manual_seed(0)
+        noise = torch.randn(len(obs), 2).numpy()
+    assert np.array_equal(agent.agent.mixture.row_members.numpy(), member)
+
+    path = agent.export(tmp_path / "mix.onnx", episodes=2)
+    metadata = json.loads(path.with_suffix(".json").read_text())
+    assert metadata["member"]["members"] == 3 and metadata["policy_mixture"] == 3
+    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    (actions,) = session.run(["action"], {"obs": obs, "member": member})
+    np.testing.assert_allclose(actions, expected, rtol=0, atol=ATOL)
+    (other,) = session.run(["action"], {"obs": obs, "member": (member + 1) % 3})
+    assert np.abs(other - expected).max() > 0.01  # the member input does pick the policy
+
+    path = agent.export(tmp_path / "mix.pt", "torchscript", stochastic=True, episodes=2)
+    scripted = torch.jit.load(str(path))
+    mid = (obs * [1, 1, 0] + [0, 0, 0.5]).astype(np.float32)
+    with torch.no_grad():
+        actions = scripted(torch.from_numpy(mid), torch.from_numpy(member), torch.from_numpy(noise)).numpy()
+    np.testing.assert_allclose(actions, sampled, rtol=0, atol=ATOL)

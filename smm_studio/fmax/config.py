@@ -139,6 +139,13 @@ class TrainConfig:
     while they are fewer); None: the learning policy itself. Collection always uses the learning policy. The
     adversarial game does not settle, so the learning policy's match swings between evaluations and a budget's
     last policy is a random point of that swing; the average is not (docs/results/pusher-push.md#the-preset)."""
+    policy_mixture: int | None = None
+    """The run acts (evaluations, `eval`, `render`, `predict`, export, the best policy) with a uniform mixture of its
+    policy's weights at its last this many evaluations, one member drawn at each episode's start; None: one
+    policy. A mixture's marginal is its members' average, so where the game swings from stretch to stretch of the
+    target, as it does at low temperature, the mixture covers them all (docs/results/user-drawings.md); pair it with
+    the whole buffer as the discriminator's negatives (disc_recent_episodes None, fictitious play) and a buffer
+    as long as the mixture's span. Collection always uses the learning policy."""
     anneal_start: float | None = None
     """From this fraction of the run's budget on (env steps or minutes, whichever is nearer its end), the SAC and
     discriminator learning rates fall linearly to lr_final_fraction of their values at the budget's end, and a fixed
@@ -245,6 +252,8 @@ class TrainConfig:
             raise UserError("temperature-final-fraction anneals a fixed temperature: it needs auto-temperature off")
         if self.policy_average_steps is not None and self.policy_average_steps < 1:
             raise UserError(f"policy-average-steps must be >= 1, got {self.policy_average_steps}")
+        if self.policy_mixture is not None and self.policy_mixture < 1:
+            raise UserError(f"policy-mixture must be >= 1 (members), got {self.policy_mixture}")
         if not 0 <= self.object_start_fraction <= 1:
             raise UserError(f"object-start-fraction must be in [0, 1], got {self.object_start_fraction}")
         if self.object_start_noise < 0:

@@ -29,6 +29,7 @@ from smm_studio.fmax.buffer import ReplayBuffer
 from smm_studio.fmax.config import TrainConfig, with_budget
 from smm_studio.fmax.discriminator import Discriminator, DiscriminatorTrainer
 from smm_studio.fmax.divergences import bound_logits, get_divergence
+from smm_studio.fmax.mixture import PolicyMixture
 from smm_studio.fmax.sac_fast import FastSAC, wide_dtype
 from smm_studio.fmax.support import support_excess, support_trees
 from smm_studio.metrics import TargetIndex
@@ -68,6 +69,8 @@ class Learner:
         if config.policy_average_steps is not None:
             self.policy_average = copy.deepcopy(self.sac.policy).requires_grad_(False)
         self.policy_average_count = 0  # averaging steps so far
+        # What evaluations and users act with, when config.policy_mixture: the policy at each of the last evaluations.
+        self.mixture = None if config.policy_mixture is None else PolicyMixture(self.sac.policy, config.policy_mixture)
 
     @property
     def policy(self):
@@ -82,7 +85,12 @@ class Learner:
         return scaled
 
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
-        """The run's policy's batched actions [n, act_dim] for raw env observations [n, obs_dim]."""
+        """The run's batched actions [n, act_dim] for raw env observations [n, obs_dim]: its policy's, or with
+        config.policy_mixture its mixture's once it has a member (a row whose time entry is 0 starts an episode
+        and draws that episode's member)."""
+        if self.mixture is not None and self.mixture.members:
+            episode_start = torch.from_numpy(obs[:, -1] == 0)
+            return self.mixture.act(self.scale_obs(obs), episode_start, deterministic).numpy()
         return self.policy.act(self.scale_obs(obs), deterministic).numpy()
 
     def explore(self, obs: np.ndarray) -> np.ndarray:
@@ -168,6 +176,8 @@ class Learner:
         if self.policy_average is not None:
             state["policy_average"] = self.policy_average.state_dict()
             state["policy_average_count"] = self.policy_average_count
+        if self.mixture is not None:
+            state["mixture"] = self.mixture.state_dict()
         return state
 
     def load_state_dict(self, state: dict) -> None:
@@ -185,6 +195,8 @@ class Learner:
         if self.policy_average is not None:  # a checkpoint from before averaging starts it from the policy
             self.policy_average.load_state_dict(state.get("policy_average", self.sac.policy.state_dict()))
             self.policy_average_count = state.get("policy_average_count", 1)
+        if self.mixture is not None and "mixture" in state:  # from a checkpoint without one it starts empty
+            self.mixture.load_state_dict(state["mixture"])
 
 
 BEST_KEYS = ("env_steps", "precision", "recall", "kl_target_policy", "kl_policy_target")
@@ -209,6 +221,8 @@ def load_agent(run_dir: str | Path, policy: str = "latest") -> Learner:
         if best is None:
             raise UserError(f"run {str(run.path)!r} has no evaluated policy yet")
         agent.policy.load_state_dict(best["policy"])
+        if agent.mixture is not None and "mixture" in best:
+            agent.mixture.load_state_dict(best["mixture"])
         agent.counters["env_steps"] = best["env_steps"]
         return agent
     found = load_latest_checkpoint(run.checkpoints_dir)
@@ -488,6 +502,8 @@ class Trainer:
         # Seeded by the run's seed and env steps, not from training's random streams: how often and how much a run
         # evaluates does not change what it learns.
         seed = int(np.random.SeedSequence([config.seed, counters["env_steps"]]).generate_state(1)[0] >> 1)
+        if agent.mixture is not None:
+            agent.mixture.add(agent.policy)
         rollouts = rollout_features(agent, config.eval_episodes, config.eval_deterministic, seed=seed, frame_path=frame)
         features = rollouts.reshape(-1, rollouts.shape[-1])
         row = {"env_steps": counters["env_steps"], "sac_updates": counters["sac_updates"],
@@ -502,7 +518,8 @@ class Trainer:
         self._write_tensorboard(row)
         if self.best is None or evaluation_rank(config.env, row) > evaluation_rank(config.env, self.best):
             self.best = {k: row[k] for k in best_keys(config.env)}
-            save_best_policy(self.run.checkpoints_dir, {"policy": agent.policy.state_dict(), **self.best})
+            mixture = {} if agent.mixture is None else {"mixture": agent.mixture.state_dict()}
+            save_best_policy(self.run.checkpoints_dir, {"policy": agent.policy.state_dict(), **mixture, **self.best})
         self.run.save_marginal(counters["env_steps"], features, rollouts,
                                keep_snapshot=counters["evals"] % config.snapshot_every_evals == 0)
         return row

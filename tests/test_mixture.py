@@ -1,0 +1,105 @@
+"""The policy mixture (config.policy_mixture, smm_studio/fmax/mixture.py): each episode acts with one member drawn at
+its start, the members are the run's policy at its last evaluations, and a mixture of two policies that each cover
+one blob matches a target of both where either alone cannot."""
+
+import copy
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from smm_studio import FMax
+from smm_studio.fmax.config import TrainConfig
+from smm_studio.fmax.mixture import PolicyMixture
+from smm_studio.fmax.sac import Policy
+from smm_studio.fmax.trainer import Learner, load_agent, rollout_features
+from smm_studio.metrics import mass_tv
+from smm_studio.targets import Target
+
+TINY = dict(warmup_steps=960, eval_every_steps=480, initial_disc_updates=5, num_envs=8, steps_per_iter=480,
+            sac_updates_per_iter=5, eval_episodes=4, checkpoint_every_s=1e9)
+
+
+def going(direction, hidden=(8,)) -> Policy:
+    """A policy whose deterministic action is tanh(3) ~ 1 along `direction` wherever it is."""
+    policy = Policy(3, 2, hidden)
+    with torch.no_grad():
+        for p in policy.parameters():
+            p.zero_()
+        policy.head.bias[:2] = 3.0 * torch.tensor(direction, dtype=torch.float32)
+    return policy
+
+
+def test_each_row_acts_with_its_member_and_draws_a_new_one_only_at_an_episode_start():
+    policies = [going((1, 0)), going((-1, 0)), going((0, 1))]
+    mixture = PolicyMixture(policies[0], size=2)
+    for policy in policies:  # the third replaces the first: the newest two are kept
+        mixture.add(policy)
+    assert mixture.members == 2 and int(mixture.added) == 3
+    obs = torch.zeros(400, 3)
+    torch.manual_seed(0)
+    first = mixture.act(obs, torch.ones(400, dtype=torch.bool), deterministic=True)
+    members = mixture.row_members.clone()
+    expected = torch.stack([policies[2].act(obs[:1], True)[0], policies[1].act(obs[:1], True)[0]])  # slots 0, 1
+    torch.testing.assert_close(first, expected[members])
+    assert 160 < int((members == 0).sum()) < 240  # uniform over the two
+    again = mixture.act(obs, torch.zeros(400, dtype=torch.bool), deterministic=True)
+    torch.testing.assert_close(again, first)  # no episode starts: every row keeps its member
+    starts = torch.arange(400) < 200
+    mixture.act(obs, starts, deterministic=True)
+    assert torch.equal(mixture.row_members[200:], members[200:])
+    assert not torch.equal(mixture.row_members[:200], members[:200])
+
+
+def test_a_mixture_of_two_one_blob_policies_matches_two_blobs_where_each_alone_cannot():
+    rng = np.random.default_rng(0)
+    horizon = 40  # the point goes 40 units either way: the blobs' states lie along both rays
+    samples = np.concatenate([rng.uniform(0, 40, (2000, 1)) * [[1, 0]], rng.uniform(0, 40, (2000, 1)) * [[-1, 0]]])
+    target = Target(samples=samples + rng.normal(0, 0.3, samples.shape), feature_names=("x", "y"), env="point-mass",
+                    horizon=horizon, name="two-rays")
+    config = TrainConfig(env="point-mass", horizon=horizon, hidden=[8])
+    single, agent = Learner(config, target), Learner(dataclasses.replace(config, policy_mixture=2), target)
+    for direction in ((1, 0), (-1, 0)):
+        single.sac.policy.load_state_dict(going(direction).state_dict())
+        alone = rollout_features(single, 200, True, seed=1).reshape(-1, 2)
+        assert mass_tv(alone, target.samples, 2.0) > 0.45  # all on one side
+        agent.mixture.add(single.sac.policy)
+    both = rollout_features(agent, 200, True, seed=1).reshape(-1, 2)
+    assert mass_tv(both, target.samples, 2.0) < 0.15
+    assert 0.4 < (both[:, 0] > 0).mean() < 0.6
+
+
+def test_the_members_are_the_policy_at_the_last_evaluations_and_resume_with_the_run(tmp_path):
+    agent = FMax(env="point-mass", seed=0, run_dir=tmp_path / "pm", policy_mixture=3, **TINY)
+    agent.learn(env_steps=2880, progress=False)  # evaluations at 960, 1440, 1920, 2400, 2880
+    mixture = agent.agent.mixture
+    assert int(mixture.added) == 5 and mixture.members == 3
+    newest = (int(mixture.added) - 1) % mixture.size
+    torch.testing.assert_close(mixture.head.weight[newest], agent.agent.policy.head.weight)  # trained no further
+    assert not torch.equal(mixture.head.weight[(newest + 1) % 3], mixture.head.weight[newest])
+
+    latest, best = load_agent(agent.run_dir), load_agent(agent.run_dir, "best")
+    assert int(latest.mixture.added) == 5
+    torch.testing.assert_close(latest.mixture.state_dict(), mixture.state_dict())
+    assert int(best.mixture.added) == best.counters["env_steps"] // 480 - 1  # the mixture as it was then
+
+    again = FMax.load(agent.run_dir)
+    again.learn(env_steps=960, progress=False)  # two more evaluations, each a member
+    assert int(again.agent.mixture.added) == 7
+
+
+def test_predict_draws_members_at_the_envs_time_zero(tmp_path):
+    agent = FMax(env="point-mass", seed=0, run_dir=tmp_path / "pm", policy_mixture=3, **TINY)
+    agent.learn(env_steps=2880, progress=False)
+    env = agent.make_env()
+    obs, _ = env.reset(seed=0)
+    drawn = []
+    for _ in range(12):  # a new episode each time from time 0: its member is drawn again
+        agent.predict(obs)
+        drawn.append(int(agent.agent.mixture.row_members[0]))
+        mid = copy.deepcopy(obs)
+        mid[-1] = 0.5
+        agent.predict(mid)
+        assert int(agent.agent.mixture.row_members[0]) == drawn[-1]  # mid-episode: the same member
+    assert len(set(drawn)) > 1

@@ -80,6 +80,7 @@ def test_bfloat16_wide_layers_still_match_a_blob(tmp_path):
 def test_run_folder_has_everything_and_reloads(tmp_path):
     run = train_blob(tmp_path, "rkl", env_steps=4800)
     assert (run.path / "config.json").is_file() and (run.path / "target.npz").is_file()
+    assert run.target().name == "blob"  # the config's name, not the file's
     rows = run.metrics()
     assert rows and {"env_steps", "sac_updates", "disc_updates", "wall_s", "precision", "recall", "chamfer",
                      "kl_policy_target", "kl_target_policy", "disc_loss", "mean_reward"} <= set(rows[-1])

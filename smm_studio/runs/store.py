@@ -14,12 +14,13 @@ runs/<run-id>/
 
 from __future__ import annotations
 
+
 import json
 import os
 import re
 import time
 import zipfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -182,7 +183,9 @@ class Run:
         atomic_write_json(self.config_path, config)
 
     def target(self) -> Target:
-        return load_target_file(self.path / "target.npz")
+        """The run's target, named as its config names it (the file is always target.npz)."""
+        target = load_target_file(self.path / "target.npz")
+        return replace(target, name=self.config().get("target_name") or target.name)
 
     def write_target(self, target: Target) -> None:
         target.save(self.path / "target.npz")

@@ -4,6 +4,7 @@ written whole or not at all. The CLI's refusals are in tests/test_cli_errors.py.
 
 from __future__ import annotations
 
+import copy
 import json
 import subprocess
 import sys
@@ -224,6 +225,13 @@ def test_a_policy_mixture_exports_with_a_member_input_that_picks_each_rows_polic
                  initial_disc_updates=5, num_envs=8, steps_per_iter=480, sac_updates_per_iter=10, eval_episodes=8,
                  policy_mixture=3)
     agent.learn(env_steps=2880, progress=False)
+    generator = torch.Generator().manual_seed(0)
+    for _ in range(3):  # three members apart, whatever the evaluations kept
+        member = copy.deepcopy(agent.agent.policy)
+        with torch.no_grad():
+            for p in member.parameters():
+                p.add_(0.1 * torch.randn(p.shape, generator=generator))
+        agent.agent.mixture.add(member)
     obs = np.random.default_rng(0).normal(0, 5, (64, 3)).astype(np.float32)
     obs[:, 2] = 0.0  # every row starts an episode: predict draws its member
     expected = agent.predict(obs, deterministic=True)

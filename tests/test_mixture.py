@@ -1,6 +1,6 @@
 """The policy mixture (config.policy_mixture, smm_studio/fmax/mixture.py): each episode acts with one member drawn at
-its start, the members are the run's policy at its last evaluations, and a mixture of two policies that each cover
-one blob matches a target of both where either alone cannot."""
+its start; the members are the run's policy at its evaluations since the last one where that policy alone ranked
+higher; a mixture of two policies that each cover one ray matches a target of both where either alone cannot."""
 
 import copy
 import dataclasses
@@ -13,8 +13,10 @@ from smm_studio import FMax
 from smm_studio.fmax.config import TrainConfig
 from smm_studio.fmax.mixture import PolicyMixture
 from smm_studio.fmax.sac import Policy
-from smm_studio.fmax.trainer import Learner, load_agent, rollout_features
+from smm_studio.fmax.trainer import Learner, Trainer, load_agent, rollout_features
 from smm_studio.metrics import mass_tv
+from smm_studio.runs import RunStore
+from smm_studio.runs.store import create_run
 from smm_studio.targets import Target
 
 TINY = dict(warmup_steps=960, eval_every_steps=480, initial_disc_updates=5, num_envs=8, steps_per_iter=480,
@@ -52,13 +54,17 @@ def test_each_row_acts_with_its_member_and_draws_a_new_one_only_at_an_episode_st
     assert not torch.equal(mixture.row_members[:200], members[:200])
 
 
-def test_a_mixture_of_two_one_blob_policies_matches_two_blobs_where_each_alone_cannot():
+def two_rays(horizon=40) -> Target:
+    """States along x from 0 to +40 and to -40 in equal shares (a point at full speed one way or the other)."""
     rng = np.random.default_rng(0)
-    horizon = 40  # the point goes 40 units either way: the blobs' states lie along both rays
     samples = np.concatenate([rng.uniform(0, 40, (2000, 1)) * [[1, 0]], rng.uniform(0, 40, (2000, 1)) * [[-1, 0]]])
-    target = Target(samples=samples + rng.normal(0, 0.3, samples.shape), feature_names=("x", "y"), env="point-mass",
-                    horizon=horizon, name="two-rays")
-    config = TrainConfig(env="point-mass", horizon=horizon, hidden=[8])
+    return Target(samples=samples + rng.normal(0, 0.3, samples.shape), feature_names=("x", "y"), env="point-mass",
+                  horizon=horizon, name="two-rays")
+
+
+def test_a_mixture_of_two_one_ray_policies_matches_two_rays_where_each_alone_cannot():
+    target = two_rays()
+    config = TrainConfig(env="point-mass", horizon=target.horizon, hidden=[8])
     single, agent = Learner(config, target), Learner(dataclasses.replace(config, policy_mixture=2), target)
     for direction in ((1, 0), (-1, 0)):
         single.sac.policy.load_state_dict(going(direction).state_dict())
@@ -70,23 +76,48 @@ def test_a_mixture_of_two_one_blob_policies_matches_two_blobs_where_each_alone_c
     assert 0.4 < (both[:, 0] > 0).mean() < 0.6
 
 
-def test_the_members_are_the_policy_at_the_last_evaluations_and_resume_with_the_run(tmp_path):
+@pytest.mark.parametrize("members, restarts", [(((-1, 0),), False), (((0, 1), (0, 1)), True)])
+def test_an_evaluation_restarts_the_mixture_from_the_policy_only_where_the_policy_alone_ranks_higher(
+        tmp_path, members, restarts):
+    # The policy goes +x. With a -x member the mixture covers both rays and is kept; with two members that go
+    # off the target (+y) the policy alone matches better, and the mixture restarts from it.
+    target = two_rays()
+    config = TrainConfig(env="point-mass", horizon=target.horizon, hidden=[8], policy_mixture=4, eval_episodes=40,
+                         eval_deterministic=True, render_frames=False)
+    trainer = Trainer(create_run(RunStore(tmp_path), config.to_json(), target))
+    agent = trainer.agent
+    for direction in members:
+        agent.mixture.add(going(direction))
+    agent.sac.policy.load_state_dict(going((1, 0)).state_dict())
+    rollouts, figures = trainer.evaluate_policy(seed=3, frame=None)
+    assert figures["mixture_members"] == (1 if restarts else len(members) + 1)
+    torch.testing.assert_close(agent.mixture.head.bias[0], going((1, 0) if restarts else (-1, 0)).head.bias)
+    left = (rollouts[..., 0] < 0).mean()
+    assert left == 0 if restarts else 0.2 < left < 0.8  # the figures and states are those of the one kept
+    trainer.env.close()
+
+
+def test_the_newest_member_is_the_evaluated_policy_and_the_mixture_resumes_with_the_run(tmp_path):
     agent = FMax(env="point-mass", seed=0, run_dir=tmp_path / "pm", policy_mixture=3, **TINY)
     agent.learn(env_steps=2880, progress=False)  # evaluations at 960, 1440, 1920, 2400, 2880
+    rows = agent.run.metrics()
+    sizes = [row["mixture_members"] for row in rows]
+    assert sizes[0] == 1 and all(1 <= n <= 3 for n in sizes)
+    assert all(b in (1, a + 1, 3) for a, b in zip(sizes, sizes[1:]))  # grows by one, restarts or stays full
     mixture = agent.agent.mixture
-    assert int(mixture.added) == 5 and mixture.members == 3
+    assert mixture.members == sizes[-1]
     newest = (int(mixture.added) - 1) % mixture.size
     torch.testing.assert_close(mixture.head.weight[newest], agent.agent.policy.head.weight)  # trained no further
-    assert not torch.equal(mixture.head.weight[(newest + 1) % 3], mixture.head.weight[newest])
 
     latest, best = load_agent(agent.run_dir), load_agent(agent.run_dir, "best")
-    assert int(latest.mixture.added) == 5
     torch.testing.assert_close(latest.mixture.state_dict(), mixture.state_dict())
-    assert int(best.mixture.added) == best.counters["env_steps"] // 480 - 1  # the mixture as it was then
+    best_row = next(row for row in rows if row["env_steps"] == best.counters["env_steps"])
+    assert best.mixture.members == best_row["mixture_members"]  # the mixture as it was then
 
     again = FMax.load(agent.run_dir)
-    again.learn(env_steps=960, progress=False)  # two more evaluations, each a member
-    assert int(again.agent.mixture.added) == 7
+    again.learn(env_steps=960, progress=False)  # two more evaluations
+    assert len(again.run.metrics()) == len(rows) + 2
+    assert again.agent.mixture.members == again.run.metrics()[-1]["mixture_members"]
 
 
 def test_predict_draws_members_at_the_envs_time_zero(tmp_path):

@@ -141,11 +141,12 @@ class TrainConfig:
     last policy is a random point of that swing; the average is not (docs/results/pusher-push.md#the-preset)."""
     policy_mixture: int | None = None
     """The run acts (evaluations, `eval`, `render`, `predict`, export, the best policy) with a uniform mixture of its
-    policy's weights at its last this many evaluations, one member drawn at each episode's start; None: one
-    policy. A mixture's marginal is its members' average, so where the game swings from stretch to stretch of the
-    target, as it does at low temperature, the mixture covers them all (docs/results/user-drawings.md); pair it with
-    the whole buffer as the discriminator's negatives (disc_recent_episodes None, fictitious play) and a buffer
-    as long as the mixture's span. Collection always uses the learning policy."""
+    policy's weights at up to this many of its last evaluations, one member drawn at each episode's start; None: one
+    policy. Each evaluation adds the policy as a member and also evaluates it alone on the same episodes: where
+    alone it ranks above the mixture (envs.evaluation_rank), the mixture restarts from it, so a run that is still
+    improving acts with its newest policy. A mixture's marginal is its members' average, so where the game swings
+    from stretch to stretch of the target the mixture covers them all (docs/results/point-mass.md: the spiral keeps
+    its recall). Collection always uses the learning policy."""
     anneal_start: float | None = None
     """From this fraction of the run's budget on (env steps or minutes, whichever is nearer its end), the SAC and
     discriminator learning rates fall linearly to lr_final_fraction of their values at the budget's end, and a fixed

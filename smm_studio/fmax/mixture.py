@@ -3,7 +3,9 @@ its start. The mixture's state marginal is the members' average, which settles w
 (SMM's historical averaging, Lee et al. 2019); a weights' average cannot do that, as the average of two policies
 that cover two stretches of a curve covers neither.
 
-Members are the run's policy's weights at its last K evaluations, stacked per layer ([K, out, in]), so a batch of
+The members are the run's policy at its evaluations since the last one where that evaluation's policy alone ranked
+above the mixture (then the mixture restarts from it, so a run that is still improving acts with its newest policy,
+as without a mixture), at most the last K. They are stacked per layer ([K, out, in]), so a batch of
 rows with different members is one gather and one batched matmul per layer (the same graph exports to ONNX).
 """
 
@@ -58,6 +60,15 @@ class PolicyMixture(nn.Module):
             stacked.weight[slot].copy_(linear.weight)
             stacked.bias[slot].copy_(linear.bias)
         self.added += 1
+
+    @torch.no_grad()
+    def restart(self) -> None:
+        """Keep only the newest member."""
+        newest = (int(self.added) - 1) % self.size
+        for layer in [*self.trunk, self.head]:
+            layer.weight[0], layer.bias[0] = layer.weight[newest].clone(), layer.bias[newest].clone()
+        self.added.fill_(1)
+        self.row_members = None
 
     def forward(self, obs: torch.Tensor, member: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Gaussian mean and log-std of each row's member: obs [n, obs_dim] (scaled), member [n] (int64)."""

@@ -84,11 +84,11 @@ class Learner:
             scaled[..., -1] = 0.0
         return scaled
 
-    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
+    def act(self, obs: np.ndarray, deterministic: bool = False, mixture: bool = True) -> np.ndarray:
         """The run's batched actions [n, act_dim] for raw env observations [n, obs_dim]: its policy's, or with
-        config.policy_mixture its mixture's once it has a member (a row whose time entry is 0 starts an episode
-        and draws that episode's member)."""
-        if self.mixture is not None and self.mixture.members:
+        config.policy_mixture (unless not `mixture`) its mixture's once it has a member (a row whose time entry is 0
+        starts an episode and draws that episode's member)."""
+        if mixture and self.mixture is not None and self.mixture.members:
             episode_start = torch.from_numpy(obs[:, -1] == 0)
             return self.mixture.act(self.scale_obs(obs), episode_start, deterministic).numpy()
         return self.policy.act(self.scale_obs(obs), deterministic).numpy()
@@ -233,10 +233,11 @@ def load_agent(run_dir: str | Path, policy: str = "latest") -> Learner:
 
 
 def rollout_features(agent: Learner, episodes: int, deterministic: bool, seed: int,
-                     frame_path: Path | None = None) -> np.ndarray:
+                     frame_path: Path | None = None, mixture: bool = True) -> np.ndarray:
     """Matched features of full episodes, [episodes, horizon, d], all episodes stepped as one batch. `seed` seeds
     the episodes' starts and the action noise, on a forked torch RNG: the caller's random streams are untouched.
-    With frame_path (MuJoCo envs), the first episode's final state is rendered there as a JPEG."""
+    With frame_path (MuJoCo envs), the first episode's final state is rendered there as a JPEG. `mixture` False:
+    the run's policy alone, not its mixture (config.policy_mixture)."""
     env = make_vector_env(agent.config.env, episodes, agent.config.horizon, agent.config.env_threads)
     obs = env.reset(seed=seed)
     states = []
@@ -244,7 +245,7 @@ def rollout_features(agent: Learner, episodes: int, deterministic: bool, seed: i
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         while not done:
-            obs, done = env.step(agent.act(obs, deterministic))
+            obs, done = env.step(agent.act(obs, deterministic, mixture))
             states.append(env.features())
     if frame_path is not None:
         save_frame(env, frame_path)
@@ -502,14 +503,10 @@ class Trainer:
         # Seeded by the run's seed and env steps, not from training's random streams: how often and how much a run
         # evaluates does not change what it learns.
         seed = int(np.random.SeedSequence([config.seed, counters["env_steps"]]).generate_state(1)[0] >> 1)
-        if agent.mixture is not None:
-            agent.mixture.add(agent.policy)
-        rollouts = rollout_features(agent, config.eval_episodes, config.eval_deterministic, seed=seed, frame_path=frame)
+        rollouts, figures = self.evaluate_policy(seed, frame)
         features = rollouts.reshape(-1, rollouts.shape[-1])
         row = {"env_steps": counters["env_steps"], "sac_updates": counters["sac_updates"],
-               "disc_updates": counters["disc_updates"], "wall_s": round(counters["wall_s"], 3)}
-        row |= self.target_index.metrics(features, config.metric_radius)
-        row |= task_metrics(config.env, rollouts)
+               "disc_updates": counters["disc_updates"], "wall_s": round(counters["wall_s"], 3)} | figures
         row |= {k: float(v) for k, v in stats.items()}
         row["temperature"] = float(agent.sac.log_alpha.detach().exp())
         row["lr"] = agent.sac.q_optim.param_groups[0]["lr"]
@@ -523,6 +520,35 @@ class Trainer:
         self.run.save_marginal(counters["env_steps"], features, rollouts,
                                keep_snapshot=counters["evals"] % config.snapshot_every_evals == 0)
         return row
+
+    def evaluate_policy(self, seed: int, frame: Path | None) -> tuple[np.ndarray, dict]:
+        """The rollouts [episodes, horizon, d] of the run's policy and their figures (match, mass, task). With a
+        mixture the policy joins it first, and when the policy alone ranks above the mixture on the same episode
+        starts and noise, the mixture restarts from it (the figures then are the policy's, with
+        "mixture_members" 1)."""
+        agent, config = self.agent, self.config
+
+        def evaluated(mixture: bool, frame_path: Path | None) -> tuple[np.ndarray, dict]:
+            rollouts = rollout_features(agent, config.eval_episodes, config.eval_deterministic, seed=seed,
+                                        frame_path=frame_path, mixture=mixture)
+            figures = self.target_index.metrics(rollouts.reshape(-1, rollouts.shape[-1]), config.metric_radius)
+            return rollouts, figures | task_metrics(config.env, rollouts)
+
+        if agent.mixture is None:
+            return evaluated(False, frame)
+        agent.mixture.add(agent.policy)
+        rollouts, figures = evaluated(True, frame)
+        if agent.mixture.members > 1:
+            alone_frame = None if frame is None else frame.with_name("alone-" + frame.name)
+            alone = evaluated(False, alone_frame)
+            if evaluation_rank(config.env, alone[1]) > evaluation_rank(config.env, figures):
+                agent.mixture.restart()
+                rollouts, figures = alone
+                if alone_frame is not None:
+                    os.replace(alone_frame, frame)
+            elif alone_frame is not None:
+                alone_frame.unlink(missing_ok=True)
+        return rollouts, figures | {"mixture_members": agent.mixture.members}
 
     def _write_tensorboard(self, row: dict) -> None:
         """The row's numbers as TensorBoard scalars at step env_steps, in RUN/tb/ (flushed: a viewer sees them now)."""

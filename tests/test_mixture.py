@@ -1,6 +1,6 @@
 """The policy mixture (config.policy_mixture, smm_studio/fmax/mixture.py): each episode acts with one member drawn at
-its start; the members are the run's policy at its evaluations since the last one where that policy alone ranked
-higher; a mixture of two policies that each cover one ray matches a target of both where either alone cannot."""
+its start; the members are the run's policy at its last evaluations, halved where that policy alone ranked higher;
+a mixture of two policies that each cover one ray matches a target of both where either alone cannot."""
 
 import copy
 import dataclasses
@@ -76,13 +76,14 @@ def test_a_mixture_of_two_one_ray_policies_matches_two_rays_where_each_alone_can
     assert 0.4 < (both[:, 0] > 0).mean() < 0.6
 
 
-@pytest.mark.parametrize("members, restarts", [(((-1, 0),), False), (((0, 1), (0, 1)), True)])
-def test_an_evaluation_restarts_the_mixture_from_the_policy_only_where_the_policy_alone_ranks_higher(
-        tmp_path, members, restarts):
-    # The policy goes +x. With a -x member the mixture covers both rays and is kept; with two members that go
-    # off the target (+y) the policy alone matches better, and the mixture restarts from it.
+@pytest.mark.parametrize("members, kept", [(((-1, 0),), 2), (((0, 1), (0, 1)), 1),
+                                           (((0, 1), (0, 1), (0, 1), (1, 0)), 2)])
+def test_where_the_policy_alone_ranks_above_the_mixture_the_mixture_keeps_its_newer_half(tmp_path, members, kept):
+    # The policy goes +x. With a -x member the mixture covers both rays and is kept whole; with members that go
+    # off the target (+y) the policy alone matches better, and the mixture keeps its newer half: the policy alone
+    # (1 of 3), or the policy and the +x member before it (2 of 5), evaluated again.
     target = two_rays()
-    config = TrainConfig(env="point-mass", horizon=target.horizon, hidden=[8], policy_mixture=4, eval_episodes=40,
+    config = TrainConfig(env="point-mass", horizon=target.horizon, hidden=[8], policy_mixture=8, eval_episodes=40,
                          eval_deterministic=True, render_frames=False)
     trainer = Trainer(create_run(RunStore(tmp_path), config.to_json(), target))
     agent = trainer.agent
@@ -90,10 +91,13 @@ def test_an_evaluation_restarts_the_mixture_from_the_policy_only_where_the_polic
         agent.mixture.add(going(direction))
     agent.sac.policy.load_state_dict(going((1, 0)).state_dict())
     rollouts, figures = trainer.evaluate_policy(seed=3, frame=None)
-    assert figures["mixture_members"] == (1 if restarts else len(members) + 1)
-    torch.testing.assert_close(agent.mixture.head.bias[0], going((1, 0) if restarts else (-1, 0)).head.bias)
+    assert figures["mixture_members"] == agent.mixture.members == kept
+    kept_first = going((-1, 0) if kept == len(members) + 1 else (1, 0))
+    torch.testing.assert_close(agent.mixture.head.bias[0], kept_first.head.bias)
     left = (rollouts[..., 0] < 0).mean()
-    assert left == 0 if restarts else 0.2 < left < 0.8  # the figures and states are those of the one kept
+    assert 0.2 < left < 0.8 if kept == len(members) + 1 else left == 0  # the figures are those of what is kept
+    up = (rollouts[..., 1] > 1).mean()
+    assert up == 0  # no member that goes up is left
     trainer.env.close()
 
 
@@ -103,7 +107,7 @@ def test_the_newest_member_is_the_evaluated_policy_and_the_mixture_resumes_with_
     rows = agent.run.metrics()
     sizes = [row["mixture_members"] for row in rows]
     assert sizes[0] == 1 and all(1 <= n <= 3 for n in sizes)
-    assert all(b in (1, a + 1, 3) for a, b in zip(sizes, sizes[1:]))  # grows by one, restarts or stays full
+    assert all(b in (min(a + 1, 3), min(a + 1, 3) // 2) for a, b in zip(sizes, sizes[1:]))  # joined, or halved
     mixture = agent.agent.mixture
     assert mixture.members == sizes[-1]
     newest = (int(mixture.added) - 1) % mixture.size

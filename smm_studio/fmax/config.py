@@ -143,8 +143,8 @@ class TrainConfig:
     """The run acts (evaluations, `eval`, `render`, `predict`, export, the best policy) with a uniform mixture of its
     policy's weights at up to this many of its last evaluations, one member drawn at each episode's start; None: one
     policy. Each evaluation adds the policy as a member and also evaluates it alone on the same episodes: where
-    alone it ranks above the mixture (envs.evaluation_rank), the mixture restarts from it, so a run that is still
-    improving acts with its newest policy. A mixture's marginal is its members' average, so where the game swings
+    alone it ranks above the mixture (envs.evaluation_rank), the mixture keeps only its newer half, so a run that
+    is still improving acts with its newest policies. A mixture's marginal is its members' average, so where the game swings
     from stretch to stretch of the target the mixture covers them all (docs/results/point-mass.md: the spiral keeps
     its recall). Collection always uses the learning policy."""
     anneal_start: float | None = None

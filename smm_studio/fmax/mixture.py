@@ -3,10 +3,10 @@ its start. The mixture's state marginal is the members' average, which settles w
 (SMM's historical averaging, Lee et al. 2019); a weights' average cannot do that, as the average of two policies
 that cover two stretches of a curve covers neither.
 
-The members are the run's policy at its evaluations since the last one where that evaluation's policy alone ranked
-above the mixture (then the mixture restarts from it, so a run that is still improving acts with its newest policy,
-as without a mixture), at most the last K. They are stacked per layer ([K, out, in]), so a batch of
-rows with different members is one gather and one batched matmul per layer (the same graph exports to ONNX).
+The members are the run's policy at up to K of its last evaluations: where an evaluation's policy alone ranks
+above the mixture, the mixture keeps only its newer half, so a run that is still improving acts with its newest
+policies. They are stacked per layer ([K, out, in]), so a batch of rows with different members is one gather and
+one batched matmul per layer (the same graph exports to ONNX).
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ class StackedLinear(nn.Module):
         self.register_buffer("bias", torch.zeros(size, *linear.bias.shape))
 
     def forward(self, x: torch.Tensor, member: torch.Tensor) -> torch.Tensor:
-        """x [n, in], member [n] int64 -> [n, out]."""
+        """x [n, in], member [n] int64 -> [n, out]: the exported model's graph (`act` gathers once per episode)."""
         return torch.baddbmm(self.bias[member].unsqueeze(-1), self.weight[member], x.unsqueeze(-1)).squeeze(-1)
 
 
@@ -46,6 +46,7 @@ class PolicyMixture(nn.Module):
         self.size = size
         self.act_dim = policy.act_dim
         self.row_members: torch.Tensor | None = None  # each row's member in the episodes `act` is stepping
+        self._row_layers: list[tuple[torch.Tensor, torch.Tensor]] | None = None  # their weights, gathered once
 
     @property
     def members(self) -> int:
@@ -60,23 +61,20 @@ class PolicyMixture(nn.Module):
             stacked.weight[slot].copy_(linear.weight)
             stacked.bias[slot].copy_(linear.bias)
         self.added += 1
+        self.row_members = self._row_layers = None
 
     @torch.no_grad()
-    def restart(self) -> None:
-        """Keep only the newest member."""
-        newest = (int(self.added) - 1) % self.size
+    def keep_newest(self, n: int) -> None:
+        """Drop all but the newest `n` members (they move to slots 0..n-1, oldest first)."""
+        newest = [(int(self.added) - n + i) % self.size for i in range(n)]
         for layer in [*self.trunk, self.head]:
-            layer.weight[0], layer.bias[0] = layer.weight[newest].clone(), layer.bias[newest].clone()
-        self.added.fill_(1)
-        self.row_members = None
+            layer.weight[:n], layer.bias[:n] = layer.weight[newest].clone(), layer.bias[newest].clone()
+        self.added.fill_(n)
+        self.row_members = self._row_layers = None
 
-    def forward(self, obs: torch.Tensor, member: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Gaussian mean and log-std of each row's member: obs [n, obs_dim] (scaled), member [n] (int64)."""
-        x = obs
-        for layer in self.trunk:
-            x = layer(x, member).relu()
-        mean, log_std = self.head(x, member).split(self.act_dim, dim=-1)
-        return mean, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
+    def load_state_dict(self, state_dict, strict: bool = True, assign: bool = False):
+        self.row_members = self._row_layers = None  # drawn and gathered from the members being replaced
+        return super().load_state_dict(state_dict, strict, assign)
 
     @torch.inference_mode()
     def act(self, obs: torch.Tensor, episode_start: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
@@ -84,10 +82,21 @@ class PolicyMixture(nn.Module):
         and every row of a batch of another size than the last, draws its member uniformly (torch's global RNG)."""
         n = obs.shape[0]
         if self.row_members is None or self.row_members.shape[0] != n:
-            self.row_members = torch.randint(self.members, (n,))
+            self.row_members, self._row_layers = torch.randint(self.members, (n,)), None
         elif episode_start.any():
             self.row_members[episode_start] = torch.randint(self.members, (int(episode_start.sum()),))
-        mean, log_std = self(obs, self.row_members)
+            self._row_layers = None
+        if self._row_layers is None:  # gathered once per episode start, transposed: a row vector times [in, out]
+            # runs ~7x faster in bmm than [out, in] times a column
+            self._row_layers = [(layer.weight[self.row_members].transpose(1, 2).contiguous(),
+                                 layer.bias[self.row_members].unsqueeze(1)) for layer in [*self.trunk, self.head]]
+        x = obs.unsqueeze(1)
+        for i, (weight_t, bias) in enumerate(self._row_layers):
+            x = torch.baddbmm(bias, x, weight_t)
+            if i < len(self._row_layers) - 1:
+                x.relu_()
+        mean, log_std = x.squeeze(1).split(self.act_dim, dim=-1)
+        log_std = log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
         if deterministic:
             return torch.tanh(mean)
         return torch.tanh(mean + log_std.exp() * torch.randn_like(mean))

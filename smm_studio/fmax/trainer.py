@@ -523,9 +523,9 @@ class Trainer:
 
     def evaluate_policy(self, seed: int, frame: Path | None) -> tuple[np.ndarray, dict]:
         """The rollouts [episodes, horizon, d] of the run's policy and their figures (match, mass, task). With a
-        mixture the policy joins it first, and when the policy alone ranks above the mixture on the same episode
-        starts and noise, the mixture restarts from it (the figures then are the policy's, with
-        "mixture_members" 1)."""
+        mixture the policy joins it first and is also evaluated alone on the same episode starts and noise; where
+        alone it ranks above the mixture, the mixture keeps only its newer half (the policy alone when that is
+        one member; a smaller mixture is evaluated again), so early members leave while the run still improves."""
         agent, config = self.agent, self.config
 
         def evaluated(mixture: bool, frame_path: Path | None) -> tuple[np.ndarray, dict]:
@@ -542,11 +542,14 @@ class Trainer:
             alone_frame = None if frame is None else frame.with_name("alone-" + frame.name)
             alone = evaluated(False, alone_frame)
             if evaluation_rank(config.env, alone[1]) > evaluation_rank(config.env, figures):
-                agent.mixture.restart()
-                rollouts, figures = alone
-                if alone_frame is not None:
-                    os.replace(alone_frame, frame)
-            elif alone_frame is not None:
+                agent.mixture.keep_newest(agent.mixture.members // 2)
+                if agent.mixture.members == 1:
+                    rollouts, figures = alone
+                    if alone_frame is not None:
+                        os.replace(alone_frame, frame)
+                else:
+                    rollouts, figures = evaluated(True, frame)
+            if alone_frame is not None:
                 alone_frame.unlink(missing_ok=True)
         return rollouts, figures | {"mixture_members": agent.mixture.members}
 

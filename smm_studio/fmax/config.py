@@ -144,9 +144,9 @@ class TrainConfig:
     policy's weights at up to this many of its last evaluations, one member drawn at each episode's start; None: one
     policy. Each evaluation adds the policy as a member and also evaluates it alone on the same episodes: where
     alone it ranks above the mixture (envs.evaluation_rank), the mixture keeps only its newer half, so a run that
-    is still improving acts with its newest policies. A mixture's marginal is its members' average, so where the game swings
-    from stretch to stretch of the target the mixture covers them all (docs/results/point-mass.md: the spiral keeps
-    its recall). Collection always uses the learning policy."""
+    is still improving acts with its newest policies. A mixture's marginal is its members' average, so where the
+    game swings from stretch to stretch of the target the mixture covers them all (docs/results/point-mass.md: the
+    spiral keeps its recall). Collection always uses the learning policy."""
     anneal_start: float | None = None
     """From this fraction of the run's budget on (env steps or minutes, whichever is nearer its end), the SAC and
     discriminator learning rates fall linearly to lr_final_fraction of their values at the budget's end, and a fixed

@@ -5,8 +5,8 @@ that cover two stretches of a curve covers neither.
 
 The members are the run's policy at up to K of its last evaluations: where an evaluation's policy alone ranks
 above the mixture, the mixture keeps only its newer half, so a run that is still improving acts with its newest
-policies. They are stacked per layer ([K, out, in]), so a batch of rows with different members is one gather and
-one batched matmul per layer (the same graph exports to ONNX).
+policies. They are stacked per layer ([K, out, in]), so a batch of rows with different members is one gather (once
+per episode) and one batched matmul per layer; the exported model gathers with its `member` input.
 """
 
 from __future__ import annotations

@@ -138,3 +138,13 @@ def test_predict_draws_members_at_the_envs_time_zero(tmp_path):
         agent.predict(mid)
         assert int(agent.agent.mixture.row_members[0]) == drawn[-1]  # mid-episode: the same member
     assert len(set(drawn)) > 1
+
+
+def test_a_mujoco_mixture_run_keeps_one_frame_of_what_it_acts_with(tmp_path):
+    agent = FMax(env="pusher-draw", seed=0, run_dir=tmp_path / "pd", policy_mixture=4, render_frames=True,
+                 warmup_steps=200, steps_per_iter=200, num_envs=4, horizon=20, eval_every_steps=200,
+                 initial_disc_updates=2, sac_updates_per_iter=2, eval_episodes=4, checkpoint_every_s=1e9)
+    agent.learn(env_steps=1000, progress=False)
+    frames = sorted(p.name for p in agent.run.frame_path().parent.glob("*.jpg"))
+    assert frames == ["frame.jpg"]  # the policy-alone evaluation's frame is either moved there or removed
+    assert agent.run.metrics()[-1]["mixture_members"] >= 1

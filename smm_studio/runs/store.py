@@ -14,7 +14,6 @@ runs/<run-id>/
 
 from __future__ import annotations
 
-
 import json
 import os
 import re

@@ -404,6 +404,17 @@ def test_without_the_thread_a_phases_rewards_come_from_its_own_discriminator_upd
     assert not np.allclose(before.numpy(), trainer.agent.rewards(features).numpy())
 
 
+def test_the_discriminator_takes_its_late_number_of_updates_from_the_env_steps_named_on(tmp_path):
+    config = preset_config("fast", "point-mass", horizon=40, target_name="blob", env_steps=4800,
+                           disc_updates_late=1, disc_updates_late_from=2880, **FAST | {"eval_every_steps": 960})
+    assert config.disc_updates_per_iter == 5
+    trainer = Trainer(create_run(RunStore(tmp_path), config.to_json(), blob_target()))
+    trainer.train()
+    updates = {row["env_steps"]: row["disc_updates"] for row in trainer.run.metrics()}
+    # 50 at the warm-up's end (960); phases after 1440-2400 env steps take 5, from 2880 on 1
+    assert updates == {960: 50, 1920: 60, 2880: 66, 3840: 68, 4800: 70}
+
+
 def test_n_step_returns_sum_the_current_rewards_of_each_envs_next_steps_within_its_episode(tmp_path):
     config = preset_config("fast", "point-mass", horizon=40, target_name="blob", env_steps=960, n_step=4, **FAST)
     trainer = Trainer(create_run(RunStore(tmp_path), config.to_json(), blob_target()))

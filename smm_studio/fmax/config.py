@@ -55,6 +55,13 @@ class TrainConfig:
     """Standard deviation of the jitter of object_start_fraction's starts, per axis, in feature units."""
     # discriminator
     disc_updates_per_iter: int = 10
+    disc_updates_late: int | None = None
+    """From disc_updates_late_from env steps on, the discriminator's updates a phase instead of
+    disc_updates_per_iter (None: no change). Fewer updates once the policy is near the target keep the
+    discriminator from telling the policy's states from the target's ever better inside the target's support, which
+    bunches the policy's states there and decays its recall (docs/results/pusher-draw.md); more updates early keep
+    the first match fast."""
+    disc_updates_late_from: int = 1_000_000
     disc_batch: int = 512
     """Target and policy samples each."""
     disc_hidden: int = 128
@@ -208,7 +215,7 @@ class TrainConfig:
             if getattr(self, name) < 1:
                 raise UserError(f"{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
         for name in ("warmup_steps", "disc_updates_per_iter", "sac_updates_per_iter", "initial_disc_updates",
-                     "disc_blocks"):
+                     "disc_blocks", "disc_updates_late_from"):
             if getattr(self, name) < 0:
                 raise UserError(f"{name.replace('_', '-')} must be >= 0, got {getattr(self, name)}")
         for name in ("lr", "disc_lr", "reward_scale", "metric_radius", "checkpoint_every_s"):
@@ -253,6 +260,8 @@ class TrainConfig:
             raise UserError("temperature-final-fraction anneals a fixed temperature: it needs auto-temperature off")
         if self.policy_average_steps is not None and self.policy_average_steps < 1:
             raise UserError(f"policy-average-steps must be >= 1, got {self.policy_average_steps}")
+        if self.disc_updates_late is not None and self.disc_updates_late < 0:
+            raise UserError(f"disc-updates-late must be >= 0, got {self.disc_updates_late}")
         if self.policy_mixture is not None and self.policy_mixture < 1:
             raise UserError(f"policy-mixture must be >= 1 (members), got {self.policy_mixture}")
         if not 0 <= self.object_start_fraction <= 1:
@@ -268,6 +277,12 @@ class TrainConfig:
                             f"got {self.matmul_precision!r}")
         if self.num_envs > self.steps_per_iter:
             raise UserError("num-envs cannot exceed steps-per-iter")
+
+    def disc_updates(self, env_steps: int) -> int:
+        """The discriminator's updates in a phase that follows `env_steps` env steps."""
+        if self.disc_updates_late is not None and env_steps >= self.disc_updates_late_from:
+            return self.disc_updates_late
+        return self.disc_updates_per_iter
 
     def to_json(self) -> dict:
         return dataclasses.asdict(self)

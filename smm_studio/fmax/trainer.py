@@ -586,7 +586,8 @@ class Trainer:
                     obs = self.collect(obs, steps, random=warming_up)
                     if counters["env_steps"] >= config.warmup_steps:
                         first = counters["sac_updates"] == 0 and counters["disc_updates"] == 0
-                        stats = self.train_phase(config.initial_disc_updates if first else config.disc_updates_per_iter)
+                        stats = self.train_phase(config.initial_disc_updates if first
+                                                 else config.disc_updates(counters["env_steps"]))
                     now = time.monotonic()
                     counters["wall_s"] += now - clock
                     clock = now

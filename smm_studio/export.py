@@ -64,6 +64,11 @@ class ExportedPolicy(nn.Module):
         x = obs / self.obs_scale * self.obs_keep
         return torch.tanh(self.head(self.trunk(x))[..., : self.act_dim])
 
+    def sample(self, out: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
+        """tanh(mean + exp(log_std) * noise) from the head's output [n, 2 * act_dim], as `Policy.act` draws it."""
+        log_std = out[..., self.act_dim :].clamp(self.log_std_min, self.log_std_max)
+        return torch.tanh(out[..., : self.act_dim] + log_std.exp() * noise)
+
 
 class StochasticExportedPolicy(ExportedPolicy):
     """The policy's sampling with the randomness as an input: tanh(mean + exp(log_std) * noise) for noise ~ N(0, 1),
@@ -71,9 +76,7 @@ class StochasticExportedPolicy(ExportedPolicy):
 
     def forward(self, obs: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
         x = obs / self.obs_scale * self.obs_keep
-        out = self.head(self.trunk(x))
-        log_std = out[..., self.act_dim :].clamp(self.log_std_min, self.log_std_max)
-        return torch.tanh(out[..., : self.act_dim] + log_std.exp() * noise)
+        return self.sample(self.head(self.trunk(x)), noise)
 
 
 class ExportedMixture(ExportedPolicy):
@@ -103,9 +106,7 @@ class StochasticExportedMixture(ExportedMixture):
     member."""
 
     def forward(self, obs: torch.Tensor, member: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
-        out = self.mixture_out(obs, member)
-        log_std = out[..., self.act_dim :].clamp(self.log_std_min, self.log_std_max)
-        return torch.tanh(out[..., : self.act_dim] + log_std.exp() * noise)
+        return self.sample(self.mixture_out(obs, member), noise)
 
 
 def exported_module(agent: Learner, stochastic: bool = False) -> ExportedPolicy:

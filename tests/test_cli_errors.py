@@ -218,6 +218,8 @@ CLI_CASES = [
          "disc-updates-late must be >= 0, got -1"),
     case("--set disc_updates_late_from=-5", ["train", "--set", "disc_updates_late_from=-5"],
          "disc-updates-late-from must be >= 0, got -5"),
+    case("--set policy_mixture_from=-1", ["train", "--set", "policy_mixture_from=-1"],
+         "policy-mixture-from must be >= 0, got -1"),
     case("--set policy_mixture=0", ["train", "--set", "policy_mixture=0"],
          "policy-mixture must be >= 1 (members), got 0"),
     case("--set policy_mixture=2.5", ["train", "--set", "policy_mixture=2.5"],

@@ -124,6 +124,21 @@ def test_the_newest_member_is_the_evaluated_policy_and_the_mixture_resumes_with_
     assert again.agent.mixture.members == again.run.metrics()[-1]["mixture_members"]
 
 
+def test_a_mixture_from_later_env_steps_acts_as_the_policy_alone_until_then(tmp_path):
+    """Before policy_mixture_from the run evaluates and acts with its policy alone, trained as without a mixture."""
+    alone = FMax(env="point-mass", seed=0, run_dir=tmp_path / "alone", **TINY)
+    alone.learn(env_steps=2880, progress=False)
+    late = FMax(env="point-mass", seed=0, run_dir=tmp_path / "late", policy_mixture=3, policy_mixture_from=1920,
+                **TINY)
+    late.learn(env_steps=2880, progress=False)  # evaluations at 960, 1440, 1920, 2400, 2880
+    rows, alone_rows = late.run.metrics(), alone.run.metrics()
+    assert [row["mixture_members"] for row in rows[:2]] == [0, 0] and rows[2]["mixture_members"] == 1
+    for row, alone_row in zip(rows[:2], alone_rows[:2]):
+        assert row["kl_policy_target"] == alone_row["kl_policy_target"]
+    assert all(row["mixture_members"] >= 1 for row in rows[2:])
+    torch.testing.assert_close(late.agent.policy.head.weight, alone.agent.policy.head.weight)
+
+
 def test_predict_draws_members_at_the_envs_time_zero(tmp_path):
     agent = FMax(env="point-mass", seed=0, run_dir=tmp_path / "pm", policy_mixture=3, **TINY)
     agent.learn(env_steps=2880, progress=False)

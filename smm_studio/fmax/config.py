@@ -154,6 +154,9 @@ class TrainConfig:
     is still improving acts with its newest policies. A mixture's marginal is its members' average, so where the
     game swings from stretch to stretch of the target the mixture covers them all (docs/results/point-mass.md: the
     spiral keeps its recall). Collection always uses the learning policy."""
+    policy_mixture_from: int = 0
+    """The mixture takes its first member at the first evaluation at or after this many env steps; before it the run
+    acts with its policy alone, so a mixture that starts past the first match does not slow it."""
     anneal_start: float | None = None
     """From this fraction of the run's budget on (env steps or minutes, whichever is nearer its end), the SAC and
     discriminator learning rates fall linearly to lr_final_fraction of their values at the budget's end, and a fixed
@@ -215,7 +218,7 @@ class TrainConfig:
             if getattr(self, name) < 1:
                 raise UserError(f"{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
         for name in ("warmup_steps", "disc_updates_per_iter", "sac_updates_per_iter", "initial_disc_updates",
-                     "disc_blocks", "disc_updates_late_from"):
+                     "disc_blocks", "disc_updates_late_from", "policy_mixture_from"):
             if getattr(self, name) < 0:
                 raise UserError(f"{name.replace('_', '-')} must be >= 0, got {getattr(self, name)}")
         for name in ("lr", "disc_lr", "reward_scale", "metric_radius", "checkpoint_every_s"):

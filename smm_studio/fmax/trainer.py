@@ -536,6 +536,9 @@ class Trainer:
 
         if agent.mixture is None:
             return evaluated(False, frame)
+        if agent.counters["env_steps"] < config.policy_mixture_from:
+            rollouts, figures = evaluated(False, frame)
+            return rollouts, figures | {"mixture_members": 0}
         agent.mixture.add(agent.policy)
         rollouts, figures = evaluated(True, frame)
         if agent.mixture.members > 1:

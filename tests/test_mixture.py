@@ -20,7 +20,7 @@ from smm_studio.runs.store import create_run
 from smm_studio.targets import Target
 
 TINY = dict(warmup_steps=960, eval_every_steps=480, initial_disc_updates=5, num_envs=8, steps_per_iter=480,
-            sac_updates_per_iter=5, eval_episodes=4, checkpoint_every_s=1e9)
+            sac_updates_per_iter=5, eval_episodes=4, checkpoint_every_s=1e9, policy_mixture_from=0)
 
 
 def going(direction, hidden=(8,)) -> Policy:
@@ -126,10 +126,10 @@ def test_the_newest_member_is_the_evaluated_policy_and_the_mixture_resumes_with_
 
 def test_a_mixture_from_later_env_steps_acts_as_the_policy_alone_until_then(tmp_path):
     """Before policy_mixture_from the run evaluates and acts with its policy alone, trained as without a mixture."""
-    alone = FMax(env="point-mass", seed=0, run_dir=tmp_path / "alone", **TINY)
+    alone = FMax(env="point-mass", seed=0, run_dir=tmp_path / "alone", policy_mixture=None, **TINY)
     alone.learn(env_steps=2880, progress=False)
-    late = FMax(env="point-mass", seed=0, run_dir=tmp_path / "late", policy_mixture=3, policy_mixture_from=1920,
-                **TINY)
+    late = FMax(env="point-mass", seed=0, run_dir=tmp_path / "late", policy_mixture=3,
+                **TINY | {"policy_mixture_from": 1920})
     late.learn(env_steps=2880, progress=False)  # evaluations at 960, 1440, 1920, 2400, 2880
     rows, alone_rows = late.run.metrics(), alone.run.metrics()
     assert [row["mixture_members"] for row in rows[:2]] == [0, 0] and rows[2]["mixture_members"] == 1

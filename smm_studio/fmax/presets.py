@@ -57,10 +57,14 @@ FAST_SCHEDULES: dict[str, dict] = {
     # twice as many evaluations, and a cheaper discriminator (64 wide, the penalty on every fourth update), so a
     # match shows sooner (docs/performance.md#time-to-match). The discount looks a 24th of the episode ahead, and
     # never less than 0.9, where it was tuned on 120 steps: at 0.9 the spiral's 480-step episodes lost its outer
-    # turn after the match, 0.95 kept most of it, 0.98 swung more (docs/history/point-mass.md).
+    # turn after the match, 0.95 kept most of it, 0.98 swung more. After 500k env steps, past every first match,
+    # the run acts with a mixture of its last 32 evaluations' policies: the policy alone swings from stretch to
+    # stretch of a long drawing after the match, and its last evaluation is a random point of that swing
+    # (docs/history/point-mass.md).
     "point-mass": dict(steps_per_iter=480, sac_updates_per_iter=30, disc_updates_per_iter=5, lr=2e-3, disc_lr=6e-4,
                        eval_every_steps=4800, disc_hidden=64, grad_pen_every=4,
-                       gamma=DiscountOverHorizon(1 / 24, at_least=0.9)),
+                       gamma=DiscountOverHorizon(1 / 24, at_least=0.9), policy_mixture=32,
+                       policy_mixture_from=500_000),
     # The gradient penalty per metric radius: per metre it held the logit too flat across a drawing to tell a thin
     # curve from the disc inside it. The support term at the match radius: the logit alone pulled the tip too
     # weakly onto a curve far from its start, and the approach took a third of the episode. Half the

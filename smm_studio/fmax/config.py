@@ -62,6 +62,7 @@ class TrainConfig:
     bunches the policy's states there and decays its recall (docs/results/pusher-draw.md); more updates early keep
     the first match fast."""
     disc_updates_late_from: int = 1_000_000
+    """The env steps from which disc_updates_late applies."""
     disc_batch: int = 512
     """Target and policy samples each."""
     disc_hidden: int = 128

@@ -523,7 +523,8 @@ class Trainer:
 
     def evaluate_policy(self, seed: int, frame: Path | None) -> tuple[np.ndarray, dict]:
         """The rollouts [episodes, horizon, d] of the run's policy and their figures (match, mass, task). With a
-        mixture the policy joins it first and is also evaluated alone on the same episode starts and noise; where
+        mixture (from config.policy_mixture_from env steps on; before, the policy alone and 0 members) the policy
+        joins it first and is also evaluated alone on the same episode starts and noise; where
         alone it ranks above the mixture, the mixture keeps only its newer half (the policy alone when that is
         one member; a smaller mixture is evaluated again), so early members leave while the run still improves."""
         agent, config = self.agent, self.config

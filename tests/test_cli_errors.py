@@ -218,6 +218,8 @@ CLI_CASES = [
          "disc-updates-late must be >= 0, got -1"),
     case("--set disc_updates_late_from=-5", ["train", "--set", "disc_updates_late_from=-5"],
          "disc-updates-late-from must be >= 0, got -5"),
+    case("--set disc_accuracy_cap=0.4", ["train", "--set", "disc_accuracy_cap=0.4"],
+         "disc-accuracy-cap must be in [0.5, 1]"),
     case("--set policy_mixture_from=-1", ["train", "--set", "policy_mixture_from=-1"],
          "policy-mixture-from must be >= 0, got -1"),
     case("--set policy_mixture=0", ["train", "--set", "policy_mixture=0"],

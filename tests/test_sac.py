@@ -225,6 +225,31 @@ def test_a_lazy_penalty_steps_as_k_times_the_penalty_on_every_kth_update_and_as_
     assert penalties[0] > 1e-3 and penalties[1] == penalties[2] == penalties[0] != penalties[3]
 
 
+def test_an_accuracy_cap_skips_the_step_on_pairs_classified_above_it_and_only_those():
+    torch.manual_seed(0)
+    capped = DiscriminatorTrainer(Discriminator(torch.zeros(2), torch.ones(2), hidden=16, blocks=2), lr=1e-2,
+                                  grad_pen_weight=0.1, accuracy_cap=0.8)
+    skipped = []
+    for _ in range(60):  # separable: the accuracy climbs past the cap within a few steps
+        target, policy = torch.randn(64, 2) + 3, torch.randn(64, 2)
+        before = [p.detach().clone() for p in capped.disc.parameters()]
+        steps = int(capped.optim.state[capped.optim.param_groups[0]["params"][0]]["step"])
+        stats = capped.update(target, policy)
+        moved = any(not torch.equal(a, b) for a, b in zip(before, capped.disc.parameters()))
+        stepped = int(capped.optim.state[capped.optim.param_groups[0]["params"][0]]["step"]) - steps
+        assert bool(stats["skipped"]) == (float(stats["disc_accuracy"]) > 0.8) == (not moved) == (stepped == 0)
+        skipped.append(bool(stats["skipped"]))
+    assert not skipped[0] and sum(skipped) > 30  # it trained first, then held
+
+
+def test_an_uncapped_discriminator_steps_on_every_pair():
+    torch.manual_seed(0)
+    trainer = DiscriminatorTrainer(Discriminator(torch.zeros(2), torch.ones(2), hidden=16, blocks=2), lr=1e-2,
+                                   grad_pen_weight=0.1)
+    stats = [trainer.update(torch.randn(64, 2) + 3, torch.randn(64, 2)) for _ in range(30)]
+    assert max(float(s["disc_accuracy"]) for s in stats) > 0.95 and not any(bool(s["skipped"]) for s in stats)
+
+
 def test_gradient_penalty_per_length_is_the_penalty_of_features_in_that_unit():
     """grad_pen_length L: on features x = L u, the same net (its input standardised by L) gets the penalty and the
     step that the default (per-unit) penalty gives on u, so the discriminator's resolution follows the length."""

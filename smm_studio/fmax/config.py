@@ -63,6 +63,11 @@ class TrainConfig:
     the first match fast."""
     disc_updates_late_from: int = 1_000_000
     """The env steps from which disc_updates_late applies."""
+    disc_accuracy_cap: float | None = None
+    """The discriminator skips an update on a minibatch pair it already classifies with more than this accuracy
+    (its training-mode forward pass on the pair, before the step; None: never skips). Inside the target's support
+    an ever better discriminator tells the policy's states from the target's by ever finer differences, which
+    bunches the policy's states and decays its recall; a cap holds it at the accuracy it has near the match."""
     disc_batch: int = 512
     """Target and policy samples each."""
     disc_hidden: int = 128
@@ -266,6 +271,9 @@ class TrainConfig:
             raise UserError(f"policy-average-steps must be >= 1, got {self.policy_average_steps}")
         if self.disc_updates_late is not None and self.disc_updates_late < 0:
             raise UserError(f"disc-updates-late must be >= 0, got {self.disc_updates_late}")
+        if self.disc_accuracy_cap is not None and not 0.5 <= self.disc_accuracy_cap <= 1:
+            raise UserError(f"disc-accuracy-cap must be in [0.5, 1] (a share of a minibatch pair classified "
+                            f"right), got {self.disc_accuracy_cap}")
         if self.policy_mixture is not None and self.policy_mixture < 1:
             raise UserError(f"policy-mixture must be >= 1 (members), got {self.policy_mixture}")
         if not 0 <= self.object_start_fraction <= 1:

@@ -90,7 +90,8 @@ class DiscriminatorTrainer:
     """Owns the discriminator's optimiser and its loss (BCE + gradient penalty)."""
 
     def __init__(self, disc: Discriminator, lr: float, grad_pen_weight: float, grad_pen_batch: int | None = None,
-                 grad_pen_length: float = 1.0, seed: int = 0, grad_pen_every: int = 1):
+                 grad_pen_length: float = 1.0, seed: int = 0, grad_pen_every: int = 1,
+                 accuracy_cap: float | None = None):
         self.disc = disc
         # Its own random stream: the updates may run on a thread beside SAC's, and draws from torch's shared
         # generator would then interleave in whatever order the threads run.
@@ -99,6 +100,7 @@ class DiscriminatorTrainer:
         self.grad_pen_batch = grad_pen_batch  # interpolates per penalty estimate (None: the whole batch)
         self.grad_pen_length = grad_pen_length  # the penalty holds the logit's slope near 1 per this many feature units
         self.grad_pen_every = grad_pen_every  # the penalty on every this-many-th update, weighted as many times
+        self.accuracy_cap = accuracy_cap  # no step on a pair classified better than this (None: always a step)
         self.last_grad_pen = torch.zeros(())
         self.optim = torch.optim.Adam(disc.parameters(), lr=lr, betas=(0.0, 0.999), fused=True)
         make_adam_state(self.optim)
@@ -107,11 +109,17 @@ class DiscriminatorTrainer:
         self.optim.param_groups[0]["lr"] = lr
 
     def update(self, target: torch.Tensor, policy: torch.Tensor) -> dict[str, torch.Tensor]:
-        """One step on equal-sized target and policy batches; returns detached statistics."""
+        """One step on equal-sized target and policy batches (none where the pair is classified above
+        accuracy_cap: `skipped` is 1 then); returns detached statistics."""
         n = len(target)
         logits = self.disc(torch.cat([target, policy]))
         labels = torch.cat([torch.ones(n), torch.zeros(len(policy))])
         bce = F.binary_cross_entropy_with_logits(logits, labels)
+        with torch.no_grad():
+            accuracy = ((logits > 0).float() == labels).float().mean()
+        if self.accuracy_cap is not None and accuracy > self.accuracy_cap:
+            return {"disc_loss": bce.detach(), "grad_pen": self.last_grad_pen, "disc_accuracy": accuracy,
+                    "skipped": torch.ones(())}
         loss = bce
         # Lazy regularisation (StyleGAN2's): the updates so far, counted by Adam's step (checkpointed with it).
         updates_done = int(self.optim.state[self.optim.param_groups[0]["params"][0]]["step"])
@@ -128,6 +136,5 @@ class DiscriminatorTrainer:
         self.optim.zero_grad(set_to_none=True)
         loss.backward()
         adam_step(self.optim, [p.grad for p in self.optim.param_groups[0]["params"]])
-        with torch.no_grad():
-            accuracy = ((logits > 0).float() == labels).float().mean()
-        return {"disc_loss": bce.detach(), "grad_pen": self.last_grad_pen, "disc_accuracy": accuracy}
+        return {"disc_loss": bce.detach(), "grad_pen": self.last_grad_pen, "disc_accuracy": accuracy,
+                "skipped": torch.zeros(())}

@@ -57,7 +57,8 @@ class Learner:
         self.disc_trainer = DiscriminatorTrainer(self.disc, config.disc_lr, config.grad_pen_weight,
                                                  config.grad_pen_batch,
                                                  config.metric_radius if config.grad_pen_per_radius else 1.0,
-                                                 seed=config.seed, grad_pen_every=config.grad_pen_every)
+                                                 seed=config.seed, grad_pen_every=config.grad_pen_every,
+                                                 accuracy_cap=config.disc_accuracy_cap)
         # The discriminator SAC's rewards come from: a copy taken between phases while the live one is fitted on a
         # thread of its own (config.parallel_discriminator), else the live one.
         self.reward_disc = copy.deepcopy(self.disc) if config.parallel_discriminator else self.disc
@@ -142,10 +143,15 @@ class Learner:
         return (row_rewards * weights).sum(1), row_rewards[weights > 0].mean()
 
     def fit_discriminator(self, batches: list[tuple[torch.Tensor, torch.Tensor]]) -> dict[str, torch.Tensor]:
-        """One discriminator update per (target, policy) minibatch pair; the last update's statistics."""
+        """One discriminator update per (target, policy) minibatch pair; the last update's statistics, and with an
+        accuracy cap the share of the pairs it skipped."""
         stats: dict[str, torch.Tensor] = {}
+        skipped = 0.0
         for target, policy in batches:
             stats = self.disc_trainer.update(target, policy)
+            skipped += float(stats.pop("skipped"))
+        if stats and self.config.disc_accuracy_cap is not None:
+            stats["disc_skipped_share"] = torch.tensor(skipped / len(batches))
         return stats
 
     def refresh_reward_disc(self) -> None:

@@ -54,6 +54,29 @@ def test_each_row_acts_with_its_member_and_draws_a_new_one_only_at_an_episode_st
     assert not torch.equal(mixture.row_members[:200], members[:200])
 
 
+def test_a_mixture_saves_only_its_members_and_loads_back_to_act_as_before(tmp_path):
+    policies = [going((1, 0)), going((-1, 0)), going((0, 1))]
+    for added in (0, 2, 3):  # empty, part-filled, full and wrapped (the third replaced the first)
+        mixture = PolicyMixture(policies[0], size=2)
+        for policy in policies[:added]:
+            mixture.add(policy)
+        torch.save(mixture.state_dict(), tmp_path / "mixture.pt")
+        state = torch.load(tmp_path / "mixture.pt", weights_only=True)
+        assert state["head.weight"].shape[0] == mixture.members
+        loaded = PolicyMixture(policies[0], size=2)
+        loaded.load_state_dict(state)
+        assert loaded.members == mixture.members and int(loaded.added) == int(mixture.added)
+        for got, want in zip(loaded.state_dict().values(), mixture.state_dict().values()):
+            torch.testing.assert_close(got, want)
+        loaded.add(policies[1])  # the next member goes where it would have gone
+        mixture.add(policies[1])
+        for got, want in zip(loaded.buffers(), mixture.buffers()):
+            torch.testing.assert_close(got, want)
+    empty = PolicyMixture(Policy(3, 2, (64,) * 4), size=32)
+    torch.save(empty.state_dict(), tmp_path / "empty.pt")
+    assert (tmp_path / "empty.pt").stat().st_size < 10_000
+
+
 def two_rays(horizon=40) -> Target:
     """States along x from 0 to +40 and to -40 in equal shares (a point at full speed one way or the other)."""
     rng = np.random.default_rng(0)

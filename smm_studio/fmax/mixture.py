@@ -72,9 +72,25 @@ class PolicyMixture(nn.Module):
         self.added.fill_(n)
         self.row_members = self._row_layers = None
 
+    def state_dict(self, *args, **kwargs):
+        """The filled slots only (an empty mixture of 32 [64]*4 policies is 1.7 MB of zeros); `load_state_dict`
+        pads them back."""
+        state = super().state_dict(*args, **kwargs)
+        for key, value in state.items():
+            if key.endswith(("weight", "bias")):
+                state[key] = value[:self.members].clone()  # a view would save its whole storage
+        return state
+
     def load_state_dict(self, state_dict, strict: bool = True, assign: bool = False):
         self.row_members = self._row_layers = None  # drawn and gathered from the members being replaced
-        return super().load_state_dict(state_dict, strict, assign)
+        own = super().state_dict()
+        padded = {}
+        for key, value in state_dict.items():
+            if key.endswith(("weight", "bias")) and key in own and len(value) < self.size:
+                padded[key] = torch.cat([value, own[key].new_zeros((self.size - len(value), *value.shape[1:]))])
+            else:
+                padded[key] = value
+        return super().load_state_dict(padded, strict, assign)
 
     @torch.inference_mode()
     def act(self, obs: torch.Tensor, episode_start: torch.Tensor, deterministic: bool = False) -> torch.Tensor:

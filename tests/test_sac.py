@@ -228,13 +228,13 @@ def test_a_lazy_penalty_steps_as_k_times_the_penalty_on_every_kth_update_and_as_
 def test_an_accuracy_cap_skips_the_step_on_pairs_classified_above_it_and_only_those():
     torch.manual_seed(0)
     capped = DiscriminatorTrainer(Discriminator(torch.zeros(2), torch.ones(2), hidden=16, blocks=2), lr=1e-2,
-                                  grad_pen_weight=0.1, accuracy_cap=0.8)
+                                  grad_pen_weight=0.1)
     skipped = []
     for _ in range(60):  # separable: the accuracy climbs past the cap within a few steps
         target, policy = torch.randn(64, 2) + 3, torch.randn(64, 2)
         before = [p.detach().clone() for p in capped.disc.parameters()]
         steps = int(capped.optim.state[capped.optim.param_groups[0]["params"][0]]["step"])
-        stats = capped.update(target, policy)
+        stats = capped.update(target, policy, accuracy_cap=0.8)
         moved = any(not torch.equal(a, b) for a, b in zip(before, capped.disc.parameters()))
         stepped = int(capped.optim.state[capped.optim.param_groups[0]["params"][0]]["step"]) - steps
         assert bool(stats["skipped"]) == (float(stats["disc_accuracy"]) > 0.8) == (not moved) == (stepped == 0)

@@ -415,19 +415,19 @@ def test_the_discriminator_takes_its_late_number_of_updates_from_the_env_steps_n
     assert updates == {960: 50, 1920: 60, 2880: 66, 3840: 68, 4800: 70}
 
 
-def test_a_capped_discriminator_skips_updates_and_says_what_share(tmp_path):
+def test_a_capped_discriminator_skips_updates_from_the_env_steps_named_on_and_says_what_share(tmp_path):
     shares = {}
     for cap in (None, 0.6):
-        config = preset_config("fast", "point-mass", horizon=40, target_name="blob", env_steps=2880,
-                               disc_accuracy_cap=cap, **FAST | {"eval_every_steps": 960})
+        config = preset_config("fast", "point-mass", horizon=40, target_name="blob", env_steps=3840,
+                               disc_accuracy_cap=cap, disc_accuracy_cap_from=1920,
+                               **FAST | {"eval_every_steps": 960})
         trainer = Trainer(create_run(RunStore(tmp_path / str(cap)), config.to_json(), blob_target()))
         trainer.train()
-        rows = trainer.run.metrics()
-        shares[cap] = [row.get("disc_skipped_share") for row in rows]
-        assert all(row["disc_accuracy"] <= 1 for row in rows)
-    assert shares[None] == [None] * 3  # no cap, no figure
-    # A random policy beside a blob is easy to tell apart: held at 0.6, most of the pairs are skipped.
-    assert all(0 <= share <= 1 for share in shares[0.6]) and max(shares[0.6]) >= 0.5
+        shares[cap] = [row.get("disc_skipped_share") for row in trainer.run.metrics()]
+    assert shares[None] == [None] * 4  # no cap, no figure
+    # A random policy beside a blob is easy to tell apart: held at 0.6, most of the pairs are skipped, but none
+    # before the env steps named.
+    assert shares[0.6][0] == 0 and min(shares[0.6][2:]) >= 0.5
 
 
 def test_n_step_returns_sum_the_current_rewards_of_each_envs_next_steps_within_its_episode(tmp_path):

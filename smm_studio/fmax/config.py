@@ -68,6 +68,8 @@ class TrainConfig:
     (its training-mode forward pass on the pair, before the step; None: never skips). Inside the target's support
     an ever better discriminator tells the policy's states from the target's by ever finer differences, which
     bunches the policy's states and decays its recall; a cap holds it at the accuracy it has near the match."""
+    disc_accuracy_cap_from: int = 0
+    """The env steps from which disc_accuracy_cap applies (before, every pair gets its step)."""
     disc_batch: int = 512
     """Target and policy samples each."""
     disc_hidden: int = 128
@@ -224,7 +226,7 @@ class TrainConfig:
             if getattr(self, name) < 1:
                 raise UserError(f"{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
         for name in ("warmup_steps", "disc_updates_per_iter", "sac_updates_per_iter", "initial_disc_updates",
-                     "disc_blocks", "disc_updates_late_from", "policy_mixture_from"):
+                     "disc_blocks", "disc_updates_late_from", "disc_accuracy_cap_from", "policy_mixture_from"):
             if getattr(self, name) < 0:
                 raise UserError(f"{name.replace('_', '-')} must be >= 0, got {getattr(self, name)}")
         for name in ("lr", "disc_lr", "reward_scale", "metric_radius", "checkpoint_every_s"):

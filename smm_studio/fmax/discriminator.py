@@ -90,8 +90,7 @@ class DiscriminatorTrainer:
     """Owns the discriminator's optimiser and its loss (BCE + gradient penalty)."""
 
     def __init__(self, disc: Discriminator, lr: float, grad_pen_weight: float, grad_pen_batch: int | None = None,
-                 grad_pen_length: float = 1.0, seed: int = 0, grad_pen_every: int = 1,
-                 accuracy_cap: float | None = None):
+                 grad_pen_length: float = 1.0, seed: int = 0, grad_pen_every: int = 1):
         self.disc = disc
         # Its own random stream: the updates may run on a thread beside SAC's, and draws from torch's shared
         # generator would then interleave in whatever order the threads run.
@@ -100,7 +99,6 @@ class DiscriminatorTrainer:
         self.grad_pen_batch = grad_pen_batch  # interpolates per penalty estimate (None: the whole batch)
         self.grad_pen_length = grad_pen_length  # the penalty holds the logit's slope near 1 per this many feature units
         self.grad_pen_every = grad_pen_every  # the penalty on every this-many-th update, weighted as many times
-        self.accuracy_cap = accuracy_cap  # no step on a pair classified better than this (None: always a step)
         self.last_grad_pen = torch.zeros(())
         self.optim = torch.optim.Adam(disc.parameters(), lr=lr, betas=(0.0, 0.999), fused=True)
         make_adam_state(self.optim)
@@ -108,16 +106,17 @@ class DiscriminatorTrainer:
     def set_learning_rate(self, lr: float) -> None:
         self.optim.param_groups[0]["lr"] = lr
 
-    def update(self, target: torch.Tensor, policy: torch.Tensor) -> dict[str, torch.Tensor]:
-        """One step on equal-sized target and policy batches (none where the pair is classified above
-        accuracy_cap: `skipped` is 1 then); returns detached statistics."""
+    def update(self, target: torch.Tensor, policy: torch.Tensor,
+               accuracy_cap: float | None = None) -> dict[str, torch.Tensor]:
+        """One step on equal-sized target and policy batches, none where the pair is classified with more than
+        `accuracy_cap`'s accuracy (`skipped` is 1 then); returns detached statistics."""
         n = len(target)
         logits = self.disc(torch.cat([target, policy]))
         labels = torch.cat([torch.ones(n), torch.zeros(len(policy))])
         bce = F.binary_cross_entropy_with_logits(logits, labels)
         with torch.no_grad():
             accuracy = ((logits > 0).float() == labels).float().mean()
-        if self.accuracy_cap is not None and accuracy > self.accuracy_cap:
+        if accuracy_cap is not None and accuracy > accuracy_cap:
             return {"disc_loss": bce.detach(), "grad_pen": self.last_grad_pen, "disc_accuracy": accuracy,
                     "skipped": torch.ones(())}
         loss = bce

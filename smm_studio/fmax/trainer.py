@@ -57,8 +57,7 @@ class Learner:
         self.disc_trainer = DiscriminatorTrainer(self.disc, config.disc_lr, config.grad_pen_weight,
                                                  config.grad_pen_batch,
                                                  config.metric_radius if config.grad_pen_per_radius else 1.0,
-                                                 seed=config.seed, grad_pen_every=config.grad_pen_every,
-                                                 accuracy_cap=config.disc_accuracy_cap)
+                                                 seed=config.seed, grad_pen_every=config.grad_pen_every)
         # The discriminator SAC's rewards come from: a copy taken between phases while the live one is fitted on a
         # thread of its own (config.parallel_discriminator), else the live one.
         self.reward_disc = copy.deepcopy(self.disc) if config.parallel_discriminator else self.disc
@@ -142,13 +141,14 @@ class Learner:
         weights = batch["weights"]
         return (row_rewards * weights).sum(1), row_rewards[weights > 0].mean()
 
-    def fit_discriminator(self, batches: list[tuple[torch.Tensor, torch.Tensor]]) -> dict[str, torch.Tensor]:
-        """One discriminator update per (target, policy) minibatch pair; the last update's statistics, and with an
-        accuracy cap the share of the pairs it skipped."""
+    def fit_discriminator(self, batches: list[tuple[torch.Tensor, torch.Tensor]],
+                          accuracy_cap: float | None = None) -> dict[str, torch.Tensor]:
+        """One discriminator update per (target, policy) minibatch pair, skipped on a pair it classifies above
+        `accuracy_cap`; the last update's statistics, and with the config's cap the share of the pairs skipped."""
         stats: dict[str, torch.Tensor] = {}
         skipped = 0.0
         for target, policy in batches:
-            stats = self.disc_trainer.update(target, policy)
+            stats = self.disc_trainer.update(target, policy, accuracy_cap)
             skipped += float(stats.pop("skipped"))
         if stats and self.config.disc_accuracy_cap is not None:
             stats["disc_skipped_share"] = torch.tensor(skipped / len(batches))
@@ -466,14 +466,15 @@ class Trainer:
         self.wait_for_discriminator()
         agent.anneal(self.budget_spent())
         batches = self.disc_batches(disc_updates)
+        cap = config.disc_accuracy_cap if agent.counters["env_steps"] >= config.disc_accuracy_cap_from else None
         threaded = config.parallel_discriminator and bool(self.disc_stats)
         if not threaded:
-            self.disc_stats = agent.fit_discriminator(batches)
+            self.disc_stats = agent.fit_discriminator(batches, cap)
         agent.refresh_reward_disc()
         if threaded:
             if self.disc_thread is None:
                 self.disc_thread = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="discriminator")
-            self.disc_pending = self.disc_thread.submit(agent.fit_discriminator, batches)
+            self.disc_pending = self.disc_thread.submit(agent.fit_discriminator, batches, cap)
         agent.counters["disc_updates"] += disc_updates
         if config.sac_updates_per_iter == 0:
             return dict(self.disc_stats)

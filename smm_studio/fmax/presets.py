@@ -67,13 +67,14 @@ FAST_SCHEDULES: dict[str, dict] = {
                        policy_mixture_from=500_000),
     # The gradient penalty per metric radius: per metre it held the logit too flat across a drawing to tell a thin
     # curve from the disc inside it. The support term at the match radius: the logit alone pulled the tip too
-    # weakly onto a curve far from its start, and the approach took a third of the episode. Half the
-    # discriminator's updates after the first million env steps (past every first match): its accuracy on its own
-    # batches climbs with its updates and the trace's recall decays with it (docs/history/pusher-draw.md).
+    # weakly onto a curve far from its start, and the approach took a third of the episode. After the first million
+    # env steps (past every first match) the discriminator is held at 75% accuracy on its batches: left to climb
+    # with its updates it bunched the policy's states inside the trace and the recall decayed
+    # (docs/history/pusher-draw.md).
     "pusher-draw": dict(hidden=(128, 128, 128), buffer_size=50_000, num_envs=10,
                         steps_per_iter=1000, warmup_steps=5000, sac_updates_per_iter=50, eval_every_steps=10_000,
-                        reward_scale=2.0, grad_pen_per_radius=True,
-                        support_radius=Same("metric_radius"), disc_updates_late=5, disc_updates_late_from=1_000_000),
+                        reward_scale=2.0, grad_pen_per_radius=True, support_radius=Same("metric_radius"),
+                        disc_accuracy_cap=0.75, disc_accuracy_cap_from=1_000_000),
     # The push pays off only at the dwell, 50-150 steps later (the object moves a few mm a step): the paper's
     # discount, a low temperature and ten-step returns carry the dwell's reward back over it; a logit floor at -1
     # makes the off-target push cost less than waiting near the tip's start; the weights' average steadies a policy

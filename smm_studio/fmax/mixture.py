@@ -72,13 +72,12 @@ class PolicyMixture(nn.Module):
         self.added.fill_(n)
         self.row_members = self._row_layers = None
 
-    def state_dict(self, *args, **kwargs):
+    def state_dict(self, *, destination=None, prefix: str = "", keep_vars: bool = False):
         """The filled slots only (an empty mixture of 32 [64]*4 policies is 1.7 MB of zeros); `load_state_dict`
         pads them back."""
-        state = super().state_dict(*args, **kwargs)
-        for key, value in state.items():
-            if key.endswith(("weight", "bias")):
-                state[key] = value[:self.members].clone()  # a view would save its whole storage
+        state = super().state_dict(destination=destination, prefix=prefix, keep_vars=keep_vars)
+        for key in [k for k in state if k.startswith(prefix) and k[len(prefix):].startswith(("trunk.", "head."))]:
+            state[key] = state[key][:self.members].clone()  # a view would save its whole storage
         return state
 
     def load_state_dict(self, state_dict, strict: bool = True, assign: bool = False):

@@ -109,7 +109,8 @@ class DiscriminatorTrainer:
     def update(self, target: torch.Tensor, policy: torch.Tensor,
                accuracy_cap: float | None = None) -> dict[str, torch.Tensor]:
         """One step on equal-sized target and policy batches, none where the pair is classified with more than
-        `accuracy_cap`'s accuracy (`skipped` is 1 then); returns detached statistics."""
+        `accuracy_cap`'s accuracy (`skipped` is 1 then: the forward pass still moves BatchNorm's running statistics,
+        which the rewards use, with the policy's states); returns detached statistics."""
         n = len(target)
         logits = self.disc(torch.cat([target, policy]))
         labels = torch.cat([torch.ones(n), torch.zeros(len(policy))])

@@ -82,6 +82,7 @@ class ReachReport:
 
     env: str
     out: np.ndarray  # [N] bool: the samples out of reach
+    excess: np.ndarray  # [N] float: how far past the farthest limit each sample lies (0 within reach)
     limits: tuple[tuple[str, float], ...]  # (limit description, share of all samples beyond it), those with any
     strokes: tuple[tuple[str, float], ...]  # (stroke name, share of its own samples out of reach), those with any
 
@@ -95,6 +96,19 @@ class ReachReport:
     def message(self) -> str:
         """E.g. "12% of the target lies out of pusher-draw's reach: 12% farther than ...; strokes: c2 (80% of it)"."""
         return f"{_percent(self.share)} of the target lies out of {self.env}'s reach: {self.details()}"
+
+    def past_radius(self, radius: float) -> float:
+        """The share of the target more than `radius` past a limit: no state within `radius` of it can be reached,
+        so no policy matches it at that radius (closer, a reachable state can still lie within it)."""
+        return float((self.excess > radius).mean())
+
+    def match_note(self, radius: float) -> str:
+        """What the share out of reach costs a match at `radius` (the run's metric radius), e.g. "all of it within
+        the 0.05 match radius of the reach, where states still match it"."""
+        past = self.past_radius(radius)
+        if past == 0:
+            return f"all of it within the {radius:g} match radius of the reach, where states still match it"
+        return f"{_percent(past)} more than the {radius:g} match radius past it, which no policy can match"
 
     def details(self) -> str:
         """Each limit's share, then the strokes out of reach."""
@@ -112,19 +126,20 @@ def reach_report(samples: np.ndarray, env: str, stroke_names: tuple[str, ...] | 
                  stroke_labels: np.ndarray | None = None) -> ReachReport:
     """Which of `samples` [N, d] (env's features) lie out of the env's reach, by limit and, for labelled samples,
     by stroke."""
-    out, limits = np.zeros(len(samples), bool), []
+    excess, limits = np.zeros(len(samples)), []
     for limit in get_spec(env).reach:
-        beyond = limit.outside(samples)
-        if beyond.any():
-            limits.append((limit.description, float(beyond.mean())))
-        out |= beyond
+        past = limit.excess(samples)
+        if (past > 0).any():
+            limits.append((limit.description, float((past > 0).mean())))
+        excess = np.maximum(excess, past)
+    out = excess > 0
     strokes = []
     if stroke_labels is not None and out.any():
         for k, name in enumerate(stroke_names):
             mine = stroke_labels == k
             if (out & mine).any():
                 strokes.append((name, float(out[mine].mean())))
-    return ReachReport(env, out, tuple(limits), tuple(strokes))
+    return ReachReport(env, out, excess, tuple(limits), tuple(strokes))
 
 
 def validate(target: Target) -> None:

@@ -100,6 +100,8 @@ def test_train_warns_of_a_target_partly_out_of_reach_and_refuses_one_wholly_ther
                  "--set", "initial_disc_updates=1", "--set", "sac_updates_per_iter=1")
     assert "warning: 40% of the target lies out of pusher-draw's reach: 40% farther than the arm's reach" \
         in result.stderr
+    # 0.85 m out is 2.8 cm past the reach: within the 5 cm match radius, so a state can still match it
+    assert "; all of it within the 0.05 match radius of the reach, where states still match it" in result.stderr
     np.savez(tmp_path / "far.npz", samples=far, feature_names=np.array(names), env=np.array("pusher-draw"))
     refused = smm("train", "--target", tmp_path / "far.npz", "--run-dir", tmp_path / "run2", check=False)
     assert refused.returncode == 2 and "the whole target lies out of env pusher-draw's reach" in refused.stderr

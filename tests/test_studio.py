@@ -529,7 +529,8 @@ def test_a_stroke_drawn_out_of_the_arms_reach_is_marked_and_warned_of(app):
     title, body = app.notifications[-1]
     assert title == "Part of the target is out of reach" and "farther than the arm's reach" in body
     assert f"{far.id} (100% of it)" in body and near.id not in body.split("strokes:")[1]
-    assert "**Out of reach:**" in app.targets.info.content
+    assert "more than the 0.05 match radius past it, which no policy can match" in body  # 11-28 cm past
+    assert "**Out of reach:**" in app.targets.info.content and "0.05 match radius" in app.targets.info.content
     for _ in range(3):  # the two clicks and the new curve: back to the reachable stroke alone, nothing marked
         press(sk.undo_button)
     assert sk.spec.strokes == [near] and sk.preview is not None

@@ -118,10 +118,23 @@ def test_reach_counts_the_samples_each_limit_puts_out_of_reach():
     assert reach_report(off_table, "fetch-push").share == 1.0
 
 
-def test_the_paper_sin_trace_lies_partly_out_of_the_arms_reach():
+def test_reach_measures_how_far_past_each_limit_a_sample_lies():
+    shoulder = np.array([0.0, -0.6, 0.0])
+    report = pusher_draw_target(np.repeat(shoulder + [[0.5, 0, 0], [0.85, 0, 0], [0.0, 0.0, 0.95]], 4, 0)).reach()
+    np.testing.assert_allclose(report.excess[::4], [0.0, 0.85 - 0.822, 0.95 - 0.822], atol=1e-9)
+    assert report.past_radius(0.05) == pytest.approx(1 / 3) and report.past_radius(0.2) == 0.0
+    assert report.match_note(0.05) == "33% more than the 0.05 match radius past it, which no policy can match"
+    # A box limit: the distance to the box, the excess of each column beyond its bound combined
+    tips = np.repeat([[0.5, -0.6, -0.2], [0.5, -0.6, -0.355]], 5, 0)  # above, and 3 cm below, the table top (-0.325)
+    below = Target(np.c_[tips, np.tile([0.45, -0.05], (10, 1))], PUSHER_PUSH, "pusher-push", 200).reach()
+    np.testing.assert_allclose(below.excess, [0.0] * 5 + [0.03] * 5, atol=1e-9)
+
+
+def test_the_paper_sin_trace_lies_partly_out_of_the_arms_reach_but_within_the_match_radius_of_it():
     # Radius up to 0.8 around the shoulder's axis and |z| up to 0.3: up to 0.854 from the shoulder.
     report = make_scripted("pusher-sin-trace").reach()
     assert 0.10 < report.share < 0.16 and report.worth_a_warning()
+    assert report.past_radius(0.05) == 0.0 and report.match_note(0.05).startswith("all of it within the 0.05")
     assert not make_scripted("pusher-push").reach().worth_a_warning()  # ~1% at object centres just past reach
 
 

@@ -28,12 +28,18 @@ class ReachLimit:
     low: tuple[float, ...] | None = None
     high: tuple[float, ...] | None = None
 
-    def outside(self, samples: np.ndarray) -> np.ndarray:
-        """[N] bool: the samples [N, d] (all features) this limit puts out of reach."""
+    def excess(self, samples: np.ndarray) -> np.ndarray:
+        """[N] float: how far each of the samples [N, d] (all features) lies past this limit, in its columns'
+        units; 0 within it."""
         x = np.asarray(samples, np.float64)[:, list(self.columns)]
         if self.center is not None:
-            return np.linalg.norm(x - np.asarray(self.center), axis=1) > self.radius
-        return ((x < np.asarray(self.low)) | (x > np.asarray(self.high))).any(axis=1)
+            return np.maximum(np.linalg.norm(x - np.asarray(self.center), axis=1) - self.radius, 0.0)
+        return np.linalg.norm(np.maximum(np.asarray(self.low) - x, 0.0) + np.maximum(x - np.asarray(self.high), 0.0),
+                              axis=1)
+
+    def outside(self, samples: np.ndarray) -> np.ndarray:
+        """[N] bool: the samples [N, d] (all features) this limit puts out of reach."""
+        return self.excess(samples) > 0
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,7 @@ import numpy as np
 import viser
 
 from smm_studio.common import UserError
+from smm_studio.fmax.presets import METRIC_RADIUS
 from smm_studio.sketch import Blob, Curve, Region, SketchSpec
 from smm_studio.sketch.spec import REGION_SHAPES
 from smm_studio.studio.context import StudioContext
@@ -248,7 +249,8 @@ class SketchPanel:
         self.ctx.set_target(target, None)
         reach = target.reach()
         if reach.worth_a_warning():
-            self.ctx.notify(client, "Part of the target is out of reach", reach.message())
+            self.ctx.notify(client, "Part of the target is out of reach",
+                            f"{reach.message()}; {reach.match_note(METRIC_RADIUS[self.view.name])}")
         return target
 
     # --- drawing ----------------------------------------------------------------------------------------------

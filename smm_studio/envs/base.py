@@ -37,10 +37,6 @@ class ReachLimit:
         return np.linalg.norm(np.maximum(np.asarray(self.low) - x, 0.0) + np.maximum(x - np.asarray(self.high), 0.0),
                               axis=1)
 
-    def outside(self, samples: np.ndarray) -> np.ndarray:
-        """[N] bool: the samples [N, d] (all features) this limit puts out of reach."""
-        return self.excess(samples) > 0
-
 
 @dataclass(frozen=True)
 class Task:

@@ -79,11 +79,12 @@ FAST_SCHEDULES: dict[str, dict] = {
     # discount, a low temperature and ten-step returns carry the dwell's reward back over it; a logit floor at -1
     # makes the off-target push cost less than waiting near the tip's start; the weights' average steadies a policy
     # that swings between pushing and approaching (docs/results/pusher-push.md). The discriminator in step until
-    # its thread's lag is measured here (docs/performance.md#two-cores).
+    # its thread's lag is measured here (docs/performance.md#two-cores). SAC in float32 on every CPU: with bfloat16
+    # hidden layers the runs trained more env steps and ended below float32's at each of seeds 0-4.
     "pusher-push": dict(hidden=(128, 128, 128), buffer_size=50_000, num_envs=10,
                         steps_per_iter=1000, warmup_steps=5000, sac_updates_per_iter=50, eval_every_steps=10_000,
                         reward_scale=1.0, gamma=0.99, temperature=0.25, reward_logit_min=-1.0, n_step=10,
-                        policy_average_steps=100_000, parallel_discriminator=False),
+                        policy_average_steps=100_000, parallel_discriminator=False, matmul_precision="float32"),
     # The support term (rkl's log ratio is -inf off the box, the logit barely falls at its edge), per feature group;
     # a temperature low enough that random pushes do not carry the block out; the weights' average; a discount that
     # sees a lost block's cost; no time input and half the episodes started on the target, for the box's cells

@@ -190,7 +190,7 @@ def cmd_train(args) -> int:
                                   overrides=dict(args.overrides), run_id=run_id, targets_dir=args.targets_dir)
         reach = run.target().reach()
         if reach.worth_a_warning():
-            print(f"warning: {reach.message()}; {reach.match_note(run.config()['metric_radius'])}", file=sys.stderr)
+            print(f"warning: {reach.warning(run.config()['metric_radius'])}", file=sys.stderr)
     trainer = Trainer(run, resume=args.resume, **more)  # may still refuse a spent run: nothing printed yet
     trainer.on_progress = None if args.no_progress else progress_bar(trainer.config)
     print(f"run folder: {run.path}", file=sys.stderr)

@@ -81,10 +81,14 @@ class ReachReport:
     """Where a target lies out of its env's reach (`EnvSpec.reach`)."""
 
     env: str
-    out: np.ndarray  # [N] bool: the samples out of reach
     excess: np.ndarray  # [N] float: how far past the farthest limit each sample lies (0 within reach)
     limits: tuple[tuple[str, float], ...]  # (limit description, share of all samples beyond it), those with any
     strokes: tuple[tuple[str, float], ...]  # (stroke name, share of its own samples out of reach), those with any
+
+    @property
+    def out(self) -> np.ndarray:
+        """[N] bool: the samples out of reach."""
+        return self.excess > 0
 
     @property
     def share(self) -> float:
@@ -96,6 +100,10 @@ class ReachReport:
     def message(self) -> str:
         """E.g. "12% of the target lies out of pusher-draw's reach: 12% farther than ...; strokes: c2 (80% of it)"."""
         return f"{_percent(self.share)} of the target lies out of {self.env}'s reach: {self.details()}"
+
+    def warning(self, radius: float) -> str:
+        """`message` and what it costs a match at `radius` (`match_note`): what the CLI and the studio say."""
+        return f"{self.message()}; {self.match_note(radius)}"
 
     def past_radius(self, radius: float) -> float:
         """The share of the target more than `radius` past a limit: no state within `radius` of it can be reached,
@@ -139,7 +147,7 @@ def reach_report(samples: np.ndarray, env: str, stroke_names: tuple[str, ...] | 
             mine = stroke_labels == k
             if (out & mine).any():
                 strokes.append((name, float(out[mine].mean())))
-    return ReachReport(env, out, excess, tuple(limits), tuple(strokes))
+    return ReachReport(env, excess, tuple(limits), tuple(strokes))
 
 
 def validate(target: Target) -> None:

@@ -522,6 +522,7 @@ def test_a_stroke_drawn_out_of_the_arms_reach_is_marked_and_warned_of(app):
         click(app, x, y, z=5.0)
     near, far = sk.spec.strokes
     assert "**Out of reach** (purple): " in sk.status.content and f"{far.id} (100% of it)" in sk.status.content
+    assert "past it, which no policy can match" in sk.status.content  # the preview says what the notice says
     marked = sk.drawing._out_of_reach["tip"]
     assert marked.visible and 0 < len(marked.points) < len(sk.preview)
     press(sk.use_button)

@@ -249,8 +249,7 @@ class SketchPanel:
         self.ctx.set_target(target, None)
         reach = target.reach()
         if reach.worth_a_warning():
-            self.ctx.notify(client, "Part of the target is out of reach",
-                            f"{reach.message()}; {reach.match_note(METRIC_RADIUS[self.view.name])}")
+            self.ctx.notify(client, "Part of the target is out of reach", reach.warning(METRIC_RADIUS[self.view.name]))
         return target
 
     # --- drawing ----------------------------------------------------------------------------------------------
@@ -301,7 +300,8 @@ class SketchPanel:
             drawn = self.editor.sampled(self.view.spec.feature_names)
             self.preview, self.preview_error = drawn.samples, None
             reach = reach_report(drawn.samples, self.view.name, drawn.stroke_names, drawn.stroke_labels)
-            warning = f" **Out of reach** (purple): {reach.message()}." if reach.worth_a_warning() else ""
+            warning = (f" **Out of reach** (purple): {reach.warning(METRIC_RADIUS[self.view.name])}."
+                       if reach.worth_a_warning() else "")
             self.status.content = f"Preview: {len(self.preview)} samples.{warning}"
             out = reach.out
         except UserError as exc:

@@ -133,7 +133,7 @@ class TargetsPanel:
         else:
             drawn = " · drawn (editable sketch)" if t.sketch else ""
             reach = t.reach()
-            warning = (f"\n\n**Out of reach:** {reach.message()}; {reach.match_note(METRIC_RADIUS[t.env])}."
+            warning = (f"\n\n**Out of reach:** {reach.warning(METRIC_RADIUS[t.env])}."
                        if reach.worth_a_warning() else "")
             self.info.content = (f"**{t.name}** · {t.env} · {len(t.samples)} samples · horizon {t.horizon}{drawn}"
                                  f"{warning}")

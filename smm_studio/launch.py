@@ -19,6 +19,11 @@ from smm_studio.runs.store import Run, RunStore, create_run, pid_alive
 from smm_studio.targets import Target, load_target
 
 
+MECHANISM_STARTS = {"disc_updates_late_from": "disc_updates_late", "disc_accuracy_cap_from": "disc_accuracy_cap",
+                    "policy_mixture_from": "policy_mixture"}
+"""Each setting that says from how many env steps on a mechanism acts, and the mechanism (off when None)."""
+
+
 def training_config(target: Target | str | None = None, *, env: str | None = None, divergence: str = "rkl",
                     preset: str = "fast", seed: int = 0, minutes: float | None = None, env_steps: int | None = None,
                     overrides: dict | None = None, targets_dir: str | os.PathLike | None = None):
@@ -53,6 +58,11 @@ def training_config(target: Target | str | None = None, *, env: str | None = Non
     for name in ("lr_final_fraction", "temperature_final_fraction"):
         if config.anneal_start is None and getattr(config, name) != getattr(TrainConfig, name):
             raise UserError(f"{name.replace('_', '-')} sets where an anneal ends: it needs anneal-start")
+    # Only what the user set: a preset's start stays inert where the user turned its mechanism off.
+    for name, mechanism in MECHANISM_STARTS.items():
+        if name in overrides and getattr(config, mechanism) is None:
+            raise UserError(f"{name.replace('_', '-')} sets when {mechanism.replace('_', '-')} starts: it needs "
+                            f"{mechanism.replace('_', '-')}, which this run leaves off")
     get_divergence(config.divergence)  # whether it came from `divergence` or `overrides`
     return config, target
 

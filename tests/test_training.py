@@ -337,6 +337,21 @@ def test_an_anneal_end_without_its_start_is_refused_for_new_runs_and_old_runs_st
     assert Trainer(saved).config.anneal_start is None  # written before the refusal: it loads as it trained
 
 
+@pytest.mark.parametrize("name,mechanism,on", [("policy_mixture_from", "policy-mixture", 2),
+                                               ("disc_accuracy_cap_from", "disc-accuracy-cap", 0.8),
+                                               ("disc_updates_late_from", "disc-updates-late", 5)])
+def test_a_start_without_its_mechanism_is_refused_and_a_presets_own_start_is_not(name, mechanism, on):
+    from smm_studio.launch import training_config
+
+    with pytest.raises(UserError, match=re.escape(f"{name.replace('_', '-')} sets when {mechanism} starts: "
+                                                  f"it needs {mechanism}")):
+        training_config("infinity", overrides={name: 1000, mechanism.replace("-", "_"): None})
+    started = training_config("infinity", overrides={name: 1000, mechanism.replace("-", "_"): on})[0]
+    assert getattr(started, name) == 1000
+    # Point-mass's preset starts its mixture at 500k env steps; a user who turns the mixture off is not refused.
+    assert training_config("infinity", overrides={"policy_mixture": None})[0].policy_mixture is None
+
+
 @pytest.mark.slow
 def test_an_annealed_run_trains_at_the_lower_rates_the_budget_sets(tmp_path):
     """The rates the metrics rows report fall with the env steps spent, and updates use them (the C++ kernel

@@ -1,8 +1,8 @@
 """Figures and lists drawn from the code when the site is built (an mkdocs hook), so they cannot drift from it.
 
 `{{ divergence list }}` on a page: every `--divergence` id with its one-line description (`DIVERGENCE_LABELS`).
-`{{ env specs }}`: every env's matched features with their reachable bounds, dimensions, horizon and default target
-(`EnvSpec`).
+`{{ env specs }}`: every env's matched features with their reachable bounds, dimensions, horizon, match radius and
+default target (`EnvSpec`).
 
 `reward-shapes.png`: every divergence's reward r(l) as a run trains on it, the curves the studio's Runs panel draws
 beside the divergence (`smm_studio.studio.runs_panel.reward_curve`: the logit bounded where the divergence's preset
@@ -60,14 +60,14 @@ def on_files(files, config):  # mkdocs hook
 def env_specs() -> str:
     from smm_studio.envs import ENV_NAMES, get_spec
 
-    rows = ["| `--env` | matched features: reachable bounds | obs, action dims | default horizon | default target |",
-            "|---|---|---|---|---|"]
+    rows = ["| `--env` | matched features: reachable bounds | obs, action dims | default horizon | match radius | "
+            "default target |", "|---|---|---|---|---|---|"]
     for name in ENV_NAMES:
         spec = get_spec(name)
         features = "<br>".join(f"`{f}` [{lo:g}, {hi:g}]"
                                for f, lo, hi in zip(spec.feature_names, spec.feature_low, spec.feature_high))
         rows.append(f"| `{name}` | {features} | {spec.obs_dim}, {spec.act_dim} | {spec.default_horizon} | "
-                    f"`{spec.default_target}` |")
+                    f"{spec.metric_radius:g} | `{spec.default_target}` |")
     return "\n".join(rows)
 
 

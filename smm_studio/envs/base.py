@@ -68,6 +68,7 @@ class EnvSpec:
     default_target: str  # name of the scripted target shown first for this env
     obs_names: tuple[str, ...]  # what each observation entry is, "t/T" last (an exported policy's layout)
     act_names: tuple[str, ...]  # what each action entry drives
+    metric_radius: float  # the match's precision/recall radius and mass cell: the features' scale, under any preset
     obs_scale: tuple[float, ...] | None = None  # divide observations by this before the networks (None: 1)
     object_columns: tuple[int, ...] | None = None  # the object's x, y features, where reset can place it there
     reach: tuple[ReachLimit, ...] = ()  # where the features certainly cannot go (targets warn of shares there)

@@ -109,6 +109,7 @@ SPEC = EnvSpec(
                "block_qz", "block_vx", "block_vy", "block_vz", "block_wx_body", "block_wy_body", "block_wz_body",
                "t/T"),
     act_names=("gripper_dx", "gripper_dy"),  # the mocap target's move, ACTION_SCALE m per unit
+    metric_radius=0.02,
     task=Task("box task", box_measures, {"block_in_box": "max", "box_cells_visited": "max"}, describe_box),
     sketch_templates=("fetch_box",),
 )

@@ -21,6 +21,7 @@ SPEC = EnvSpec(
     obs_scale=(10.0, 10.0, 1.0),
     obs_names=("x", "y", "t/T"),
     act_names=("dx", "dy"),
+    metric_radius=1.0,
 )
 
 

@@ -104,6 +104,7 @@ DRAW_SPEC = EnvSpec(
     reach=(_TIP_BALL,),
     obs_names=_ARM_OBS_NAMES + ("t/T",),
     act_names=_ARM_ACT_NAMES,
+    metric_radius=0.05,
 )
 
 PUSH_SPEC = EnvSpec(
@@ -121,6 +122,7 @@ PUSH_SPEC = EnvSpec(
     act_names=_ARM_ACT_NAMES,
     task=PUSH_TASK,
     object_columns=(3, 4),
+    metric_radius=0.05,
     sketch_templates=("pusher_push", "pusher_push_guided"),
 )
 

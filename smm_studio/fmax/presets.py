@@ -1,4 +1,4 @@
-"""The named presets as data: each env's schedule under `fast` and `paper`, its match radius, and each divergence's
+"""The named presets as data: each env's schedule under `fast` and `paper` and each divergence's
 own settings on top of either; `preset_config` builds a TrainConfig from them. The schema, its checks and the budget
 rule are config.py's."""
 
@@ -7,6 +7,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from smm_studio.common import UserError
+from smm_studio.envs import get_spec
 from smm_studio.fmax.config import TrainConfig
 
 # The schedules of the code the f-MAX authors released with the paper (their `rl_swiss` repository, CoRL 2019
@@ -28,10 +29,6 @@ PAPER_SCHEDULES: dict[str, dict] = {
 PAPER_COMMON = dict(disc_recent_episodes=None, grad_pen_batch=None, temperature=1.0, auto_temperature=False,
                     lr=3e-4, disc_lr=3e-4, tau=0.005, gamma=0.99,
                     initial_disc_updates=1000, num_envs=1, eval_deterministic=True)
-
-# Precision/recall radius: a property of the env's feature scale, the same under every preset.
-METRIC_RADIUS = {"point-mass": 1.0, "pusher-draw": 0.05, "pusher-push": 0.05, "fetch-push": 0.02}
-
 
 @dataclass(frozen=True)
 class Same:
@@ -119,7 +116,7 @@ def preset_config(preset: str, env: str, **overrides) -> TrainConfig:
         base = {**PAPER_COMMON, **PAPER_SCHEDULES.get(env, {})}
     else:
         raise UserError(f"unknown preset {preset!r}; choose one of: {', '.join(PRESETS)}")
-    base = {"metric_radius": METRIC_RADIUS.get(env, 1.0), **base,
+    base = {"metric_radius": get_spec(env).metric_radius, **base,
             **DIVERGENCE_SETTINGS.get(overrides.get("divergence", TrainConfig.divergence), {})}
     values = {**base, **overrides}
     horizon = values.get("horizon", TrainConfig.horizon)

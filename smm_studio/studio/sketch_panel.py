@@ -12,7 +12,6 @@ import numpy as np
 import viser
 
 from smm_studio.common import UserError
-from smm_studio.fmax.presets import METRIC_RADIUS
 from smm_studio.sketch import Blob, Curve, Region, SketchSpec
 from smm_studio.sketch.spec import REGION_SHAPES
 from smm_studio.studio.context import StudioContext
@@ -249,7 +248,7 @@ class SketchPanel:
         self.ctx.set_target(target, None)
         reach = target.reach()
         if reach.worth_a_warning():
-            self.ctx.notify(client, "Part of the target is out of reach", reach.warning(METRIC_RADIUS[self.view.name]))
+            self.ctx.notify(client, "Part of the target is out of reach", reach.warning(self.view.spec.metric_radius))
         return target
 
     # --- drawing ----------------------------------------------------------------------------------------------
@@ -300,7 +299,7 @@ class SketchPanel:
             drawn = self.editor.sampled(self.view.spec.feature_names)
             self.preview, self.preview_error = drawn.samples, None
             reach = reach_report(drawn.samples, self.view.name, drawn.stroke_names, drawn.stroke_labels)
-            warning = (f" **Out of reach** (purple): {reach.warning(METRIC_RADIUS[self.view.name])}."
+            warning = (f" **Out of reach** (purple): {reach.warning(self.view.spec.metric_radius)}."
                        if reach.worth_a_warning() else "")
             self.status.content = f"Preview: {len(self.preview)} samples.{warning}"
             out = reach.out

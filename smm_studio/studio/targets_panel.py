@@ -6,7 +6,7 @@ import numpy as np
 import viser
 
 from smm_studio.common import UserError
-from smm_studio.fmax.presets import METRIC_RADIUS
+from smm_studio.envs import get_spec
 from smm_studio.runs import safe_name
 from smm_studio.sketch import SketchSpec
 from smm_studio.studio.context import StudioContext
@@ -133,7 +133,7 @@ class TargetsPanel:
         else:
             drawn = " · drawn (editable sketch)" if t.sketch else ""
             reach = t.reach()
-            warning = (f"\n\n**Out of reach:** {reach.warning(METRIC_RADIUS[t.env])}."
+            warning = (f"\n\n**Out of reach:** {reach.warning(get_spec(t.env).metric_radius)}."
                        if reach.worth_a_warning() else "")
             self.info.content = (f"**{t.name}** · {t.env} · {len(t.samples)} samples · horizon {t.horizon}{drawn}"
                                  f"{warning}")

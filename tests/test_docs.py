@@ -9,6 +9,7 @@ own parser.
 from __future__ import annotations
 
 import importlib.util
+import json
 import os
 import re
 import shlex
@@ -133,3 +134,37 @@ def test_site_builds_strict(tmp_path):
     assert "{{" not in status and "fetch-push" in status  # the status table was rendered from the records
     assert (site / "reward-shapes.png").stat().st_size > 10_000
     assert "object_x" in (site / "environments" / "index.html").read_text()  # the env table from the EnvSpecs
+
+
+def test_a_curves_record_from_run_folders_renders_as_a_figure_with_its_provenance(tmp_path):
+    """benchmarks/training_curves.py keeps each run's evaluations; the docs hook draws them and lists where they come
+    from."""
+    sys.path.insert(0, str(DOCS / "hooks"))
+    import results_tables
+
+    for seed, success in ((0, [0.0, 0.5, 0.9]), (1, [0.1, 0.2, 0.3])):
+        run = tmp_path / f"run-{seed}"
+        run.mkdir()
+        rows = [{"env_steps": 1000 * (i + 1), "wall_s": 60.0 * (i + 1), "push_success": s, "precision": 0.9}
+                for i, s in enumerate(success)]
+        (run / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    (tmp_path / "results").mkdir()
+    out = tmp_path / "results" / "curves-demo.json"
+    proc = subprocess.run([sys.executable, str(REPO_ROOT / "benchmarks" / "training_curves.py"),
+                           str(tmp_path / "run-0"), str(tmp_path / "run-1"), "--out", str(out), "--title", "Demo",
+                           "--command", "smm-studio train --seed S", "--labels", "seed 0", "seed 1",
+                           "--metrics", "push_success", "precision", "--mark", "2", "the budget"],
+                          capture_output=True, text=True, cwd=REPO_ROOT)
+    assert proc.returncode == 0, proc.stderr
+    record = results_tables.load(out)
+    assert [c["points"]["push_success"] for c in record["curves"]] == [[0.0, 0.5, 0.9], [0.1, 0.2, 0.3]]
+    assert record["curves"][1]["points"]["minutes"] == [1.0, 2.0, 3.0]
+    assert results_tables.curves_png(record)[:8] == b"\x89PNG\r\n\x1a\n"
+    text = results_tables.expand("{{ curves: results/curves-demo.json }}", "results/page.md", docs=tmp_path)
+    assert "![Demo](curves-demo.png)" in text
+    assert "- all curves: `smm-studio train --seed S`" in text
+    assert results_tables.curves_records(tmp_path) == [out]
+    bad = subprocess.run([sys.executable, str(REPO_ROOT / "benchmarks" / "training_curves.py"),
+                          str(tmp_path / "run-0"), "--out", str(tmp_path / "x.json"), "--title", "t", "--command", "c",
+                          "--metrics", "recall"], capture_output=True, text=True, cwd=REPO_ROOT)
+    assert bad.returncode != 0 and "no recall" in bad.stderr

@@ -1,10 +1,14 @@
 """Tables of measured figures, rendered from the result records under docs/results/ (an mkdocs hook).
 
-A page writes `{{ table: results/NAME.json }}` for one record's table or `{{ status }}` for the one-row-per-task
+A page writes `{{ table: results/NAME.json }}` for one record's table, `{{ curves: results/NAME.json }}` for a
+curves record's figure (NAME.png, drawn into the build from the record) or `{{ status }}` for the one-row-per-task
 status table; the numbers come from the records, each with its command, date, commit and machine listed under the
 table, so no figure in the docs is typed twice. A record is transcribed (`rows`: one dict per row, `columns`:
 [key, header] pairs), a benchmark's own `--json` output kept by `benchmarks/record.py` (`benchmark`, `result`),
-which RENDERERS turns into rows, or a pointer to a sweep's own results.csv (`csv`, kept under docs/sweeps/).
+which RENDERERS turns into rows, or a pointer to a sweep's own results.csv (`csv`, kept under docs/sweeps/). A
+curves record (`curves`: one per run, each a label, its provenance and its evaluations' `points`, a list per
+`x` and per metric; `metrics`: [key, axis label] pairs; `marks`: [x, label] pairs) is what
+benchmarks/training_curves.py writes from run folders.
 `python docs/hooks/results_tables.py --readme` writes the status table into README.md between its markers;
 tests/test_docs.py checks that the README's copy is current.
 """
@@ -12,6 +16,7 @@ tests/test_docs.py checks that the README's copy is current.
 from __future__ import annotations
 
 import csv
+import io
 import json
 import os
 import re
@@ -21,7 +26,7 @@ from pathlib import Path
 DOCS = Path(__file__).resolve().parent.parent
 README = DOCS.parent / "README.md"
 # Not after a backtick: a placeholder in inline code is shown, not expanded (the pages that explain them).
-PLACEHOLDER = re.compile(r"(?<!`)\{\{\s*(table|status)\s*(?::\s*([^}\s]+))?\s*\}\}")
+PLACEHOLDER = re.compile(r"(?<!`)\{\{\s*(table|status|curves)\s*(?::\s*([^}\s]+))?\s*\}\}")
 STATUS_TASKS = ("point-mass", "pusher-draw", "pusher-push", "fetch-push")
 STATUS_COLUMNS = (("task", "task"), ("divergence", "divergence"), ("budget", "budget"), ("figure", "measured"),
                   ("date", "date"), ("command", "reproduce"))
@@ -192,15 +197,16 @@ def table_rows(record: dict, docs: Path = DOCS) -> tuple[list, list]:
     return RENDERERS[benchmark](record["result"])
 
 
-def sources(record: dict, rows: list) -> str:
-    """One line per distinct provenance: which rows, the command, date, commit, machine and where it comes from."""
+def sources(record: dict, rows: list, unit: str = "row") -> str:
+    """One line per distinct provenance: which rows (curves), the command, date, commit, machine and where it comes
+    from."""
     groups: dict[tuple, list[int]] = {}
     for i, row in enumerate(rows, 1):
         key = tuple(row.get(k, record.get(k)) for k in PROVENANCE)
         groups.setdefault(key, []).append(i)
     lines = []
     for (command, date, commit, machine, source), numbers in groups.items():
-        which = "all rows" if len(groups) == 1 else "row " + ", ".join(map(str, numbers))
+        which = f"all {unit}s" if len(groups) == 1 else f"{unit} " + ", ".join(map(str, numbers))
         parts = [f"`{command}`" if command else None, date, f"commit {commit}" if commit else "commit not recorded",
                  machine, source]
         lines.append(f"- {which}: " + "; ".join(p for p in parts if p))
@@ -221,6 +227,56 @@ def render_table(path: Path, link: str, docs: Path = DOCS) -> str:
     out.append("")
     out.append(sources(record, rows))
     return "\n".join(out)
+
+
+def curves_png(record: dict) -> bytes:
+    """A curves record's figure: one panel per metric against `x`, one line per run (its evaluations thin, their
+    running mean over a twentieth of the axis bold), each mark a dashed vertical line."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    metrics, x_key = record["metrics"], record["x"]
+    fig, axes = plt.subplots(len(metrics), 1, figsize=(8.0, 2.4 * len(metrics)), dpi=100, sharex=True,
+                             squeeze=False)
+    span = max(max(c["points"][x_key]) for c in record["curves"])
+    for ax, (key, label) in zip(axes[:, 0], metrics):
+        for i, curve in enumerate(record["curves"]):
+            x, y = np.asarray(curve["points"][x_key], float), np.asarray(curve["points"][key], float)
+            window = np.abs(x[:, None] - x[None, :]) <= span / 40  # a twentieth of the axis, centred
+            ax.plot(x, y, color=f"C{i}", linewidth=0.6, alpha=0.4)
+            ax.plot(x, (window * y).sum(1) / window.sum(1), color=f"C{i}", linewidth=1.8, label=curve["label"])
+        for at, text in record.get("marks", []):
+            ax.axvline(at, color="0.4", linestyle="--", linewidth=0.9)
+            if ax is axes[0, 0]:
+                ax.text(at, 1.0, " " + text, transform=ax.get_xaxis_transform(), fontsize=8, va="top", color="0.3")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=8, frameon=False, loc="lower right")
+    axes[-1, 0].set_xlabel(record["x_label"])
+    fig.tight_layout()
+    out = io.BytesIO()
+    fig.savefig(out, format="png")
+    plt.close(fig)
+    return out.getvalue()
+
+
+def curves_records(docs: Path = DOCS) -> list[Path]:
+    """Every curves record under docs/results/."""
+    return [p for p in sorted((docs / "results").glob("*.json")) if "curves" in load(p)]
+
+
+def render_curves(path: Path, link: str) -> str:
+    record = load(path)
+    try:
+        curves = record["curves"]
+        figure = f"![{record['title']}]({Path(link).with_suffix('.png').as_posix()})"
+        return "\n".join([figure, "", record["title"] + ".", "",
+                          f"Where each curve comes from ([{path.name}]({link})):", "", sources(record, curves, "curve")])
+    except (KeyError, TypeError) as exc:
+        raise RecordError(f"{path}: malformed curves record ({exc})") from None
 
 
 def status_rows(docs: Path = DOCS) -> list[dict]:
@@ -259,10 +315,21 @@ def expand(markdown: str, page_path: str, docs: Path = DOCS) -> str:
         if kind == "status":
             return render_status("../" * len(Path(page_dir).parts) if page_dir else "", docs)
         if not arg:
-            raise RecordError(f"{page_path}: {{{{ table }}}} needs a file, e.g. {{{{ table: results/x.json }}}}")
-        return render_table(docs / arg, os.path.relpath(arg, page_dir or "."), docs)
+            raise RecordError(f"{page_path}: {{{{ {kind} }}}} needs a file, e.g. {{{{ {kind}: results/x.json }}}}")
+        link = os.path.relpath(arg, page_dir or ".")
+        return render_curves(docs / arg, link) if kind == "curves" else render_table(docs / arg, link, docs)
 
     return PLACEHOLDER.sub(replace, markdown)
+
+
+def on_files(files, config):  # mkdocs hook: each curves record's figure beside it
+    from mkdocs.structure.files import File
+
+    docs = Path(config["docs_dir"])
+    for path in curves_records(docs):
+        png = path.with_suffix(".png").relative_to(docs).as_posix()
+        files.append(File.generated(config, png, content=curves_png(load(path))))
+    return files
 
 
 def on_page_markdown(markdown, page, config, files):  # mkdocs hook

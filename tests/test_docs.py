@@ -133,6 +133,11 @@ def test_site_builds_strict(tmp_path):
     status = (site / "index.html").read_text()
     assert "{{" not in status and "fetch-push" in status  # the status table was rendered from the records
     assert (site / "reward-shapes.png").stat().st_size > 10_000
+    sys.path.insert(0, str(DOCS / "hooks"))
+    import results_tables
+
+    for record in results_tables.curves_records():  # each curves record's figure, drawn into the build
+        assert (site / record.relative_to(DOCS).with_suffix(".png")).stat().st_size > 10_000
     assert "object_x" in (site / "environments" / "index.html").read_text()  # the env table from the EnvSpecs
 
 

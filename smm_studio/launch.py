@@ -58,9 +58,10 @@ def training_config(target: Target | str | None = None, *, env: str | None = Non
     for name in ("lr_final_fraction", "temperature_final_fraction"):
         if config.anneal_start is None and getattr(config, name) != getattr(TrainConfig, name):
             raise UserError(f"{name.replace('_', '-')} sets where an anneal ends: it needs anneal-start")
-    # Only what the user set: a preset's start stays inert where the user turned its mechanism off.
+    # Only a start the user moved: a preset's stays inert where the user turned its mechanism off.
     for name, mechanism in MECHANISM_STARTS.items():
-        if name in overrides and getattr(config, mechanism) is None:
+        moved = name in overrides and overrides[name] != getattr(TrainConfig, name)
+        if moved and getattr(config, mechanism) is None:
             raise UserError(f"{name.replace('_', '-')} sets when {mechanism.replace('_', '-')} starts: it needs "
                             f"{mechanism.replace('_', '-')}, which this run leaves off")
     get_divergence(config.divergence)  # whether it came from `divergence` or `overrides`

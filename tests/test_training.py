@@ -348,8 +348,12 @@ def test_a_start_without_its_mechanism_is_refused_and_a_presets_own_start_is_not
         training_config("infinity", overrides={name: 1000, mechanism.replace("-", "_"): None})
     started = training_config("infinity", overrides={name: 1000, mechanism.replace("-", "_"): on})[0]
     assert getattr(started, name) == 1000
-    # Point-mass's preset starts its mixture at 500k env steps; a user who turns the mixture off is not refused.
+    # Point-mass's preset starts its mixture at 500k env steps; a user who turns the mixture off is not refused,
+    # nor one who names a start at its default.
     assert training_config("infinity", overrides={"policy_mixture": None})[0].policy_mixture is None
+    default = TrainConfig.__dataclass_fields__[name].default
+    assert getattr(training_config("infinity", overrides={name: default, mechanism.replace("-", "_"): None})[0],
+                   name) == default
 
 
 @pytest.mark.slow

@@ -273,8 +273,8 @@ def render_curves(path: Path, link: str) -> str:
     try:
         curves = record["curves"]
         figure = f"![{record['title']}]({Path(link).with_suffix('.png').as_posix()})"
-        return "\n".join([figure, "", record["title"] + ".", "",
-                          f"Where each curve comes from ([{path.name}]({link})):", "", sources(record, curves, "curve")])
+        where = f"Where each curve comes from ([{path.name}]({link})):"
+        return "\n".join([figure, "", record["title"] + ".", "", where, "", sources(record, curves, "curve")])
     except (KeyError, TypeError) as exc:
         raise RecordError(f"{path}: malformed curves record ({exc})") from None
 

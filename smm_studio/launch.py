@@ -19,9 +19,14 @@ from smm_studio.runs.store import Run, RunStore, create_run, pid_alive
 from smm_studio.targets import Target, load_target
 
 
-MECHANISM_STARTS = {"disc_updates_late_from": "disc_updates_late", "disc_accuracy_cap_from": "disc_accuracy_cap",
-                    "policy_mixture_from": "policy_mixture"}
-"""Each setting that says from how many env steps on a mechanism acts, and the mechanism (off when None)."""
+MECHANISM_SETTINGS = {
+    "lr_final_fraction": ("anneal_start", "where an anneal ends"),
+    "temperature_final_fraction": ("anneal_start", "where an anneal ends"),
+    "disc_updates_late_from": ("disc_updates_late", "when disc-updates-late starts"),
+    "disc_accuracy_cap_from": ("disc_accuracy_cap", "when disc-accuracy-cap starts"),
+    "policy_mixture_from": ("policy_mixture", "when policy-mixture starts"),
+}
+"""Each setting that only shapes a mechanism: (the mechanism's own field, off when None; what the setting sets)."""
 
 
 def training_config(target: Target | str | None = None, *, env: str | None = None, divergence: str = "rkl",
@@ -54,16 +59,14 @@ def training_config(target: Target | str | None = None, *, env: str | None = Non
     check_support_covers(config, target.samples, target.feature_names)  # also: the group names the target has
     if config.object_start_fraction > 0 and get_spec(config.env).object_columns is None:
         raise UserError(f"object-start-fraction: {config.env} has no object to start elsewhere")
-    # New runs only: a saved run that set one of them (once silently ignored) still resumes as it trained.
-    for name in ("lr_final_fraction", "temperature_final_fraction"):
-        if config.anneal_start is None and getattr(config, name) != getattr(TrainConfig, name):
-            raise UserError(f"{name.replace('_', '-')} sets where an anneal ends: it needs anneal-start")
-    # Only a start the user moved: a preset's stays inert where the user turned its mechanism off.
-    for name, mechanism in MECHANISM_STARTS.items():
+    # A setting the user moved off its default where its mechanism is off would do nothing. Only what the user
+    # set: a preset's stays inert where the user turns its mechanism off. New runs only: a saved run that set one
+    # (once silently ignored) still resumes as it trained.
+    for name, (mechanism, sets) in MECHANISM_SETTINGS.items():
         moved = name in overrides and overrides[name] != getattr(TrainConfig, name)
         if moved and getattr(config, mechanism) is None:
-            raise UserError(f"{name.replace('_', '-')} sets when {mechanism.replace('_', '-')} starts: it needs "
-                            f"{mechanism.replace('_', '-')}, which this run leaves off")
+            raise UserError(f"{name.replace('_', '-')} sets {sets}: it needs {mechanism.replace('_', '-')}, "
+                            "which this run leaves off")
     get_divergence(config.divergence)  # whether it came from `divergence` or `overrides`
     return config, target
 

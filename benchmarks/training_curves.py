@@ -31,10 +31,10 @@ METRIC_LABELS = {"push_success": "push success", "precision": "precision", "reca
 def run_points(run_dir: Path, metrics: list[str]) -> dict[str, list[float]]:
     rows = Run(run_dir).metrics()
     if not rows:
-        raise SystemExit(f"{run_dir}: no evaluations in metrics.jsonl")
+        raise ValueError(f"{run_dir}: no evaluations in metrics.jsonl")
     missing = [m for m in metrics if m not in rows[-1]]
     if missing:
-        raise SystemExit(f"{run_dir}: its evaluations have no {', '.join(missing)}")
+        raise ValueError(f"{run_dir}: its evaluations have no {', '.join(missing)}")
     points = {"minutes": [round(r["wall_s"] / 60, 3) for r in rows], "env_steps": [r["env_steps"] for r in rows]}
     return points | {m: [round(float(r[m]), 4) for r in rows] for m in metrics}
 
@@ -74,11 +74,14 @@ def main(argv: list[str]) -> int:
         parser.error(f"{len(labels)} labels for {len(args.runs)} runs")
     provenance = {"command": args.command, "date": datetime.date.today().isoformat(),
                   "commit": args.commit or commit(), "machine": args.machine or machine()}
+    try:
+        marks = [[float(x), label] for x, label in args.mark]
+        curves = [{"label": label, **provenance, "points": run_points(run, args.metrics)}
+                  for run, label in zip(args.runs, labels)]
+    except ValueError as exc:
+        parser.error(str(exc))
     record = {"title": args.title, "x": args.x, "x_label": AXES[args.x],
-              "metrics": [[m, METRIC_LABELS.get(m, m)] for m in args.metrics],
-              "marks": [[float(x), label] for x, label in args.mark],
-              "curves": [{"label": label, **provenance, "points": run_points(run, args.metrics)}
-                         for run, label in zip(args.runs, labels)]}
+              "metrics": [[m, METRIC_LABELS.get(m, m)] for m in args.metrics], "marks": marks, "curves": curves}
     tmp = args.out.with_suffix(".json.tmp")
     tmp.write_text(dumps(record) + "\n")
     tmp.replace(args.out)

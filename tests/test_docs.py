@@ -172,4 +172,4 @@ def test_a_curves_record_from_run_folders_renders_as_a_figure_with_its_provenanc
     bad = subprocess.run([sys.executable, str(REPO_ROOT / "benchmarks" / "training_curves.py"),
                           str(tmp_path / "run-0"), "--out", str(tmp_path / "x.json"), "--title", "t", "--command", "c",
                           "--metrics", "recall"], capture_output=True, text=True, cwd=REPO_ROOT)
-    assert bad.returncode != 0 and "no recall" in bad.stderr
+    assert bad.returncode == 2 and "no recall" in bad.stderr

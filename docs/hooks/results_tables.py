@@ -323,12 +323,16 @@ def expand(markdown: str, page_path: str, docs: Path = DOCS) -> str:
 
 
 def on_files(files, config):  # mkdocs hook: each curves record's figure beside it
+    from mkdocs.exceptions import PluginError
     from mkdocs.structure.files import File
 
     docs = Path(config["docs_dir"])
     for path in curves_records(docs):
-        png = path.with_suffix(".png").relative_to(docs).as_posix()
-        files.append(File.generated(config, png, content=curves_png(load(path))))
+        try:
+            png = curves_png(load(path))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise PluginError(f"{path}: malformed curves record ({exc!r})") from None
+        files.append(File.generated(config, path.with_suffix(".png").relative_to(docs).as_posix(), content=png))
     return files
 
 

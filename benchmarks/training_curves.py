@@ -16,6 +16,7 @@ import argparse
 import datetime
 import json
 import sys
+import uuid
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -43,10 +44,12 @@ def dumps(record: dict) -> str:
     """The record as indented JSON with each curve's lists of points on one line each (a diff per run, not per
     number)."""
     lists = {}
+    tag = uuid.uuid4().hex  # in each placeholder, so no title or label can be mistaken for one
 
     def placeholder(values: list) -> str:
-        lists[f"@{len(lists)}@"] = json.dumps(values)
-        return f"@{len(lists) - 1}@"
+        key = f"@{tag}-{len(lists)}@"
+        lists[key] = json.dumps(values)
+        return key
 
     shown = {**record, "curves": [{**c, "points": {k: placeholder(v) for k, v in c["points"].items()}}
                                   for c in record["curves"]]}

@@ -157,13 +157,14 @@ def test_a_curves_record_from_run_folders_renders_as_a_figure_with_its_provenanc
     out = tmp_path / "results" / "curves-demo.json"
     proc = subprocess.run([sys.executable, str(REPO_ROOT / "benchmarks" / "training_curves.py"),
                            str(tmp_path / "run-0"), str(tmp_path / "run-1"), "--out", str(out), "--title", "Demo",
-                           "--command", "smm-studio train --seed S", "--labels", "seed 0", "seed 1",
+                           "--command", "smm-studio train --seed S", "--labels", "seed 0", "@0@",
                            "--metrics", "push_success", "precision", "--mark", "2", "the budget"],
                           capture_output=True, text=True, cwd=REPO_ROOT)
     assert proc.returncode == 0, proc.stderr
     record = results_tables.load(out)
     assert [c["points"]["push_success"] for c in record["curves"]] == [[0.0, 0.5, 0.9], [0.1, 0.2, 0.3]]
     assert record["curves"][1]["points"]["minutes"] == [1.0, 2.0, 3.0]
+    assert record["curves"][1]["label"] == "@0@"  # text that looks like the writer's own list placeholders
     assert results_tables.curves_png(record)[:8] == b"\x89PNG\r\n\x1a\n"
     text = results_tables.expand("{{ curves: results/curves-demo.json }}", "results/page.md", docs=tmp_path)
     assert "![Demo](curves-demo.png)" in text

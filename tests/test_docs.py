@@ -66,12 +66,18 @@ def test_readme_is_short_and_keeps_the_setup_commands():
     assert "mkdocs serve" in text
 
 
-def test_readme_status_table_is_the_records():
+def results_hook():
+    """docs/hooks/results_tables.py, the hook that renders the result records (docs/hooks is not a package)."""
     sys.path.insert(0, str(DOCS / "hooks"))
     try:
         import results_tables
     finally:
         sys.path.pop(0)
+    return results_tables
+
+
+def test_readme_status_table_is_the_records():
+    results_tables = results_hook()
     text = README.read_text()
     assert results_tables.readme_with_status(text) == text, (
         "README.md's status table is stale: run `python docs/hooks/results_tables.py --readme`")
@@ -133,10 +139,7 @@ def test_site_builds_strict(tmp_path):
     status = (site / "index.html").read_text()
     assert "{{" not in status and "fetch-push" in status  # the status table was rendered from the records
     assert (site / "reward-shapes.png").stat().st_size > 10_000
-    sys.path.insert(0, str(DOCS / "hooks"))
-    import results_tables
-
-    for record in results_tables.curves_records():  # each curves record's figure, drawn into the build
+    for record in results_hook().curves_records():  # each curves record's figure, drawn into the build
         assert (site / record.relative_to(DOCS).with_suffix(".png")).stat().st_size > 10_000
     assert "object_x" in (site / "environments" / "index.html").read_text()  # the env table from the EnvSpecs
 
@@ -144,8 +147,7 @@ def test_site_builds_strict(tmp_path):
 def test_a_curves_record_from_run_folders_renders_as_a_figure_with_its_provenance(tmp_path):
     """benchmarks/training_curves.py keeps each run's evaluations; the docs hook draws them and lists where they come
     from."""
-    sys.path.insert(0, str(DOCS / "hooks"))
-    import results_tables
+    results_tables = results_hook()
 
     for seed, success in ((0, [0.0, 0.5, 0.9]), (1, [0.1, 0.2, 0.3])):
         run = tmp_path / f"run-{seed}"

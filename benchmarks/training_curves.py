@@ -79,6 +79,9 @@ def main(argv: list[str]) -> int:
                   "commit": args.commit or commit(), "machine": args.machine or machine()}
     try:
         marks = [[float(x), label] for x, label in args.mark]
+    except ValueError:
+        parser.error(f"--mark X LABEL: X must be a number on the x axis, got {[x for x, _ in args.mark]}")
+    try:
         curves = [{"label": label, **provenance, "points": run_points(run, args.metrics)}
                   for run, label in zip(args.runs, labels)]
     except ValueError as exc:

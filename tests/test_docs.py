@@ -176,3 +176,8 @@ def test_a_curves_record_from_run_folders_renders_as_a_figure_with_its_provenanc
                           str(tmp_path / "run-0"), "--out", str(tmp_path / "x.json"), "--title", "t", "--command", "c",
                           "--metrics", "recall"], capture_output=True, text=True, cwd=REPO_ROOT)
     assert bad.returncode == 2 and "no recall" in bad.stderr
+    bad_mark = subprocess.run([sys.executable, str(REPO_ROOT / "benchmarks" / "training_curves.py"),
+                               str(tmp_path / "run-0"), "--out", str(tmp_path / "y.json"), "--title", "t", "--command",
+                               "c", "--mark", "half", "the budget"], capture_output=True, text=True, cwd=REPO_ROOT)
+    assert bad_mark.returncode == 2 and "--mark X LABEL: X must be a number" in bad_mark.stderr
+    assert not (tmp_path / "y.json").exists()
